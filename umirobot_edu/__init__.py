@@ -1,0 +1,25 @@
+"""umirobot-edu: a teaching library for the UMIRobot, a low-cost 5-DoF arm.
+
+The names most lectures need are importable from here::
+
+    from umirobot_edu import UMIRobot, connect, QPController
+"""
+from .arm import Arm, ArmDisconnected, ArmError, ArmState, connect
+from .kinematics import DHTable, Pose, SerialManipulator, UMIRobot
+
+__version__ = "0.1.0"
+
+__all__ = [
+    "Arm", "ArmDisconnected", "ArmError", "ArmState", "connect",
+    "DHTable", "Pose", "SerialManipulator", "UMIRobot",
+    "QPController", "switching_rotation_error",
+]
+
+
+def __getattr__(name):
+    # the controller pulls in cvxpy lazily (importing it costs ~1 s)
+    if name in ("QPController", "switching_rotation_error"):
+        from . import control
+
+        return getattr(control, name)
+    raise AttributeError(f"module 'umirobot_edu' has no attribute {name!r}")

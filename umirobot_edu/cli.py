@@ -1,0 +1,48 @@
+"""``umirobot-edu`` / ``python -m umirobot_edu``: a thin dispatcher.
+
+Each command lives in the module that does the work; that module's
+``cli(command, argv)`` parses its own arguments. Modules are imported only
+when their command runs, so ``umirobot-edu quiz check`` does not pay for
+cvxpy or meshcat.
+"""
+from __future__ import annotations
+
+import importlib
+import sys
+
+#: command -> (module, one-line help)
+COMMANDS: dict[str, tuple[str, str]] = {
+    "lab": ("umirobot_edu.course", "open JupyterLab on your course workspace (the default)"),
+    "doctor": ("umirobot_edu.course", "check your set-up and say what to fix"),
+    "firmware": ("umirobot_edu.firmware", "build the UNO firmware, or flash it to a kit"),
+    "board": ("umirobot_edu.emulator", "run the emulated UNO (--emulate) on a pty"),
+    "share": ("umirobot_edu.remote", "serve an arm to one remote client over RFC 2217"),
+    "assign": ("umirobot_edu.grading", "write the student version of an assignment"),
+    "grade": ("umirobot_edu.grading", "grade submissions of an assignment"),
+    "quiz": ("umirobot_edu.quiz", "check, grade or export the weekly quizzes"),
+}
+
+
+def _usage() -> str:
+    lines = ["usage: umirobot-edu COMMAND [options]", "", "commands:"]
+    lines += [f"  {name:<10} {help_}" for name, (_, help_) in COMMANDS.items()]
+    lines += ["", "Run 'umirobot-edu COMMAND --help' for a command's options."]
+    return "\n".join(lines)
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = list(sys.argv[1:] if argv is None else argv)
+    if args and args[0] in ("-h", "--help"):
+        print(_usage())
+        return 0
+    command = args.pop(0) if args and not args[0].startswith("-") else "lab"
+    if command not in COMMANDS:
+        print(f"umirobot-edu: unknown command {command!r}\n\n{_usage()}", file=sys.stderr)
+        return 2
+    module = importlib.import_module(COMMANDS[command][0])
+    result = module.cli(command, args)
+    return int(result or 0)
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())
