@@ -306,9 +306,8 @@ class UMIRobot(SerialManipulator):
                 raise
         else:
             return tuple(self._check(q, allow_batch=False).tolist())
-        for v in values:
-            if not math.isfinite(v):
-                self._check(q, allow_batch=False)  # raises with the full message
+        if not math.isfinite(sum(values)):  # one check for all five (inf/NaN propagate)
+            self._check(q, allow_batch=False)  # raises with the full message
         return values
 
     def fkine(self, q) -> Pose:
@@ -334,7 +333,7 @@ class UMIRobot(SerialManipulator):
             self._cache_value = self._fast.fk_jacobians(*key)
             self._cache_key = key
         # one allocation; t, r, J_t, J_r are views into separate parts of it
-        values = np.array(self._cache_value)
+        values = np.fromiter(self._cache_value, float, 47)
         pose = Pose(values[0:3], values[3:7])
         return pose, values[7:27].reshape(4, 5), values[27:47].reshape(4, 5)
 

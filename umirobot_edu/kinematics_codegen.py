@@ -18,6 +18,8 @@ A test checks that the committed file is what this module generates.
 """
 from __future__ import annotations
 
+import math
+import re
 from pathlib import Path
 
 import sympy as sp
@@ -154,16 +156,94 @@ def _half_angles(dh: DHTable, module: str, q: str) -> list[str]:
     return lines
 
 
+class _Program:
+    """A straight-line program: each non-trivial expression gets its own variable.
+
+    Building the kinematics step by step through ``let`` keeps every
+    intermediate small (no expression swell), and sympy folds the constants
+    of the DH table (``cos(-pi/2) = 0``) as it goes.
+    """
+
+    def __init__(self, printer):
+        self.printer = printer
+        self.lines: list[str] = []
+        self._names = sp.numbered_symbols("x")
+
+    def let(self, expr) -> sp.Expr:
+        # irrational constants (sqrt(2)/2 of a quarter turn) become floats once, here
+        expr = sp.sympify(expr).xreplace({sp.sqrt(2): sp.Float(math.sqrt(2.0), 17)})
+        expr = sp.factor_terms(expr)  # 0.707*(a - b): one multiplication by the constant
+        if expr.is_Atom or (expr.is_Mul and len(expr.args) == 2 and expr.args[0].is_Number and expr.args[1].is_Atom):
+            return expr
+        name = next(self._names)
+        self.lines.append((name, expr))
+        return name
+
+    def source(self, outputs: list[sp.Expr]) -> tuple[list[str], str]:
+        """The assignments that the outputs need (dead ones dropped) and the return tuple."""
+        needed = set().union(*(sp.sympify(e).free_symbols for e in outputs))
+        kept = []
+        for name, expr in reversed(self.lines):
+            if name in needed:
+                kept.append((name, expr))
+                needed |= expr.free_symbols
+        def show(e):
+            # x*x is cheaper than x**2 for Python floats
+            return re.sub(r"\b(\w+)\*\*2\b", r"\1*\1", self.printer.doprint(e))
+        body = [f"    {name} = {show(expr)}" for name, expr in reversed(kept)]
+        return body, "    return (" + ", ".join(show(e) for e in outputs) + ",)"
+
+
 def _scalar_function(dh: DHTable, name: str) -> str:
+    """FK and both Jacobians as float code, built with the geometric formulas::
+
+        p_i, z_i  from  R_i = R_{i-1} Rz(theta_i + q_i) Rx(alpha_i)
+        J_t[:, i] = [0; z_{i-1} x (t - p_{i-1})],   J_r[:, i] = 1/2 H-(r) [0; z_{i-1}]
+    """
     from sympy.printing.pycode import PythonCodePrinter
 
-    c, s, t, r, Jt, Jr = _half_angle_model(dh)
-    exprs = t + r + [e for row in Jt for e in row] + [e for row in Jr for e in row]
-    body, outs = _straight_line(exprs, PythonCodePrinter({"fully_qualified_modules": False}))
+    prog = _Program(PythonCodePrinter({"fully_qualified_modules": False}))
+    n = dh.n_joints
+    c = sp.symbols(f"c0:{n}", real=True)
+    s = sp.symbols(f"s0:{n}", real=True)
+    R = sp.eye(3)
+    p = sp.zeros(3, 1)
+    r = [sp.Integer(1), sp.Integer(0), sp.Integer(0), sp.Integer(0)]
+    axes, origins = [], []
+    for i in range(n):
+        axes.append(R[:, 2])
+        origins.append(p)
+        ct = prog.let(c[i] ** 2 - s[i] ** 2)
+        st = prog.let(2 * c[i] * s[i])
+        # R Rz(theta + q): only the first two columns change
+        col0 = [prog.let(ct * R[k, 0] + st * R[k, 1]) for k in range(3)]
+        col1 = [prog.let(-st * R[k, 0] + ct * R[k, 1]) for k in range(3)]
+        Rz = sp.Matrix([[col0[k], col1[k], R[k, 2]] for k in range(3)])
+        d, a = _length(dh.d[i]), _length(dh.a[i])
+        p = sp.Matrix([prog.let(p[k] + a * Rz[k, 0] + d * Rz[k, 2]) for k in range(3)])
+        al = exact(dh.alpha[i])
+        Rx = sp.Matrix([[1, 0, 0], [0, sp.cos(al), -sp.sin(al)], [0, sp.sin(al), sp.cos(al)]])
+        R = sp.Matrix(3, 3, [prog.let(e) for e in Rz * Rx])
+        r = [prog.let(e) for e in _qmul(r, (c[i], 0, 0, s[i]))]
+        r = [prog.let(e) for e in _qmul(r, (sp.cos(al / 2), sp.sin(al / 2), 0, 0))]
+    t = list(p)
+    half_r = [prog.let(e / 2) for e in r]
+    Jt = [[sp.Integer(0)] * n, [], [], []]
+    Jr = [[], [], [], []]
+    for i in range(n):
+        z, o = axes[i], origins[i]
+        dt = [prog.let(t[k] - o[k]) for k in range(3)]
+        cross = (z[1] * dt[2] - z[2] * dt[1], z[2] * dt[0] - z[0] * dt[2], z[0] * dt[1] - z[1] * dt[0])
+        for k in range(3):
+            Jt[k + 1].append(prog.let(cross[k]))
+        col = _qmul((0, z[0], z[1], z[2]), half_r)  # 1/2 z r
+        for k in range(4):
+            Jr[k].append(prog.let(col[k]))
+    outs = t + r + [e for row in Jt for e in row] + [e for row in Jr for e in row]
     lines = [f"def {name}(q0, q1, q2, q3, q4):"]
     lines.append('    """t (3), r (4), J_t (20, row-major), J_r (20, row-major): 47 floats."""')
-    lines += _half_angles(dh, "", "q") + body
-    lines.append("    return (" + ", ".join(outs) + ",)")
+    body, ret = prog.source(outs)
+    lines += _half_angles(dh, "", "q") + body + [ret]
     return "\n".join(lines)
 
 
