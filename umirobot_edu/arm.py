@@ -142,6 +142,7 @@ class Arm(ABC):
 
     def __init__(self) -> None:
         self._gripper_target = 0.0
+        self._target_degrees: np.ndarray | None = None  # the last command sent, (6,) int
         self._closed = False
         self._lock = threading.Lock()
 
@@ -173,6 +174,29 @@ class Arm(ABC):
         deg = targets_to_degrees(q, g)
         self._send_degrees(deg)
         self._gripper_target = float(g)
+        self._target_degrees = deg.copy()
+
+    @property
+    def target_degrees(self) -> np.ndarray | None:
+        """The last command given to the arm: six integer servo degrees (index 5 = gripper).
+
+        ``None`` until :meth:`set_targets` is first called. This is the target,
+        not where the servos are now (``read().servo_degrees``): the firmware
+        slews toward it at 1 degree per loop.
+        """
+        deg = self._target_degrees
+        return None if deg is None else deg.copy()
+
+    # -- what a status line shows (backends with a link override these) --------------
+    @property
+    def line_rate_hz(self) -> float | None:
+        """Status lines (firmware loops) per second, or ``None`` if the backend cannot tell."""
+        return None
+
+    @property
+    def last_error(self) -> str | None:
+        """The recorded failure of the connection, if any."""
+        return None
 
     def close(self) -> None:
         """Disconnect; further calls raise :class:`ArmError`. Safe to call twice."""
