@@ -8,7 +8,7 @@ import sympy as sp
 from umirobot_edu import UMIRobot, quaternion as Q
 from umirobot_edu.kinematics import UMIROBOT_DH, DHTable, SerialManipulator, dh_transform
 
-dqr = pytest.importorskip("dqrobotics.robot_modeling", reason="pip install dqrobotics (test extra)")
+import dqrobotics.robot_modeling as dqr  # the outside reference (test extra: pip install -e .[test])
 
 ROBOTS = {"umirobot": UMIRobot, "paper": UMIRobot.paper}
 

@@ -12,13 +12,15 @@ __version__ = "0.1.0"
 __all__ = [
     "Arm", "ArmDisconnected", "ArmError", "ArmState", "connect",
     "DHTable", "Pose", "SerialManipulator", "UMIRobot",
-    "QPController", "switching_rotation_error",
+    "QPController", "switching_rotation_error", "JointSpaceController", "simulate", "SolverError",
 ]
+
+_CONTROL_NAMES = ("QPController", "switching_rotation_error", "JointSpaceController", "simulate", "SolverError")
 
 
 def __getattr__(name):
     # the controller pulls in cvxpy lazily (importing it costs ~1 s)
-    if name in ("QPController", "switching_rotation_error"):
+    if name in _CONTROL_NAMES:
         from . import control
 
         return getattr(control, name)
