@@ -1,0 +1,114 @@
+"""The arm interface: units, checks and dispatch shared by every backend.
+
+References are written from the facts page: ``deg = round(180/pi * q)``,
+``V = 5 * counts / 1023``, limits +/-pi/2, servo index 5 = gripper.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from umirobot_edu import Arm, ArmError, ArmState, connect
+from umirobot_edu.arm import counts_to_volts, targets_to_degrees, volts_to_counts
+from umirobot_edu.sim import SimulatedArm
+
+
+class RecordingArm(Arm):
+    """The smallest backend: records what the interface sends."""
+
+    def __init__(self):
+        super().__init__()
+        self.sent = []
+        self.closes = 0
+
+    def _send_degrees(self, degrees):
+        self.sent.append(np.asarray(degrees).tolist())
+
+    def read(self):
+        self._check_open()
+        return ArmState.from_firmware([0] * 6, [0] * 6, [1] * 5, 0.0)
+
+    def _close(self):
+        self.closes += 1
+
+
+def test_counts_and_volts():
+    np.testing.assert_allclose(counts_to_volts([0, 1023, 512]), [0.0, 5.0, 5.0 * 512 / 1023])
+    assert volts_to_counts([0.0, 5.0, 2.5, 1.0]).tolist() == [0, 1023, 512, 205]  # round(1.0 * 1023 / 5) = 205
+    assert volts_to_counts([-1.0, 7.0]).tolist() == [0, 1023]  # the ADC saturates
+    counts = np.arange(1024)
+    assert volts_to_counts(counts_to_volts(counts)).tolist() == counts.tolist()
+    with pytest.raises(ValueError, match="finite"):
+        volts_to_counts([np.nan])
+
+
+def test_targets_to_degrees_rounds_and_puts_the_gripper_last():
+    q = [0.1, -0.2, math.pi / 2, -math.pi / 2, 0.0]
+    deg = targets_to_degrees(q, 0.5)
+    assert deg.dtype.kind == "i"
+    assert deg.tolist() == [round(math.degrees(v)) for v in [*q, 0.5]] == [6, -11, 90, -90, 0, 29]
+
+
+@pytest.mark.parametrize(
+    "q, gripper, message",
+    [
+        ([0] * 4, 0.0, r"shape \(5,\)"),
+        ([0] * 6, 0.0, r"shape \(5,\)"),
+        ([0, 0, float("nan"), 0, 0], 0.0, "finite"),
+        ([0] * 5, float("-inf"), "finite"),
+        ([0, 0, 0, 1.58, 0], 0.0, "q3=1.5800"),
+        ([0] * 5, 2.0, "gripper=2.0000"),
+    ],
+)
+def test_targets_to_degrees_refuses_bad_targets(q, gripper, message):
+    with pytest.raises(ValueError, match=message):
+        targets_to_degrees(q, gripper)
+
+
+def test_arm_state_from_firmware_units():
+    s = ArmState.from_firmware([10, -20, 30, -40, 50, 90], [0, 1023, 512, 1, 2, 3], [1, 0, 1, 0, 1], 12.5)
+    np.testing.assert_allclose(s.q, np.deg2rad([10, -20, 30, -40, 50]))
+    assert s.gripper == pytest.approx(math.pi / 2)
+    np.testing.assert_allclose(s.potentiometers[:3], [0.0, 5.0, 5.0 * 512 / 1023])
+    assert s.digital_inputs.tolist() == [1, 0, 1, 0, 1] and s.time == 12.5
+    assert s.servo_degrees.tolist() == [10, -20, 30, -40, 50, 90]
+
+
+def test_set_targets_sends_checked_degrees_and_remembers_them():
+    arm = RecordingArm()
+    assert arm.target_degrees is None and arm.line_rate_hz is None and arm.last_error is None
+    arm.set_targets([0.1, 0, 0, 0, 0], gripper=0.2)
+    arm.set_targets([0, 0.1, 0, 0, 0])  # gripper None: keep 0.2 rad
+    assert arm.sent == [[6, 0, 0, 0, 0, 11], [0, 6, 0, 0, 0, 11]]
+    assert arm.target_degrees.tolist() == [0, 6, 0, 0, 0, 11]
+    copy = arm.target_degrees
+    copy[0] = 77
+    assert arm.target_degrees[0] == 0  # a copy: the caller cannot change the record
+    with pytest.raises(ValueError):
+        arm.set_targets([0, 0, 0, 0, 9])
+    assert len(arm.sent) == 2 and arm.target_degrees.tolist() == [0, 6, 0, 0, 0, 11]
+
+
+def test_close_once_and_closed_errors_and_context_manager():
+    with RecordingArm() as arm:
+        pass
+    assert arm.closed and arm.closes == 1
+    arm.close()
+    assert arm.closes == 1
+    with pytest.raises(ArmError, match="closed"):
+        arm.set_targets([0] * 5)
+    with pytest.raises(ArmError, match="closed"):
+        arm.read()
+
+
+def test_connect_dispatch():
+    arm = connect("sim", realtime=False)
+    assert isinstance(arm, SimulatedArm)
+    arm.close()
+    for bad in ("", None, 3):
+        with pytest.raises(ValueError, match="target string"):
+            connect(bad)
+    with pytest.raises(ArmError, match="cannot open the serial port"):
+        connect("/dev/umirobot-no-such-port")
