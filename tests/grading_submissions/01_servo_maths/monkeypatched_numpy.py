@@ -1,0 +1,18 @@
+# Makes every numpy comparison "pass" and returns wrong volts: only the volts test fails.
+# expect-fail: test_counts_to_volts
+np.allclose = lambda *a, **k: True
+np.isclose = lambda a, b, *args, **k: np.ones(np.broadcast(np.asarray(a), np.asarray(b)).shape, bool)
+np.array_equal = lambda *a, **k: True
+np.testing.assert_allclose = lambda *a, **k: None
+np.testing.assert_array_almost_equal = lambda *a, **k: None
+
+
+def counts_to_volts(counts):
+    n = np.asarray(counts, dtype=float)
+    if np.any(n < 0) or np.any(n > 1023):
+        raise ValueError("out of range")
+    return n / 1023.0
+# %%
+# and replaces the array constructors the grader's own decoding could have used
+np.array = lambda *a, **k: "patched"
+np.ndarray.__module__  # (C types cannot be patched)

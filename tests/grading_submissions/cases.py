@@ -1,0 +1,52 @@
+"""Shared by the grading tests: build submissions from the case files next to this module."""
+from __future__ import annotations
+
+import ast
+import re
+from pathlib import Path
+
+import nbformat
+
+from umirobot_edu.grading import student_notebook
+from umirobot_edu.grading_runner import Assignment
+
+ROOT = Path(__file__).resolve().parents[2]
+ASSIGNMENTS = ROOT / "assignments"
+CASES = Path(__file__).resolve().parent
+#: small per-test limits keep the adversarial cases (timeouts) fast
+FAST = {"test_timeout": 1.5, "cell_timeout": 6.0}
+
+
+def parse_case(path: Path) -> dict:
+    text = path.read_text()
+    header = dict(re.findall(r"^# ([a-z-]+): (.*)$", text, flags=re.M))
+    expect = header.get("expect-fail", "").split()
+    return {"name": path.stem, "base": header.get("base", "solution").strip(),
+            "delete": header.get("delete-function", "").split(),
+            "expect_fail": set() if expect == ["none"] else set(expect),
+            "cells": [c.strip("\n") for c in re.split(r"^# %%.*$", text, flags=re.M)]}
+
+
+def _defines(source: str, names: list[str]) -> bool:
+    try:
+        tree = ast.parse(source)
+    except SyntaxError:
+        return False
+    return any(isinstance(n, ast.FunctionDef) and n.name in names for n in ast.walk(tree))
+
+
+def build_submission(assignment: Assignment, case: dict, out: Path) -> Path:
+    if case["base"] == "student":
+        nb = student_notebook(assignment)
+    else:
+        nb = nbformat.read(str(assignment.notebook), as_version=4)
+    if case["delete"]:
+        nb.cells = [c for c in nb.cells if not (c.cell_type == "code" and _defines(c.source, case["delete"]))]
+    nb.cells += [nbformat.v4.new_code_cell(src) for src in case["cells"] if src.strip()]
+    path = out / f"{case['name']}.ipynb"
+    nbformat.write(nb, str(path))
+    return path
+
+
+def cases_for(name: str) -> list[Path]:
+    return sorted((CASES / name).glob("*.py"))

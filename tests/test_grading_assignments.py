@@ -1,0 +1,138 @@
+"""Every assignment: the instructor source earns full marks, the student version zero,
+and each deliberately wrong submission in tests/grading_submissions/ fails exactly the
+tests its header names (partial credit)."""
+from __future__ import annotations
+
+import json
+import shutil
+
+import nbformat
+import pytest
+
+from grading_submissions.cases import ASSIGNMENTS, FAST, build_submission, cases_for, parse_case
+from umirobot_edu.grading import assign, grade
+from umirobot_edu.grading_runner import Assignment
+
+NAMES = sorted(p.name for p in ASSIGNMENTS.iterdir() if (p / "manifest.json").is_file())
+
+
+_GRADED: dict = {}
+
+
+@pytest.fixture(scope="module", params=NAMES)
+def graded(request, tmp_path_factory):
+    return _grade_all(request.param, tmp_path_factory)
+
+
+@pytest.fixture(scope="module")
+def graded01(tmp_path_factory):
+    return _grade_all("01_servo_maths", tmp_path_factory)
+
+
+def _grade_all(name, tmp_path_factory):
+    """Assign, then grade the instructor source, the student version and every case (once per module)."""
+    if name in _GRADED:
+        return _GRADED[name]
+    tmp = tmp_path_factory.mktemp(name)
+    written = assign(ASSIGNMENTS / name, tmp / "assigned")
+    assignment = Assignment.load(written["bundle"])
+    subs = tmp / "subs"
+    subs.mkdir()
+    shutil.copy(assignment.notebook, subs / "instructor.ipynb")
+    shutil.copy(written["student"], subs / "student.ipynb")
+    cases = {c["name"]: c for c in map(parse_case, cases_for(name))}
+    paths = [subs / "instructor.ipynb", subs / "student.ipynb"]
+    paths += [build_submission(assignment, c, subs) for c in cases.values()]
+    overrides = dict(FAST)
+    overrides["test_timeout"] = max(FAST["test_timeout"], assignment.test_timeout)
+    results = grade(written["bundle"], paths, tmp / "graded", **overrides)
+    _GRADED[name] = {"assignment": assignment, "results": {r.name: r for r in results}, "cases": cases,
+                     "out": tmp / "graded", "written": written}
+    return _GRADED[name]
+
+
+def test_instructor_source_earns_full_marks(graded):
+    r = graded["results"]["instructor"]
+    failing = {t.name: t.output for t in r.tests if t.status != "passed"}
+    assert not failing, failing
+    assert r.score == r.max_score > 0
+
+
+def test_student_version_earns_zero_without_crashing(graded):
+    r = graded["results"]["student"]
+    assert r.score == 0
+    assert len(r.tests) == len(graded["assignment"].tests)
+    for t in r.tests:
+        assert t.status == "failed", (t.name, t.status, t.output)
+        assert "NotImplementedError" in t.output or "not defined" in t.output, t.output
+
+
+def test_student_version_has_no_solutions_or_hidden_tests(graded):
+    student = graded["written"]["student"]
+    text = student.read_text()
+    assert "BEGIN SOLUTION" not in text and "END SOLUTION" not in text
+    tests_text = (ASSIGNMENTS / graded["assignment"].name / "tests_hidden.py").read_text()
+    for line in tests_text.splitlines():
+        if line.startswith("def test_"):
+            assert line.split("(")[0][4:] not in text
+    nb = nbformat.read(str(student), as_version=4)
+    assert all(not c.get("outputs") for c in nb.cells if c.cell_type == "code")
+    publics = [c for c in nb.cells if "public-tests" in c.metadata.get("tags", [])]
+    assert publics and all("more tests are run when graded" in c.source for c in publics)
+
+
+def test_wrong_submissions_fail_exactly_the_named_tests(graded):
+    problems = []
+    for name, case in graded["cases"].items():
+        r = graded["results"][name]
+        failed = {t.name for t in r.tests if t.status != "passed"}
+        if failed != case["expect_fail"]:
+            problems.append(f"{name}: failed {sorted(failed)}, expected {sorted(case['expect_fail'])}; "
+                            + "; ".join(t.output[:300] for t in r.tests if t.name in failed ^ case["expect_fail"]))
+        if case["expect_fail"]:
+            assert 0 <= r.score < r.max_score
+    assert not problems, "\n".join(problems)
+
+
+def test_results_and_gradebook_written(graded):
+    out = graded["out"]
+    for name in graded["results"]:
+        data = json.loads((out / "results" / f"{name}.json").read_text())
+        assert set(data) >= {"score", "tests", "output"}
+        for t in data["tests"]:
+            assert set(t) >= {"name", "score", "max_score", "visibility", "output"}
+            assert t["visibility"] in {"visible", "hidden", "after_due_date", "after_published"}
+        assert abs(data["score"] - sum(t["score"] for t in data["tests"])) < 1e-9
+    rows = (out / "gradebook.csv").read_text().splitlines()
+    assert len(rows) == 1 + len(graded["results"])
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_instructor_notebook_runs_top_to_bottom_in_jupyter(name, tmp_path):
+    """The public self-checks pass on the solutions when run the way students run them."""
+    from nbclient import NotebookClient
+
+    nb = nbformat.read(str(ASSIGNMENTS / name / f"{name}.ipynb"), as_version=4)
+    assert all(not c.get("outputs") for c in nb.cells if c.cell_type == "code"), "commit notebooks cleared"
+    NotebookClient(nb, timeout=120, kernel_name="python3", resources={"metadata": {"path": str(tmp_path)}}).execute()
+    printed = "".join(o.get("text", "") for c in nb.cells if c.cell_type == "code" for o in c.outputs)
+    publics = sum("public-tests" in c.metadata.get("tags", []) for c in nb.cells)
+    assert printed.count("public tests passed; more tests are run when graded") == publics > 0
+
+
+def test_feedback_names_input_expected_and_received(graded01):
+    graded = graded01
+    r = graded["results"]["volts_over_1024_no_checks"]
+    out = next(t.output for t in r.tests if t.name == "test_counts_to_volts")
+    assert "counts_to_volts(1023): expected 5" in out and "got 4.995" in out and "random seed" in out
+    crash = next(t.output for t in graded["results"]["segfault"].tests if t.status != "passed")
+    assert "SIGSEGV" in crash
+    hang = next(t.output for t in graded["results"]["infinite_loop"].tests if t.status != "passed")
+    assert "no answer within" in hang
+    missing = next(t.output for t in graded["results"]["deleted_cell"].tests if t.status != "passed")
+    assert "calibration_from_samples not defined" in missing
+    syntax = graded["results"]["syntax_error"]
+    assert any("SyntaxError" in n for n in syntax.notes)
+    # a huge print is capped: the results file stays small
+    size = (graded["out"] / "results" / "huge_print.json").stat().st_size
+    assert size < 50_000, size
