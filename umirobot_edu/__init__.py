@@ -13,6 +13,7 @@ __all__ = [
     "Arm", "ArmDisconnected", "ArmError", "ArmState", "connect",
     "DHTable", "Pose", "SerialManipulator", "UMIRobot",
     "QPController", "switching_rotation_error", "JointSpaceController", "simulate", "SolverError",
+    "Viewer", "ControlPanel",
 ]
 
 _CONTROL_NAMES = ("QPController", "switching_rotation_error", "JointSpaceController", "simulate", "SolverError")
@@ -24,4 +25,12 @@ def __getattr__(name):
         from . import control
 
         return getattr(control, name)
+    if name == "Viewer":  # meshcat starts a server: only when asked for
+        from .viz import Viewer
+
+        return Viewer
+    if name == "ControlPanel":
+        from .widgets import ControlPanel
+
+        return ControlPanel
     raise AttributeError(f"module 'umirobot_edu' has no attribute {name!r}")

@@ -1,0 +1,273 @@
+"""End to end: JupyterLab + Chromium + the control panel on a simulated arm.
+
+Starts JupyterLab on loopback (free port, random token, a temporary notebook
+folder and Jupyter dirs), opens a notebook that shows
+``ControlPanel(connect("sim"))`` in Debian's Chromium driven by Playwright,
+runs its cells, moves joint slider q0 with the keyboard and by typing into the
+slider's readout, and checks that the simulated arm's target (and its slewed
+servo angle, in real time) followed. The notebook's kernel writes the arm's
+state to ``state.json`` every 50 ms; a last cell prints it in the page too.
+
+Needs ``chromium`` (Debian: ``apt-get install -y chromium``) and the Python
+``playwright`` package (its own browser download is not used). In CI
+(``CI=true``) a missing tool fails the test; elsewhere it is skipped.
+JupyterLab and its kernel are always stopped at the end.
+"""
+from __future__ import annotations
+
+import json
+import os
+import secrets
+import signal
+import socket
+import subprocess
+import sys
+import time
+import urllib.request
+from pathlib import Path
+
+import nbformat
+import pytest
+from conftest import require_tool
+
+REPO = Path(__file__).resolve().parents[1]
+CHROMIUM = "/usr/bin/chromium"
+#: The flags that worked for headless Chromium on these machines (toolchain notes).
+CHROMIUM_ARGS = [
+    "--no-sandbox", "--disable-gpu", "--enable-unsafe-swiftshader", "--disable-quic", "--no-first-run",
+    "--disable-background-networking", "--disable-component-update", "--disable-sync",
+]
+DEADLINE_S = 120.0  # JupyterLab's first page load on two busy cores is slow; this only bounds a hang
+
+SETUP = """\
+import json, os, threading
+from umirobot_edu import connect
+from umirobot_edu.widgets import ControlPanel
+
+arm = connect("sim")
+panel = ControlPanel(arm)
+
+def _write_state(stop=threading.Event()):
+    # the test polls this file: the arm's target and its slewed servos
+    while not stop.wait(0.05):
+        try:
+            target = arm.target_degrees
+            state = {"target": None if target is None else target.tolist(),
+                     "servos": arm.read().servo_degrees.tolist(), "loops": arm.loops}
+        except Exception as exc:
+            state = {"error": repr(exc)}
+        with open("state.tmp", "w") as f:
+            json.dump(state, f)
+        os.replace("state.tmp", "state.json")
+
+threading.Thread(target=_write_state, daemon=True).start()
+"""
+SHOW = "panel"
+PRINT = 'print("TARGET", arm.target_degrees.tolist() if arm.target_degrees is not None else None)'
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def wait_until(predicate, what: str, timeout: float = DEADLINE_S, proc=None, log: Path | None = None):
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        value = predicate()
+        if value:
+            return value
+        if proc is not None and proc.poll() is not None:
+            raise AssertionError(f"JupyterLab exited ({proc.returncode}) while waiting for {what}:\n{log.read_text()[-3000:]}")
+        time.sleep(0.05)
+    raise AssertionError(f"timed out after {timeout} s waiting for {what}")
+
+
+def read_state(path: Path):
+    try:
+        return json.loads(path.read_text())
+    except (OSError, ValueError):
+        return None
+
+
+@pytest.fixture
+def lab(tmp_path):
+    """A JupyterLab server on loopback; yields (url, token, notebook dir); kills it and its kernels after."""
+    require_tool(Path(CHROMIUM).exists(), f"Debian's Chromium ({CHROMIUM})", "apt-get install -y chromium")
+    try:
+        import playwright.sync_api  # noqa: F401
+    except ImportError:
+        require_tool(False, "Python playwright", "pip install playwright")
+    try:
+        import psutil
+    except ImportError:
+        require_tool(False, "psutil (to stop JupyterLab's kernels)", "pip install psutil")
+    nbdir = tmp_path / "notebooks"
+    nbdir.mkdir()
+    # a kernelspec of this very interpreter, so the kernel sees the package under test
+    spec_dir = tmp_path / "data" / "kernels" / "umirobot-e2e"
+    spec_dir.mkdir(parents=True)
+    (spec_dir / "kernel.json").write_text(json.dumps({
+        "argv": [sys.executable, "-m", "ipykernel_launcher", "-f", "{connection_file}"],
+        "display_name": "umirobot e2e", "language": "python",
+    }))
+    nb = nbformat.v4.new_notebook()
+    nb.cells = [nbformat.v4.new_code_cell(src) for src in (SETUP, SHOW, PRINT)]
+    nb.metadata["kernelspec"] = {"name": "umirobot-e2e", "display_name": "umirobot e2e", "language": "python"}
+    nbformat.write(nb, nbdir / "panel.ipynb")
+
+    # no "get Jupyter news?" pop-up over the page (and no fetch: the test runs offline)
+    notification = tmp_path / "lab-settings" / "@jupyterlab" / "apputils-extension" / "notification.jupyterlab-settings"
+    notification.parent.mkdir(parents=True)
+    notification.write_text(json.dumps({"fetchNews": "false", "checkForUpdates": False}))
+
+    port, token = free_port(), secrets.token_hex(16)
+    env = dict(os.environ)
+    env.update({
+        "JUPYTER_CONFIG_DIR": str(tmp_path / "config"),
+        "JUPYTER_DATA_DIR": str(tmp_path / "data"),
+        "JUPYTER_RUNTIME_DIR": str(tmp_path / "runtime"),
+        "JUPYTERLAB_SETTINGS_DIR": str(tmp_path / "lab-settings"),
+        "JUPYTERLAB_WORKSPACES_DIR": str(tmp_path / "lab-workspaces"),
+        "PYTHONPATH": os.pathsep.join(filter(None, [str(REPO), env.get("PYTHONPATH")])),
+    })
+    log = tmp_path / "jupyterlab.log"
+    with open(log, "wb") as out:
+        proc = subprocess.Popen(
+            [sys.executable, "-m", "jupyterlab", "--no-browser", "--ServerApp.ip=127.0.0.1",
+             f"--ServerApp.port={port}", "--ServerApp.port_retries=0", f"--IdentityProvider.token={token}",
+             f"--ServerApp.root_dir={nbdir}", "--LabApp.expose_app_in_browser=True", "--LabApp.news_url=",
+             "--LabApp.check_for_updates_class=jupyterlab.NeverCheckForUpdate",
+             "--LabApp.extension_manager=readonly", "--ServerApp.terminals_enabled=False"]
+            + (["--allow-root"] if hasattr(os, "geteuid") and os.geteuid() == 0 else []),
+            cwd=nbdir, env=env, stdout=out, stderr=subprocess.STDOUT, start_new_session=True,
+        )
+    url = f"http://127.0.0.1:{port}"
+    server = psutil.Process(proc.pid)
+    seen = set()
+    try:
+        def up():
+            try:
+                with urllib.request.urlopen(f"{url}/api/status?token={token}", timeout=5) as r:
+                    return r.status == 200
+            except OSError:
+                return False
+
+        wait_until(up, "JupyterLab to answer", proc=proc, log=log)
+        yield url, token, nbdir, lambda: seen.update(server.children(recursive=True))
+    finally:
+        try:
+            seen.update(server.children(recursive=True))  # the kernels
+        except psutil.Error:
+            pass
+        try:
+            req = urllib.request.Request(f"{url}/api/kernels?token={token}")
+            with urllib.request.urlopen(req, timeout=5) as r:
+                for k in json.loads(r.read()):
+                    urllib.request.urlopen(urllib.request.Request(
+                        f"{url}/api/kernels/{k['id']}?token={token}", method="DELETE"), timeout=10).close()
+        except OSError:
+            pass  # the server may already be gone; the kill below still happens
+        if proc.poll() is None:
+            proc.send_signal(signal.SIGTERM)
+            try:
+                proc.wait(timeout=20)
+            except subprocess.TimeoutExpired:
+                os.killpg(proc.pid, signal.SIGKILL)
+                proc.wait(timeout=10)
+        gone, alive = psutil.wait_procs(list(seen), timeout=10)
+        for p in alive:
+            p.kill()
+        psutil.wait_procs(alive, timeout=10)
+
+
+def test_slider_in_jupyterlab_moves_the_simulated_arm(lab, tmp_path):
+    from playwright.sync_api import sync_playwright  # checked by the fixture
+    url, token, nbdir, note_children = lab
+    state_file = nbdir / "state.json"
+    shot = tmp_path / "failure.png"
+    with sync_playwright() as pw:
+        browser = pw.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_ARGS, headless=True)
+        try:
+            page = browser.new_page(viewport={"width": 1400, "height": 1000})
+            page.set_default_timeout(DEADLINE_S * 1000)
+            try:
+                page.goto(f"{url}/lab/tree/panel.ipynb?token={token}")
+                page.wait_for_function(
+                    """() => {
+                        const w = window.jupyterapp && window.jupyterapp.shell.currentWidget;
+                        const k = w && w.sessionContext && w.sessionContext.session && w.sessionContext.session.kernel;
+                        return k && k.connectionStatus === 'connected' && k.status === 'idle';
+                    }"""
+                )
+                note_children()
+                page.evaluate("window.jupyterapp.commands.execute('notebook:run-all-cells')")
+                servo0 = page.locator(".umirobot-servo-0")
+                servo0.wait_for(state="visible")
+                wait_until(lambda: (s := read_state(state_file)) and s.get("loops", 0) > 0, "the kernel's state file")
+                assert read_state(state_file)["target"] is None  # nothing sent before the slider moves
+
+                # 1. the keyboard on the slider's handle
+                handle = servo0.locator(".noUi-handle")
+                handle.focus()
+                for _ in range(7):
+                    handle.press("ArrowRight")
+                readout = servo0.locator(".widget-readout")
+                wait_until(lambda: readout.inner_text().strip() not in ("", "0"), "the slider to move")
+                shown = int(readout.inner_text())
+                assert 0 < shown <= 90
+                wait_until(lambda: (read_state(state_file) or {}).get("target") == [shown, 0, 0, 0, 0, 0],
+                           f"the arm's target to follow the slider to {shown} degrees")
+                wait_until(lambda: (read_state(state_file) or {}).get("servos") == [shown, 0, 0, 0, 0, 0],
+                           "the simulated servo to slew there in real time")
+
+                # 2. typing a value into the slider's readout
+                readout.click()
+                page.keyboard.press("Control+A")
+                page.keyboard.type("-25")
+                page.keyboard.press("Enter")
+                wait_until(lambda: (read_state(state_file) or {}).get("target") == [-25, 0, 0, 0, 0, 0],
+                           "the arm's target to follow the typed -25 degrees")
+                wait_until(lambda: (read_state(state_file) or {}).get("servos") == [-25, 0, 0, 0, 0, 0],
+                           "the simulated servo to reach -25 degrees")
+                # the panel's refresh thread updates the page from the kernel
+                page.locator(".umirobot-control-panel", has_text="servos [deg]: -25").wait_for()
+
+                # 3. a task-space jog button runs the QP controller in the kernel
+                page.locator(".umirobot-jog-x-minus").click()
+                page.locator(".umirobot-status", has_text="jog -x: moved").wait_for()
+                jogged = wait_until(lambda: (t := (read_state(state_file) or {}).get("target")) != [-25, 0, 0, 0, 0, 0]
+                                    and t, "the jog to send a new target")
+                assert jogged[5] == 0 and any(jogged[1:5])  # the gripper stays; the arm reconfigures
+                wait_until(lambda: (read_state(state_file) or {}).get("servos") == jogged, "the arm to reach the jog")
+
+                # 4. the emergency stop disables the sliders; releasing enables them again
+                page.locator(".umirobot-estop").click()
+                page.locator(".umirobot-status", has_text="EMERGENCY STOP: commands frozen").wait_for()
+                page.locator(".umirobot-servo-0 .widget-readout[contenteditable='false']").wait_for()
+                assert read_state(state_file)["target"] == jogged  # held where it was: already there
+                page.locator(".umirobot-estop").click()
+                page.locator(".umirobot-servo-0 .widget-readout[contenteditable='true']").wait_for()
+                readout.click()
+                page.keyboard.press("Control+A")
+                page.keyboard.type("-25")
+                page.keyboard.press("Enter")
+                wait_until(lambda: (read_state(state_file) or {}).get("target", [None])[0] == -25,
+                           "the released slider to send again")
+
+                # 5. a cell run in the page prints the target
+                page.evaluate(
+                    """() => { const nb = window.jupyterapp.shell.currentWidget;
+                               nb.content.activeCellIndex = 2;
+                               return window.jupyterapp.commands.execute('notebook:run-cell'); }"""
+                )
+                final = read_state(state_file)["target"]
+                assert final == [-25, *jogged[1:]]
+                page.locator(".jp-OutputArea-output", has_text=f"TARGET {final}").wait_for()
+                page.screenshot(path=str(tmp_path / "panel.png"))  # kept with pytest's temp files, to look at
+            except Exception as exc:
+                page.screenshot(path=str(shot))
+                raise AssertionError(f"the browser test failed ({exc}); screenshot of the page: {shot}") from exc
+        finally:
+            browser.close()

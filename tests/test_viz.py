@@ -1,0 +1,621 @@
+"""The meshcat viewer: server lifecycle, what it draws, export, notebook modes.
+
+What a browser would draw is checked through the server's own record of the
+scene: ``static_html()`` embeds every command the server keeps (base64
+msgpack), so decoding it gives the transforms and objects a browser receives.
+Transforms are compared with ``robot.fkine`` (the generated closed-form
+code), not with the ``robot.frames`` the viewer itself uses. No assertion
+depends on timing: waits are on conditions with generous deadlines.
+"""
+from __future__ import annotations
+
+import base64
+import math
+import os
+import re
+import signal
+import struct
+import subprocess
+import sys
+import textwrap
+import time
+import urllib.request
+from pathlib import Path
+
+import numpy as np
+import pytest
+import umsgpack
+
+from umirobot_edu import UMIRobot
+from umirobot_edu import viz
+from umirobot_edu import viz_scene as scene
+from umirobot_edu.arm import ArmError, ArmState
+from umirobot_edu.viz import ROOT, Recording, Viewer, ViewerError, detect_mode
+
+DEADLINE_S = 15.0
+REPO = Path(__file__).resolve().parent.parent
+
+
+# -- helpers -------------------------------------------------------------------------------------
+def process_running(pid: int) -> bool:
+    """True while ``pid`` exists and is not a zombie."""
+    stat = Path(f"/proc/{pid}/stat")
+    if Path("/proc").is_dir():
+        try:
+            state = stat.read_text().rsplit(")", 1)[1].split()[0]
+        except (FileNotFoundError, ProcessLookupError):
+            return False
+        return state not in ("Z", "X")
+    out = subprocess.run(["ps", "-o", "stat=", "-p", str(pid)], capture_output=True, text=True).stdout.strip()
+    return bool(out) and not out.startswith("Z")
+
+
+def wait_until(condition, what: str, deadline_s: float = DEADLINE_S):
+    end = time.monotonic() + deadline_s
+    while time.monotonic() < end:
+        value = condition()
+        if value:
+            return value
+        time.sleep(0.05)
+    raise AssertionError(f"timed out after {deadline_s} s waiting for {what}")
+
+
+def scene_commands(html: str) -> list[dict]:
+    """The meshcat commands embedded in a static page, in order."""
+    blobs = re.findall(r"data:application/octet-binary;base64,([A-Za-z0-9+/=]+)", html)
+    return [umsgpack.unpackb(base64.b64decode(b)) for b in blobs]
+
+
+def transforms(cmds: list[dict]) -> dict[str, np.ndarray]:
+    """path -> 4x4 of the set_transform commands (meshcat sends column-major)."""
+    return {c["path"]: np.array(c["matrix"], dtype=float).reshape(4, 4).T
+            for c in cmds if c["type"] == "set_transform"}
+
+
+def objects(cmds: list[dict]) -> dict[str, dict]:
+    return {c["path"]: c["object"] for c in cmds if c["type"] == "set_object"}
+
+
+def visibility(cmds: list[dict]) -> dict[str, bool]:
+    out = {}
+    for c in cmds:
+        if c["type"] == "set_property" and c["property"] == "visible":
+            out[c["path"]] = c["value"]
+    return out
+
+
+def binary_stl(triangles: np.ndarray) -> bytes:
+    """A binary STL written by hand: header, count, (normal, 3 vertices, attribute) per triangle."""
+    out = bytearray(b"tiny test gripper".ljust(80, b" "))
+    out += struct.pack("<I", len(triangles))
+    for tri in triangles:
+        n = np.cross(tri[1] - tri[0], tri[2] - tri[0])
+        n = n / np.linalg.norm(n)
+        out += struct.pack("<3f", *n) + struct.pack("<9f", *tri.ravel()) + b"\x00\x00"
+    return bytes(out)
+
+
+TETRA = np.array([[[0, 0, 0], [0.02, 0, 0], [0, 0.02, 0]],
+                  [[0, 0, 0], [0, 0.02, 0], [0, 0, 0.03]],
+                  [[0, 0, 0], [0, 0, 0.03], [0.02, 0, 0]],
+                  [[0.02, 0, 0], [0, 0, 0.03], [0, 0.02, 0]]], dtype=float)
+
+
+@pytest.fixture(scope="module")
+def viewer():
+    v = Viewer(new_server=True, mode="local")
+    yield v
+    v.close()
+
+
+@pytest.fixture
+def fresh():
+    v = Viewer(new_server=True, mode="local")
+    yield v
+    v.close()
+
+
+# -- lifecycle -----------------------------------------------------------------------------------
+def test_server_serves_the_viewer_page_and_three_js(viewer):
+    assert process_running(viewer.server_pid)
+    page = urllib.request.urlopen(viewer.web_url, timeout=10).read().decode()
+    assert "MeshCat.Viewer" in page and "viewer.connect(" in page
+    js = urllib.request.urlopen(viewer.web_url.replace("/viewer/", "/static/main.min.js"), timeout=10).read()
+    assert len(js) > 500_000 and b"WebGLRenderer" in js
+
+
+def test_servers_get_distinct_free_ports():
+    with Viewer(new_server=True) as a, Viewer(new_server=True) as b:
+        assert a.server_pid != b.server_pid
+        assert a._server.port != b._server.port
+        assert a._server.zmq_url != b._server.zmq_url
+
+
+def test_successive_viewers_reuse_the_shared_server():
+    a = Viewer()
+    b = Viewer()
+    try:
+        assert a.server_pid == b.server_pid
+        c = Viewer(new_server=True)
+        assert c.server_pid != a.server_pid
+        c.close()
+        assert not process_running(c.server_pid)
+        assert process_running(a.server_pid)
+    finally:
+        a.close()
+    assert not process_running(a.server_pid)
+    with pytest.raises(ViewerError, match="server was stopped"):
+        b.show(np.zeros(5))
+    d = Viewer()  # a fresh shared server after the old one stopped
+    try:
+        assert d.server_pid != a.server_pid and process_running(d.server_pid)
+    finally:
+        d.close()
+
+
+def test_context_manager_stops_the_server():
+    with Viewer(new_server=True) as v:
+        pid = v.server_pid
+        v.show(np.zeros(5))
+        assert process_running(pid)
+    assert v.closed and not process_running(pid)
+    with pytest.raises(ViewerError, match="closed"):
+        v.show(np.zeros(5))
+    v.close()  # twice is fine
+
+
+def test_a_dead_server_gives_an_error_not_a_hang(fresh):
+    os.kill(fresh.server_pid, signal.SIGKILL)
+    wait_until(lambda: not process_running(fresh.server_pid), "the server to die")
+    with pytest.raises(ViewerError, match="exited"):
+        fresh.show(np.zeros(5))
+
+
+def test_capture_image_is_refused_instead_of_blocking(viewer):
+    with pytest.raises(ViewerError, match="capture_image"):
+        viewer._server.request([b"capture_image", b"", b""])
+
+
+CHILD = textwrap.dedent("""
+    import sys, threading, time
+    sys.path.insert(0, {repo!r})
+    from umirobot_edu.viz import Viewer
+    box = {{}}
+    def make():
+        box["v"] = Viewer()
+    if {in_thread!r}:
+        t = threading.Thread(target=make); t.start(); t.join()
+    else:
+        make()
+    box["v"].show([0.1, 0.2, 0.3, 0.4, 0.5])
+    print(box["v"].server_pid, flush=True)
+    if {exit_normally!r}:
+        sys.exit(0)
+    time.sleep(600)
+""")
+
+
+def _child_server_pid(in_thread: bool, exit_normally: bool) -> tuple[subprocess.Popen, int]:
+    code = CHILD.format(repo=str(REPO), in_thread=in_thread, exit_normally=exit_normally)
+    child = subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE, text=True)
+    line = child.stdout.readline()
+    assert line.strip().isdigit(), f"the child did not report a server pid: {line!r}"
+    return child, int(line)
+
+
+@pytest.mark.parametrize("in_thread", [False, True], ids=["main-thread", "worker-thread"])
+def test_no_orphan_server_after_the_python_process_is_killed(in_thread):
+    # the worker-thread case has no PR_SET_PDEATHSIG: the server's own watchdog must notice
+    child, server_pid = _child_server_pid(in_thread, exit_normally=False)
+    try:
+        assert process_running(server_pid)
+        child.kill()  # SIGKILL: no atexit, no cleanup in the child
+        child.wait(timeout=10)
+        wait_until(lambda: not process_running(server_pid), f"server {server_pid} to exit after its parent was killed")
+    finally:
+        if child.poll() is None:
+            child.kill()
+        if process_running(server_pid):
+            os.kill(server_pid, signal.SIGKILL)
+
+
+def test_no_orphan_server_after_a_normal_exit():
+    child, server_pid = _child_server_pid(in_thread=False, exit_normally=True)
+    assert child.wait(timeout=30) == 0
+    wait_until(lambda: not process_running(server_pid), "the server to stop at exit")
+
+
+# -- drawing ---------------------------------------------------------------------------------------
+def test_show_draws_every_frame_at_its_forward_kinematics(viewer):
+    robot = UMIRobot()
+    q = np.array([0.4, -0.3, 0.8, 0.5, -0.6])
+    viewer.show(q, gripper=0.2)
+    tf = transforms(scene_commands(viewer.static_html()))
+    np.testing.assert_allclose(tf[f"{ROOT}/arm/f5"], robot.fkine(q).as_matrix(), atol=1e-12)
+    for i in range(1, 5):  # frame i is the flange of the first i joints
+        sub = UMIRobot().dh
+        partial = viz.scene.transform()
+        for j in range(i):
+            from umirobot_edu.kinematics import dh_transform
+
+            partial = partial @ dh_transform(sub.theta[j] + q[j], sub.d[j], sub.a[j], sub.alpha[j])
+        np.testing.assert_allclose(tf[f"{ROOT}/arm/f{i}"], partial, atol=1e-12)
+    np.testing.assert_array_equal(viewer.q, q)
+    assert viewer.gripper == 0.2
+
+
+def test_a_whole_arm_update_is_one_request(viewer, monkeypatch):
+    calls = []
+    real = viewer._server.request
+    monkeypatch.setattr(viewer._server, "request", lambda frames: calls.append(frames) or real(frames))
+    viewer.show([0.1, 0.2, 0.3, 0.4, 0.5], gripper=0.0)
+    assert len(calls) == 1 and calls[0][0] == b"batch"
+    paths = {calls[0][i].decode() for i in range(2, len(calls[0]), 3)}
+    assert {f"{ROOT}/arm/f{i}" for i in range(1, 6)} <= paths
+    assert {f"{ROOT}/arm/f5/finger_l", f"{ROOT}/arm/f5/finger_r"} <= paths
+
+
+def test_gripper_opens_with_servo_6(viewer):
+    gaps = []
+    for angle in (-math.pi / 2, 0.0, math.pi / 2):
+        viewer.show(np.zeros(5), gripper=angle)
+        tf = transforms(scene_commands(viewer.static_html()))
+        left, right = tf[f"{ROOT}/arm/f5/finger_l"], tf[f"{ROOT}/arm/f5/finger_r"]
+        gaps.append(np.linalg.norm(left[:3, 3] - right[:3, 3]) - scene.FINGER_SIZE[1])
+    np.testing.assert_allclose(gaps, [0.0, scene.GRIPPER_MAX_OPENING / 2, scene.GRIPPER_MAX_OPENING], atol=1e-12)
+    viewer.show(np.zeros(5))  # None keeps the last gripper angle
+    assert viewer.gripper == math.pi / 2
+
+
+@pytest.mark.parametrize("bad, match", [
+    (np.zeros(4), "shape"), (np.zeros((2, 5)), "shape"), ([0, 0, np.nan, 0, 0], "finite"), ("q", "joint angles"),
+])
+def test_show_rejects_bad_configurations(viewer, bad, match):
+    with pytest.raises(ValueError, match=match):
+        viewer.show(bad)
+
+
+def test_show_rejects_a_bad_gripper(viewer):
+    with pytest.raises(ValueError, match="gripper"):
+        viewer.show(np.zeros(5), gripper="open")
+    with pytest.raises(ValueError, match="finite"):
+        viewer.show(np.zeros(5), gripper=float("inf"))
+
+
+def test_parts_have_the_real_servo_sizes(viewer):
+    objs = objects(scene_commands(viewer.static_html()))
+    def box_of(name):
+        geometry = objs[f"{ROOT}/arm/{name}"]["geometries"][0]
+        return sorted([geometry["width"], geometry["height"], geometry["depth"]])
+    for frame, name in ((0, "j1"), (1, "j2"), (2, "j3"), (3, "j4")):
+        assert box_of(f"f{frame}/{name}_body") == sorted([0.0407, 0.0197, 0.0429])
+    for frame, name in ((4, "j5"), (5, "grip")):
+        assert box_of(f"f{frame}/{name}_body") == sorted([0.0222, 0.0118, 0.031])
+
+
+def test_the_drawn_arm_reaches_the_flange(viewer):
+    # at q = 0 the wrist servo's shaft sits on the flange (0.16519, 0, 0.1058), as in the facts page
+    model = viewer.model
+    horn = next(p for p in model.parts if p.name == "j5_boss")
+    world = model.home[horn.frame] @ horn.offset
+    np.testing.assert_allclose(world[[0, 2], 3], [0.16519, 0.1058], atol=1e-9)
+
+
+def test_frame_axes_can_be_shown_and_hidden(fresh):
+    vis = visibility(scene_commands(fresh.static_html()))
+    assert vis[f"{ROOT}/arm/f3/axes"] is False
+    fresh.show_frames = True
+    assert visibility(scene_commands(fresh.static_html()))[f"{ROOT}/arm/f3/axes"] is True
+    with Viewer(new_server=True, show_frames=True) as v:
+        assert visibility(scene_commands(v.static_html()))[f"{ROOT}/arm/f0/axes"] is True
+
+
+def test_ghost_of_a_configuration_a_pose_and_a_position(fresh):
+    robot = UMIRobot()
+    q = np.array([0.3, 0.2, -0.4, 0.1, 0.5])
+    fresh.set_target_ghost(q)
+    cmds = scene_commands(fresh.static_html())
+    np.testing.assert_allclose(transforms(cmds)[f"{ROOT}/ghost/f5"], robot.fkine(q).as_matrix(), atol=1e-12)
+    ghost_body = objects(cmds)[f"{ROOT}/ghost/f2/j3_body"]
+    assert ghost_body["materials"][0]["transparent"] and ghost_body["materials"][0]["opacity"] < 1
+    assert visibility(cmds)[f"{ROOT}/ghost"] is True
+
+    pose = robot.fkine([0.0, 0.5, 0.2, 0.0, 0.0])
+    fresh.set_target_ghost(pose)
+    cmds = scene_commands(fresh.static_html())
+    np.testing.assert_allclose(transforms(cmds)[f"{ROOT}/ghost_pose"], pose.as_matrix(), atol=1e-12)
+    assert visibility(cmds)[f"{ROOT}/ghost"] is False and visibility(cmds)[f"{ROOT}/ghost_pose"] is True
+
+    fresh.set_target_ghost(np.concatenate([pose.translation, pose.rotation]))
+    np.testing.assert_allclose(transforms(scene_commands(fresh.static_html()))[f"{ROOT}/ghost_pose"],
+                               pose.as_matrix(), atol=1e-12)
+    fresh.set_target_ghost([0.1, 0.0, 0.1])
+    cmds = scene_commands(fresh.static_html())
+    assert f"{ROOT}/ghost_pose/marker" in objects(cmds)
+    np.testing.assert_allclose(transforms(cmds)[f"{ROOT}/ghost_pose"][:3, 3], [0.1, 0.0, 0.1])
+    fresh.set_target_ghost(None)
+    vis = visibility(scene_commands(fresh.static_html()))
+    assert vis[f"{ROOT}/ghost"] is False and vis[f"{ROOT}/ghost_pose"] is False
+    with pytest.raises(ValueError, match="shape"):
+        fresh.set_target_ghost(np.zeros(6))
+
+
+def test_trail_follows_the_flange_and_stays_bounded():
+    robot = UMIRobot()
+    with Viewer(new_server=True, trail=True, trail_length=5) as v:
+        qs = [np.array([0.1 * k, 0.3, 0.2, 0.0, 0.0]) for k in range(12)]
+        for q in qs:
+            v.show(q)
+        line = objects(scene_commands(v.static_html()))[f"{ROOT}/trail"]
+        pos = line["geometries"][0]["data"]["attributes"]["position"]
+        pts = np.frombuffer(pos["array"].data, dtype=np.float32).reshape(-1, 3)
+        expected = np.array([robot.fkine(q).translation for q in qs[-5:]])
+        np.testing.assert_allclose(pts, expected, atol=1e-6)
+        v.clear_trail()
+        assert f"{ROOT}/trail" not in objects(scene_commands(v.static_html()))
+    with pytest.raises(ValueError, match="trail_length"):
+        Viewer(trail_length=1)
+
+
+# -- scene objects ------------------------------------------------------------------------------
+def test_challenge_scene_objects(fresh):
+    table = fresh.add_table()
+    cake = fresh.add_cake_slice((0.15, 0.05), yaw=0.3)
+    tomato = fresh.add_cherry_tomato((0.15, 0.05, scene.TABLE_TOP_Z + 0.035))
+    b1 = fresh.add_box((0.2, -0.1), size=0.03)
+    b2 = fresh.add_box(on=b1, size=(0.02, 0.02, 0.01))
+    b3 = fresh.add_box(on=b2)
+    assert fresh.objects == sorted([table, cake, tomato, b1, b2, b3])
+    cmds = scene_commands(fresh.static_html())
+    tf, objs = transforms(cmds), objects(cmds)
+    # the table's top is level with the bottom of the base, boxes stack edge to edge
+    top = tf[f"{ROOT}/scene/{table}"][2, 3] + objs[f"{ROOT}/scene/{table}/top"]["geometries"][0]["depth"] / 2
+    assert top == pytest.approx(scene.TABLE_TOP_Z)
+    assert tf[f"{ROOT}/scene/{b2}"][2, 3] == pytest.approx(scene.TABLE_TOP_Z + 0.03)
+    assert tf[f"{ROOT}/scene/{b3}"][2, 3] == pytest.approx(scene.TABLE_TOP_Z + 0.04)
+    # the cake slice is a closed triangular prism: 6 vertices, 8 triangles
+    sponge = objs[f"{ROOT}/scene/{cake}/sponge"]["geometries"][0]["data"]
+    assert len(sponge["attributes"]["position"]["array"].data) == 6 * 3 * 4
+    assert len(sponge["index"]["array"].data) == 8 * 3 * 4
+    fresh.remove(b3)
+    assert f"{ROOT}/scene/{b3}" not in objects(scene_commands(fresh.static_html()))
+    with pytest.raises(ValueError, match="no scene object"):
+        fresh.remove(b3)
+    with pytest.raises(ValueError, match="position"):
+        fresh.add_cherry_tomato((0.1,))
+    with pytest.raises(ValueError, match="no box named"):
+        fresh.add_box(on="box_99")
+    with pytest.raises(ValueError, match="positive"):
+        fresh.add_box((0, 0), size=-1)
+
+
+def test_prism_faces_point_outwards():
+    geom = scene.prism([[0, 0], [0.06, 0.02], [0.06, -0.02]], 0.03)
+    v, f = geom.vertices.astype(float), geom.faces
+    centre = v.mean(axis=0)
+    for tri in f:
+        a, b, c = v[tri]
+        normal = np.cross(b - a, c - a)
+        assert np.dot(normal, (a + b + c) / 3 - centre) > 0
+
+
+# -- a student's STL gripper ------------------------------------------------------------------------
+def test_attach_a_binary_stl_gripper(fresh, tmp_path):
+    path = tmp_path / "gripper.stl"
+    path.write_bytes(binary_stl(TETRA))
+    mesh_path = fresh.attach_gripper_stl(path, transform=scene.transform(p=(0.01, 0, 0)))
+    cmds = scene_commands(fresh.static_html())
+    obj = objects(cmds)[mesh_path]
+    assert mesh_path.startswith(f"{ROOT}/arm/f5/")
+    assert obj["geometries"][0]["format"] == "stl"
+    assert bytes(obj["geometries"][0]["data"].data) == path.read_bytes()
+    np.testing.assert_allclose(transforms(cmds)[mesh_path][:3, 3], [0.01, 0, 0])
+    vis = visibility(cmds)
+    assert vis[f"{ROOT}/arm/f5/finger_l"] is False and vis[f"{ROOT}/arm/f5/palm"] is False
+
+
+def test_attach_an_ascii_stl_from_bytes_in_millimetres(fresh):
+    facets = "".join(
+        "facet normal 0 0 1\n outer loop\n" + "".join(f"  vertex {x} {y} {z}\n" for x, y, z in tri * 1000)
+        + " endloop\nendfacet\n" for tri in TETRA)
+    data = f"solid g\n{facets}endsolid g\n".encode()
+    with pytest.raises(ValueError, match="scale=0.001"):
+        fresh.attach_gripper_stl(data)
+    path = fresh.attach_gripper_stl(data, scale=0.001, hide_default_gripper=False)
+    np.testing.assert_allclose(np.diag(transforms(scene_commands(fresh.static_html()))[path])[:3], 0.001)
+    assert scene.stl_bounds(data)[0] == 4
+
+
+def test_bad_stl_input_is_refused(fresh, tmp_path):
+    with pytest.raises(FileNotFoundError, match="no STL file"):
+        fresh.attach_gripper_stl(tmp_path / "missing.stl")
+    with pytest.raises(ValueError, match="not an STL file"):
+        fresh.attach_gripper_stl(b"\x89PNG not a mesh")
+    with pytest.raises(ValueError, match="ASCII STL"):
+        fresh.attach_gripper_stl(b"solid nothing\nendsolid\n")
+    with pytest.raises(ValueError, match="4x4"):
+        fresh.attach_gripper_stl(binary_stl(TETRA), transform=np.eye(3))
+
+
+# -- following an arm ----------------------------------------------------------------------------------
+class FakeArm:
+    """Just ``read()``: what follow() needs."""
+
+    def __init__(self):
+        self.q = np.zeros(5)
+        self.fail = False
+
+    def read(self):
+        if self.fail:
+            raise ArmError("FakeArm is closed")
+        return ArmState(q=self.q.copy(), gripper=0.25, potentiometers=np.zeros(6),
+                        digital_inputs=np.ones(5, dtype=int), time=time.monotonic())
+
+
+def test_follow_draws_the_arm_live_until_stopped(fresh):
+    arm = FakeArm()
+    fresh.follow(arm, rate_hz=50)
+    assert fresh.following
+    arm.q = np.array([0.5, 0.1, -0.2, 0.3, 0.4])
+    wait_until(lambda: np.array_equal(fresh.q, arm.q), "the viewer to draw the arm's new q")
+    assert fresh.gripper == 0.25
+    fresh.stop_following()
+    assert not fresh.following
+    arm.q = np.zeros(5)
+    time.sleep(0.1)
+    assert not np.array_equal(fresh.q, arm.q)
+    fresh.follow(arm, rate_hz=50)
+    arm.fail = True
+    wait_until(lambda: not fresh.following, "follow() to stop on a failing read")
+    assert isinstance(fresh.follow_error, ArmError)
+    with pytest.raises(TypeError, match="read"):
+        fresh.follow(object())
+    with pytest.raises(ValueError, match="rate_hz"):
+        fresh.follow(arm, rate_hz=0)
+
+
+# -- recording, playback, export -------------------------------------------------------------------
+def test_recording_keeps_what_was_drawn(fresh):
+    qs = [np.full(5, 0.1 * k) for k in range(3)]
+    fresh.start_recording()
+    for k, q in enumerate(qs):
+        fresh.show(q, gripper=-0.1 * k)
+    rec = fresh.stop_recording()
+    assert len(rec) == 3 and np.all(np.diff(rec.times) >= 0) and rec.times[0] == 0
+    np.testing.assert_array_equal(rec.q, qs)
+    np.testing.assert_array_equal(rec.gripper, [0.0, -0.1, -0.2])
+    with fresh.record() as rec2:
+        fresh.show(qs[1])
+    assert len(rec2) == 1
+    with pytest.raises(ViewerError, match="not recording"):
+        fresh.stop_recording()
+
+
+def test_play_sends_an_animation_of_the_trajectory(fresh):
+    robot = UMIRobot()
+    Q = np.column_stack([np.linspace(0, 1, 10), np.zeros(10), np.linspace(0, -0.5, 10), np.zeros(10), np.zeros(10)])
+    fresh.play(Q, fps=20)
+    anim = [c for c in scene_commands(fresh.static_html()) if c["type"] == "set_animation"][-1]
+    clips = {a["path"]: a["clip"] for a in anim["animations"]}
+    clip = clips[f"{ROOT}/arm/f5"]
+    assert clip["fps"] == 20
+    tracks = {t["name"]: t for t in clip["tracks"]}
+    assert [k["time"] for k in tracks[".position"]["keys"]] == list(range(10))
+    for k in (0, 5, 9):
+        pose = robot.fkine(Q[k])
+        np.testing.assert_allclose(tracks[".position"]["keys"][k]["value"], pose.translation, atol=1e-12)
+        xyzw = np.array(tracks[".quaternion"]["keys"][k]["value"])
+        wxyz = np.roll(xyzw, 1)
+        assert min(np.linalg.norm(wxyz - pose.rotation), np.linalg.norm(wxyz + pose.rotation)) < 1e-9
+    assert anim["options"] == {"play": True, "repetitions": 1}
+    rec = Recording(np.array([0.0, 0.5]), Q[:2], np.array([0.0, 1.0]))
+    fresh.play(rec, fps=10)
+    anim = [c for c in scene_commands(fresh.static_html()) if c["type"] == "set_animation"][-1]
+    keys = {a["path"]: a["clip"] for a in anim["animations"]}[f"{ROOT}/arm/f5"]["tracks"][0]["keys"]
+    assert [k["time"] for k in keys] == [0.0, 5.0]
+    with pytest.raises(ValueError, match="shape"):
+        fresh.play(np.zeros((3, 4)))
+
+
+ALLOWED_URLS = ("http://www.w3.org/",)  # XML namespace names inside three.js, never fetched
+
+
+def test_static_html_is_self_contained(viewer, tmp_path):
+    page = viewer.static_html()
+    assert "WebGLRenderer" in page and "new MeshCat.Viewer" in page and len(page) > 800_000
+    assert not re.search(r"<(script|link|img|iframe)[^>]+(src|href)\s*=", page, re.I)
+    urls = set(re.findall(r"(?:https?:)?//[A-Za-z0-9.-]+\.[a-z]{2,}[^\s\"'<>)]*", page))
+    fetched = {u for u in urls if u.startswith(("http", "//")) and not u.startswith(ALLOWED_URLS)}
+    # what remains are licence comments and docs links, never inside a loader call
+    for u in fetched:
+        for m in re.finditer(re.escape(u), page):
+            before = page[max(0, m.start() - 40): m.start()]
+            assert not re.search(r"(fetch|import|load|open|src|href|url)\s*\(?\s*[\"'`]?$", before), (u, before)
+    out = viewer.save_html(tmp_path / "arm.html")
+    assert out.read_text(encoding="utf-8") == viewer.static_html()
+    with pytest.raises(FileExistsError, match="overwrite=True"):
+        viewer.save_html(out)
+    viewer.save_html(out, overwrite=True)
+
+
+# -- notebook modes ---------------------------------------------------------------------------------
+def test_mode_detection(monkeypatch):
+    for var in ("UMIROBOT_VIEWER_MODE", "JUPYTERHUB_SERVICE_PREFIX", "COLAB_RELEASE_TAG"):
+        monkeypatch.delenv(var, raising=False)
+    monkeypatch.delitem(sys.modules, "google.colab", raising=False)
+    assert detect_mode() == "local"
+    monkeypatch.setenv("JUPYTERHUB_SERVICE_PREFIX", "/user/ada/")
+    monkeypatch.setattr(viz.importlib.util, "find_spec", lambda name: object() if name == "jupyter_server_proxy" else None)
+    assert detect_mode() == "proxy"
+    monkeypatch.setattr(viz.importlib.util, "find_spec", lambda name: None)
+    assert detect_mode() == "static"
+    monkeypatch.delenv("JUPYTERHUB_SERVICE_PREFIX")
+    monkeypatch.setenv("COLAB_RELEASE_TAG", "release-colab")
+    assert detect_mode() == "static"
+    monkeypatch.setenv("UMIROBOT_VIEWER_MODE", "local")
+    assert detect_mode() == "local"
+    with pytest.raises(ValueError, match="mode"):
+        detect_mode("remote")
+
+
+def test_local_display_is_a_live_iframe_and_tells_the_mode_once(viewer):
+    viewer._told_mode = False
+    first = viewer._repr_html_()
+    assert f'src="{viewer.web_url}"' in first and "live (local server" in first
+    assert "live" not in viewer._repr_html_().split("</iframe>")[1]
+
+
+def test_proxy_url_goes_through_the_hub(monkeypatch):
+    monkeypatch.setenv("JUPYTERHUB_SERVICE_PREFIX", "/user/ada/")
+    with Viewer(new_server=True, mode="proxy") as v:
+        assert v.url == f"/user/ada/proxy/{v._server.port}/viewer/"
+        assert 'src="/user/ada/proxy/' in v._repr_html_()
+
+
+def test_static_mode_embeds_the_scene_and_refreshes(monkeypatch):
+    updates = []
+
+    class Handle:
+        def update(self, obj):
+            updates.append(obj.data)
+
+    import IPython.display
+
+    monkeypatch.setattr(IPython.display, "display", lambda obj, display_id=None: Handle())
+    with Viewer(new_server=True, mode="static") as v:
+        assert v.url is None
+        page = v._repr_html_()
+        assert "srcdoc=" in page and "static snapshot" in page and "viewer.refresh()" in page
+        assert "&lt;script&gt;" in page or "&lt;script" in page  # the page is escaped into the attribute
+        v.display()
+        v.show([0.5, 0, 0, 0, 0])
+        v.refresh()
+        assert len(updates) == 1 and "srcdoc=" in updates[0]
+        assert updates[0] != page
+
+
+def test_a_private_server_stops_when_its_viewer_is_collected():
+    import gc
+
+    v = Viewer(new_server=True)
+    pid = v.server_pid
+    del v
+    gc.collect()
+    wait_until(lambda: not process_running(pid), "the private server to stop")
+
+
+def test_only_five_joint_arms_are_drawn():
+    from umirobot_edu.kinematics import DHTable, SerialManipulator
+
+    three = SerialManipulator(DHTable(theta=(0, 0, 0), d=(0.1, 0, 0), a=(0, 0.1, 0.1), alpha=(1.5, 0, 0),
+                                      q_min=(-1,) * 3, q_max=(1,) * 3))
+    with pytest.raises(ValueError, match="5-joint"):
+        Viewer(three)
+
+
+def test_the_paper_table_is_drawn_too():
+    with Viewer(UMIRobot.paper(), new_server=True) as v:
+        q = np.array([0.2, 0.1, 0.3, 0.4, 0.5])
+        v.show(q)
+        tf = transforms(scene_commands(v.static_html()))
+        np.testing.assert_allclose(tf[f"{ROOT}/arm/f5"], UMIRobot.paper().fkine(q).as_matrix(), atol=1e-12)

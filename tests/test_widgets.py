@@ -1,0 +1,351 @@
+"""The control panel's logic, without a browser.
+
+Widgets are driven the way the browser drives them (setting a slider's
+``value``, ``Button.click()``) and through the panel's methods. Arms are
+stepped simulations unless a test is about the refresh thread; waits are on
+conditions with generous deadlines, never timing thresholds.
+"""
+from __future__ import annotations
+
+import threading
+import time
+
+import numpy as np
+import pytest
+
+from umirobot_edu import UMIRobot
+from umirobot_edu.arm import ArmError
+from umirobot_edu.sim import SimulatedArm
+from umirobot_edu.widgets import ControlPanel, EmergencyStopActive
+
+DEADLINE_S = 15.0
+
+
+def wait_until(predicate, what: str):
+    deadline = time.monotonic() + DEADLINE_S
+    while time.monotonic() < deadline:
+        if predicate():
+            return
+        time.sleep(0.01)
+    raise AssertionError(f"timed out after {DEADLINE_S} s waiting for {what}")
+
+
+class RecordingViewer:
+    """Stands in for umirobot_edu.viz.Viewer: records what the panel asks of it."""
+
+    def __init__(self):
+        self.calls = []
+
+    def follow(self, arm, rate_hz=30):
+        self.calls.append(("follow", arm))
+
+    def stop_following(self):
+        self.calls.append(("stop_following",))
+
+    def set_target_ghost(self, pose_or_q):
+        self.calls.append(("ghost", np.asarray(pose_or_q)))
+
+    def _repr_html_(self):
+        return "<div>viewer</div>"
+
+
+@pytest.fixture
+def arm():
+    a = SimulatedArm(realtime=False)
+    yield a
+    a.close()
+
+
+@pytest.fixture
+def panel(arm):
+    p = ControlPanel(arm, refresh_hz=0)
+    yield p
+    p.close()
+
+
+def test_not_connected_panel_offers_the_simulated_arm_and_refuses_commands():
+    p = ControlPanel(refresh_hz=0)
+    try:
+        assert ("Simulated arm", "sim") in p.source.options
+        assert p.status_text.startswith("not connected")
+        assert all(s.disabled for s in p.joint_sliders) and p.disconnect_button.disabled
+        with pytest.raises(ArmError, match="no arm connected"):
+            p.set_joint_slider(0, 10)
+        with pytest.raises(ArmError, match="no arm connected"):
+            p.jog("x", +1)
+    finally:
+        p.close()
+
+
+def test_slider_sends_integer_degree_targets(panel, arm):
+    assert panel.slider_degrees.tolist() == [0] * 6  # start where the servos are; nothing sent
+    assert arm.target_degrees is None
+    panel.set_joint_slider(1, 30)
+    assert arm.target_degrees.tolist() == [0, 30, 0, 0, 0, 0]
+    panel.set_gripper_slider(-45.4)
+    assert arm.target_degrees.tolist() == [0, 30, 0, 0, 0, -45]
+    # the browser's way: the slider's value changes, the observer sends
+    panel.joint_sliders[3].value = -12
+    assert arm.target_degrees.tolist() == [0, 30, 0, -12, 0, -45]
+    s = arm.step(100)
+    assert s.servo_degrees.tolist() == [0, 30, 0, -12, 0, -45]
+    np.testing.assert_allclose(s.q, np.deg2rad([0, 30, 0, -12, 0]))
+    panel.refresh()
+    assert "+30" in panel.servo_readout.value and "-12" in panel.servo_readout.value
+
+
+def test_bad_slider_input_is_refused(panel, arm):
+    with pytest.raises(ValueError, match="-90, 90"):
+        panel.set_joint_slider(0, 91)
+    with pytest.raises(ValueError, match="slider index"):
+        panel.set_joint_slider(6, 0)
+    assert arm.target_degrees is None
+
+
+def test_sliders_start_from_the_arms_existing_target():
+    arm = SimulatedArm(realtime=False)
+    arm.set_targets(np.deg2rad([5, -6, 7, 0, 0]), gripper=np.deg2rad(20))
+    p = ControlPanel(arm, refresh_hz=0)
+    try:
+        assert p.slider_degrees.tolist() == [5, -6, 7, 0, 0, 20]
+        assert arm.target_degrees.tolist() == [5, -6, 7, 0, 0, 20]
+    finally:
+        p.close()
+
+
+def test_emergency_stop_holds_the_arm_and_freezes_commands(panel, arm):
+    panel.set_joint_slider(0, 60)
+    arm.step(10)  # on its way: at 10 degrees
+    panel.emergency_stop()
+    assert panel.emergency_stopped and "EMERGENCY STOP" in panel.status_text
+    assert arm.target_degrees.tolist() == [10, 0, 0, 0, 0, 0]  # held where it was
+    assert all(s.disabled for s in panel.joint_sliders)
+    assert all(b.disabled for b in panel.jog_buttons.values())
+    with pytest.raises(EmergencyStopActive):
+        panel.set_joint_slider(0, -30)
+    with pytest.raises(EmergencyStopActive):
+        panel.jog("z", +1)
+    panel.joint_sliders[2].value = 40  # a browser event that slipped through: not sent
+    assert arm.target_degrees.tolist() == [10, 0, 0, 0, 0, 0]
+    assert arm.step(200).servo_degrees.tolist() == [10, 0, 0, 0, 0, 0]
+    panel.release()
+    assert not panel.emergency_stopped and not panel.joint_sliders[0].disabled
+    assert panel.slider_degrees.tolist() == [10, 0, 0, 0, 0, 0]  # no jump to the old slider values
+    assert arm.target_degrees.tolist() == [10, 0, 0, 0, 0, 0]
+    panel.set_joint_slider(0, 20)
+    assert arm.target_degrees[0] == 20
+
+
+def test_emergency_stop_toggle_button_does_the_same(panel, arm):
+    panel.set_joint_slider(4, -50)
+    arm.step(5)
+    panel.estop_button.value = True
+    assert panel.emergency_stopped and arm.target_degrees.tolist() == [0, 0, 0, 0, -5, 0]
+    panel.estop_button.value = False
+    assert not panel.emergency_stopped
+
+
+def test_readouts_show_the_simulated_inputs(panel, arm):
+    arm.set_potentiometers([0.0, 1.0, 2.0, 3.0, 4.0, 5.0])
+    arm.set_digital_inputs([1, 0, 1, 1, 0])
+    arm.step()
+    panel.refresh()
+    assert [lbl.value for lbl in panel.pot_labels] == ["0.00 V", "1.00 V", "2.00 V", "3.00 V", "4.00 V", "5.00 V"]
+    np.testing.assert_allclose([b.value for b in panel.pot_bars], [0, 1, 2, 3, 4, 5], atol=5.0 / 1023)
+    assert ["pressed" in lbl.value for lbl in panel.digital_labels] == [False, True, False, False, True]
+
+
+def test_simulated_input_widgets_drive_the_arm(panel, arm):
+    inputs = panel.sim_inputs
+    assert inputs is not None and inputs.widget in panel._sim_box.children
+    inputs.set_potentiometer(2, 1.25)
+    inputs.pot_sliders[5].value = 4.0  # as the browser does
+    inputs.press(1)
+    s = arm.step()
+    assert s.potentiometers[2] == pytest.approx(5.0 * 256 / 1023)
+    assert s.potentiometers[5] == pytest.approx(5.0 * 818 / 1023)
+    assert s.digital_inputs.tolist() == [1, 0, 1, 1, 1]
+    inputs.press(1, False)
+    assert arm.step().digital_inputs.tolist() == [1] * 5
+    with pytest.raises(ValueError, match="0, 5"):
+        inputs.set_potentiometer(0, 6.0)
+
+
+def test_status_line_reports_connection_rate_and_errors(panel, arm):
+    text = panel.status_text
+    assert "connected: simulated arm (stepped)" in text and "90.0 lines/s" in text and "last error: none" in text
+    assert "connected" in panel.status.value
+    panel.disconnect()
+    assert panel.status_text.startswith("not connected") and arm.closed
+    with pytest.raises(ArmError):
+        panel.connect("/dev/umirobot-no-such-port")
+    assert "cannot connect to '/dev/umirobot-no-such-port'" in panel.status_text
+    panel.source.options = [*panel.source.options, ("missing", "/dev/umirobot-no-such-port")]
+    panel.source.value = "/dev/umirobot-no-such-port"
+    panel.connect_button.click()  # a button never raises into the browser: the error is shown
+    assert not panel.connected and "no-such-port" in panel.status_text
+
+
+def test_connect_button_and_disconnect_with_a_realtime_arm():
+    p = ControlPanel(refresh_hz=20)
+    try:
+        p.source.value = "sim"
+        p.connect_button.click()
+        assert p.connected and isinstance(p.arm, SimulatedArm) and p.arm.realtime
+        arm = p.arm
+        refresher = p._refresh_thread
+        assert refresher.is_alive()
+        p.set_joint_slider(2, 15)
+        wait_until(lambda: "+15" in p.servo_readout.value, "the refresh thread to show the slewed servo")
+        arm.set_potentiometers([1.5] * 6)
+        wait_until(lambda: p.pot_labels[0].value == "1.50 V", "the refresh thread to show the pots")
+        wait_until(lambda: (arm.line_rate_hz or 0) > 0, "a measured line rate")
+        assert "lines/s" in p.status_text
+        p.disconnect_button.click()
+        assert not p.connected and arm.closed and not refresher.is_alive()
+        assert not arm._thread  # the simulation thread was stopped too
+        assert all(s.disabled for s in p.joint_sliders) and not p.connect_button.disabled
+    finally:
+        p.close()
+    assert not [t for t in threading.enumerate() if t.name == "ControlPanel refresh" and t.is_alive()]
+
+
+def test_viewer_follows_the_panels_arm(arm):
+    viewer = RecordingViewer()
+    p = ControlPanel(arm, viewer=viewer, refresh_hz=0)
+    assert viewer.calls == [("follow", arm)]
+    p.disconnect()
+    assert viewer.calls[-1] == ("stop_following",)
+    other = SimulatedArm(realtime=False)
+    p.connect(other)
+    assert viewer.calls[-1] == ("follow", other)
+    p.close()
+
+
+class StraightLineController:
+    """A stand-in controller: u = gain * pinv(Jt) (t_d - t), to test the panel's plumbing."""
+
+    def __init__(self, robot):
+        self.robot = robot
+        self.calls = 0
+
+    def step(self, q, t_d, r_d):
+        self.calls += 1
+        jt = np.asarray(self.robot.translation_jacobian(q))[1:, :]  # rows of x, y, z
+        return 4.0 * np.linalg.pinv(jt) @ (np.asarray(t_d) - np.asarray(self.robot.fkine(q).translation))
+
+
+def test_jog_plumbing_integrates_the_controller_and_sends_the_result(panel, arm):
+    viewer = RecordingViewer()
+    panel.viewer = viewer
+    panel._controller = StraightLineController(panel.robot)
+    panel.set_joint_slider(1, 20)
+    panel.set_joint_slider(2, 30)
+    robot = UMIRobot()
+    before = np.asarray(robot.fkine(np.deg2rad([0, 20, 30, 0, 0])).translation)
+    sent = panel.jog("z", -1, step_m=0.02)
+    assert panel._controller.calls > 10
+    np.testing.assert_allclose(sent, np.deg2rad(arm.target_degrees[:5]))
+    assert arm.target_degrees[5] == 0  # the gripper is not jogged
+    assert panel.slider_degrees[:5].tolist() == arm.target_degrees[:5].tolist()
+    after = np.asarray(robot.fkine(sent).translation)
+    # whole degrees cost up to ~0.5 deg per joint, a few mm at the flange
+    np.testing.assert_allclose(after - before, [0, 0, -0.02], atol=0.004)
+    assert viewer.calls[-1][0] == "ghost"
+    assert "jog -z" in panel.status_text
+    with pytest.raises(ValueError, match="axis"):
+        panel.jog("w", 1)
+    with pytest.raises(ValueError, match="direction"):
+        panel.jog("x", 2)
+    with pytest.raises(ValueError, match="step"):
+        panel.jog("x", 1, step_m=0.5)
+
+
+@pytest.mark.parametrize("axis, direction", [("x", +1), ("x", -1), ("y", +1), ("z", +1), ("z", -1)])
+def test_jog_with_the_qp_controller_moves_along_the_axis(arm, axis, direction):
+    p = ControlPanel(arm, refresh_hz=0, jog_step_m=0.01)
+    try:
+        p.set_joint_slider(1, 25)
+        p.set_joint_slider(2, 40)
+        robot = UMIRobot()
+        q0 = np.deg2rad(p.slider_degrees[:5].astype(float))
+        before = np.asarray(robot.fkine(q0).translation)
+        p.jog_buttons[(axis, direction)].click()  # the browser's way
+        assert "last error: none" in p.status_text, p.status_text
+        sent = np.deg2rad(arm.target_degrees[:5].astype(float))
+        assert robot.within_limits(sent)
+        moved = np.asarray(robot.fkine(sent).translation) - before
+        expected = direction * 0.01 * np.eye(3)["xyz".index(axis)]
+        np.testing.assert_allclose(moved, expected, atol=0.004)
+        assert moved @ expected > 0.5 * 0.01**2
+    finally:
+        p.close()
+
+
+class RecordingBoard:
+    """Stands in for the emulated UNO (``connect("emulated").board``): records the inputs set."""
+
+    def __init__(self):
+        self.calls = []
+
+    def set_potentiometer_volts(self, index, volts):
+        self.calls.append(("pot", index, volts))
+
+    def set_digital_input(self, index, value):
+        self.calls.append(("din", index, value))
+
+
+def test_emulated_board_inputs_get_the_master_device_widgets():
+    from umirobot_edu.widgets import SimulatedInputs, input_source
+
+    class SerialLike:
+        """Not a SimulatedArm: reads like an arm, inputs on .board."""
+
+        def __init__(self):
+            self.board = RecordingBoard()
+            self._sim = SimulatedArm(realtime=False)
+
+        def read(self):
+            return self._sim.read()
+
+    arm = SerialLike()
+    setter_pot, setter_din = input_source(arm)
+    assert setter_pot == arm.board.set_potentiometer_volts and setter_din == arm.board.set_digital_input
+    assert input_source(object()) is None
+    inputs = SimulatedInputs(arm)
+    inputs.set_potentiometer(4, 3.3)
+    inputs.press(2)
+    inputs.press(2, False)
+    assert arm.board.calls == [("pot", 4, 3.3), ("din", 2, 0), ("din", 2, 1)]
+    with pytest.raises(TypeError, match="no simulated inputs"):
+        SimulatedInputs(object())
+    arm._sim.close()
+
+
+def test_input_widget_errors_are_shown_not_lost(panel, arm):
+    inputs = panel.sim_inputs
+    arm.close()
+    inputs.pot_sliders[0].value = 1.0
+    assert "closed" in inputs.error.value
+
+
+def test_a_real_viewer_follows_the_panels_arm_and_shows_the_jog_ghost(arm):
+    from umirobot_edu.viz import Viewer
+
+    viewer = Viewer(new_server=True)
+    try:
+        p = ControlPanel(arm, viewer=viewer, refresh_hz=0)
+        assert viewer.following
+        p.set_joint_slider(1, 12)
+        p.set_gripper_slider(30)
+        arm.step(40)
+        expected = arm.read()
+        wait_until(lambda: np.allclose(viewer.q, expected.q) and np.isclose(viewer.gripper, expected.gripper),
+                   "the viewer to draw the arm's state")
+        np.testing.assert_allclose(viewer.q, np.deg2rad([0, 12, 0, 0, 0]))
+        p.jog("x", +1)  # draws the target as a ghost arm; must not raise
+        p.disconnect()
+        assert not viewer.following and viewer.follow_error is None
+        p.close()
+    finally:
+        viewer.close()
