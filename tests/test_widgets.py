@@ -349,3 +349,20 @@ def test_a_real_viewer_follows_the_panels_arm_and_shows_the_jog_ghost(arm):
         p.close()
     finally:
         viewer.close()
+
+
+def test_calibration_tab_follows_the_connection(tmp_path):
+    from umirobot_edu.calibration_widget import CalibrationWidget
+
+    panel = ControlPanel(refresh_hz=0, calibration_path=tmp_path / "cal.json")
+    try:
+        arm = panel.connect("sim")
+        assert isinstance(panel.calibration, CalibrationWidget)
+        assert panel.calibration.arm is arm
+        first = panel.calibration
+        panel.disconnect()
+        assert panel.calibration is None
+        panel.connect("sim")
+        assert panel.calibration is not first and panel.calibration.arm is panel.arm
+    finally:
+        panel.close()

@@ -2,35 +2,31 @@
 
 The names most lectures need are importable from here::
 
-    from umirobot_edu import UMIRobot, connect, QPController
+    from umirobot_edu import UMIRobot, connect, QPController, Viewer
 """
+import importlib
+
 from .arm import Arm, ArmDisconnected, ArmError, ArmState, connect
 from .kinematics import DHTable, Pose, SerialManipulator, UMIRobot
 
 __version__ = "0.1.0"
 
+#: names loaded on first use: their modules import cvxpy, meshcat or ipywidgets (~1 s each)
+_LAZY = {
+    "QPController": "control", "switching_rotation_error": "control", "JointSpaceController": "control",
+    "simulate": "control", "SolverError": "control",
+    "Viewer": "viz", "ControlPanel": "widgets",
+    "Calibration": "calibration", "Teleoperation": "teleop", "JointSpaceMaster": "teleop",
+    "TaskSpaceMaster": "teleop", "load_recording": "recording", "session_figures": "recording",
+}
+
 __all__ = [
     "Arm", "ArmDisconnected", "ArmError", "ArmState", "connect",
-    "DHTable", "Pose", "SerialManipulator", "UMIRobot",
-    "QPController", "switching_rotation_error", "JointSpaceController", "simulate", "SolverError",
-    "Viewer", "ControlPanel",
+    "DHTable", "Pose", "SerialManipulator", "UMIRobot", *_LAZY,
 ]
-
-_CONTROL_NAMES = ("QPController", "switching_rotation_error", "JointSpaceController", "simulate", "SolverError")
 
 
 def __getattr__(name):
-    # the controller pulls in cvxpy lazily (importing it costs ~1 s)
-    if name in _CONTROL_NAMES:
-        from . import control
-
-        return getattr(control, name)
-    if name == "Viewer":  # meshcat starts a server: only when asked for
-        from .viz import Viewer
-
-        return Viewer
-    if name == "ControlPanel":
-        from .widgets import ControlPanel
-
-        return ControlPanel
+    if name in _LAZY:
+        return getattr(importlib.import_module(f".{_LAZY[name]}", __name__), name)
     raise AttributeError(f"module 'umirobot_edu' has no attribute {name!r}")

@@ -315,7 +315,12 @@ class UMIRobot(SerialManipulator):
             return super().fkine(q)
         if isinstance(q, np.ndarray) and q.ndim == 2:
             return self._fkine_batch(self._check(q))
-        return self.fkine_and_jacobians(q)[0]
+        key = self._scalar_q(q)
+        if key == self._cache_key:  # the Jacobians of this q were just computed
+            values = np.fromiter(self._cache_value[:7], float, 7)
+        else:
+            values = np.fromiter(self._fast.fk(*key), float, 7)
+        return Pose(values[0:3], values[3:7])
 
     def _fkine_batch(self, arr: np.ndarray, chunk: int = 4096) -> Pose:
         # chunks that fit in cache: the generated code makes ~100 temporaries

@@ -168,6 +168,7 @@ class _Program:
         self.printer = printer
         self.lines: list[str] = []
         self._names = sp.numbered_symbols("x")
+        self._known: dict[sp.Expr, sp.Symbol] = {}  # expression -> its variable (and -expression)
 
     def let(self, expr) -> sp.Expr:
         # irrational constants (sqrt(2)/2 of a quarter turn) become floats once, here
@@ -175,8 +176,13 @@ class _Program:
         expr = sp.factor_terms(expr)  # 0.707*(a - b): one multiplication by the constant
         if expr.is_Atom or (expr.is_Mul and len(expr.args) == 2 and expr.args[0].is_Number and expr.args[1].is_Atom):
             return expr
+        if expr in self._known:
+            return self._known[expr]
+        if -expr in self._known:  # e.g. z_2 = -z_1 on the UMIRobot: reuse, negated
+            return -self._known[-expr]
         name = next(self._names)
         self.lines.append((name, expr))
+        self._known[expr] = name
         return name
 
     def source(self, outputs: list[sp.Expr]) -> tuple[list[str], str]:
@@ -194,7 +200,7 @@ class _Program:
         return body, "    return (" + ", ".join(show(e) for e in outputs) + ",)"
 
 
-def _scalar_function(dh: DHTable, name: str) -> str:
+def _scalar_function(dh: DHTable, name: str, jacobians: bool = True) -> str:
     """FK and both Jacobians as float code, built with the geometric formulas::
 
         p_i, z_i  from  R_i = R_{i-1} Rz(theta_i + q_i) Rx(alpha_i)
@@ -239,9 +245,13 @@ def _scalar_function(dh: DHTable, name: str) -> str:
         col = _qmul((0, z[0], z[1], z[2]), half_r)  # 1/2 z r
         for k in range(4):
             Jr[k].append(prog.let(col[k]))
-    outs = t + r + [e for row in Jt for e in row] + [e for row in Jr for e in row]
     lines = [f"def {name}(q0, q1, q2, q3, q4):"]
-    lines.append('    """t (3), r (4), J_t (20, row-major), J_r (20, row-major): 47 floats."""')
+    if jacobians:
+        outs = t + r + [e for row in Jt for e in row] + [e for row in Jr for e in row]
+        lines.append('    """t (3), r (4), J_t (20, row-major), J_r (20, row-major): 47 floats."""')
+    else:  # the same program; unused lines (the Jacobians) are dropped
+        outs = t + r
+        lines.append('    """t (3), r (4): 7 floats."""')
     body, ret = prog.source(outs)
     lines += _half_angles(dh, "", "q") + body + [ret]
     return "\n".join(lines)
@@ -283,12 +293,16 @@ def generate_source(tables: dict[str, DHTable] | None = None) -> str:
         parts.append(_scalar_function(dh, f"{name}_fk_jacobians"))
         parts.append("")
         parts.append("")
+        parts.append(_scalar_function(dh, f"{name}_fk", jacobians=False))
+        parts.append("")
+        parts.append("")
         batch = _batch_function(dh, f"{name}_fk_batch")
         parts.append(batch)
         parts.append("")
         parts.append("")
         registry.append(
-            f"    {_table_key(dh)!r}: SimpleNamespace(fk_jacobians={name}_fk_jacobians, fk_batch={name}_fk_batch),"
+            f"    {_table_key(dh)!r}: SimpleNamespace(fk={name}_fk, fk_jacobians={name}_fk_jacobians, "
+            f"fk_batch={name}_fk_batch),"
         )
     parts.append("#: DH table fingerprint -> generated functions")
     parts.append("FUNCTIONS = {")

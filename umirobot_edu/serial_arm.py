@@ -204,13 +204,17 @@ class SerialArm(Arm):
 
     def _open_port(self) -> serial.SerialBase:
         ser = serial.serial_for_url(self.port, baudrate=self.baudrate, timeout=_READ_POLL_S, do_not_open=True)
-        ser.write_timeout = self.timeout  # a board that stops reading must not hang the thread
-        try:
-            ser.open()
-        except NotImplementedError:  # rfc2217:// has no write timeout
-            ser.write_timeout = None
-            ser.open()
+        # a board that stops reading must not hang the thread; rfc2217:// has no write timeout
+        # (trying one there would cost a second connection to the share, which serves one client)
+        if not str(self.port).startswith("rfc2217://"):
+            ser.write_timeout = self.timeout
+        ser.open()
         return ser
+
+    @property
+    def serial(self) -> serial.SerialBase | None:
+        """The open pyserial port (for latency probes and diagnostics), or ``None`` while closed."""
+        return self._serial
 
     def _shutdown(self) -> None:
         """Stop the reader thread and close the port (no callbacks)."""

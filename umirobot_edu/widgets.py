@@ -126,10 +126,13 @@ class ControlPanel:
         Initial task-space jog step, metres.
     robot : UMIRobot, optional
         The kinematic model for jogging; default ``UMIRobot()``.
+    calibration_path : path-like
+        Where the calibration tab saves the master's calibration (default
+        ``umirobot-calibration.json`` in the current folder, the workspace).
     """
 
     def __init__(self, arm: Arm | None = None, viewer=None, *, refresh_hz: float = 10.0,
-                 jog_step_m: float = 0.01, robot=None) -> None:
+                 jog_step_m: float = 0.01, robot=None, calibration_path=None) -> None:
         if refresh_hz < 0:
             raise ValueError(f"refresh_hz must be >= 0 (0 = no refresh thread), got {refresh_hz}")
         self.arm: Arm | None = None
@@ -144,6 +147,8 @@ class ControlPanel:
         self._refresh_stop = threading.Event()
         self._refresh_thread: threading.Thread | None = None
         self.sim_inputs: SimulatedInputs | None = None
+        self.calibration = None  # a CalibrationWidget while connected
+        self._calibration_path = calibration_path
         self._build(jog_step_m)
         if arm is not None:
             self.connect(arm)
@@ -202,6 +207,7 @@ class ControlPanel:
 
                 display(self.viewer)
 
+        self._calibration_box = widgets.Accordion(children=[])
         jog_rows = [widgets.HBox([self.jog_buttons[(a, -1)], self.jog_buttons[(a, +1)]]) for a in _AXES]
         readouts = widgets.VBox(
             [widgets.HBox([bar, label]) for bar, label in zip(self.pot_bars, self.pot_labels)]
@@ -215,6 +221,7 @@ class ControlPanel:
             ]),
             self.estop_button,
             widgets.HBox([widgets.VBox([widgets.HTML("<b>Inputs</b>"), readouts]), self._sim_box]),
+            self._calibration_box,
             self.status,
             self._viewer_out,
         ])
@@ -271,6 +278,7 @@ class ControlPanel:
         if input_source(arm) is not None:
             self.sim_inputs = SimulatedInputs(arm)
             self._sim_box.children = [self.sim_inputs.widget]
+        self._open_calibration(arm)
         self._set_enabled(True)
         if self.viewer is not None:
             self.viewer.follow(arm)
@@ -293,6 +301,7 @@ class ControlPanel:
             self.viewer.stop_following()
         self.sim_inputs = None
         self._sim_box.children = []
+        self._close_calibration()
         self._set_enabled(False)
         if arm is not None:
             arm.close()
@@ -302,6 +311,22 @@ class ControlPanel:
         """Disconnect and remove the panel's widgets (the viewer is left to its owner)."""
         self.disconnect()
         self.widget.close()
+
+    def _open_calibration(self, arm: Arm) -> None:
+        """A fresh calibration tab for the connected arm's potentiometers."""
+        from .calibration_widget import CalibrationWidget
+
+        options = {} if self._calibration_path is None else {"path": self._calibration_path}
+        self.calibration = CalibrationWidget(arm, **options)
+        self._calibration_box.children = [self.calibration]
+        self._calibration_box.set_title(0, "Calibrate the master device")
+        self._calibration_box.selected_index = None  # folded until the student opens it
+
+    def _close_calibration(self) -> None:
+        if self.calibration is not None:
+            self.calibration.close()
+        self.calibration = None
+        self._calibration_box.children = []
 
     @property
     def connected(self) -> bool:
