@@ -178,7 +178,8 @@ def test_codec_round_trips_what_notebooks_return():
 
     def same(a, b):
         if isinstance(a, np.ndarray):
-            return isinstance(b, np.ndarray) and a.dtype == b.dtype and a.shape == b.shape and np.array_equal(a, b)
+            return (isinstance(b, np.ndarray) and a.dtype == b.dtype and a.shape == b.shape
+                    and np.array_equal(a, b, equal_nan=a.dtype.kind == "f"))
         if isinstance(a, (list, tuple)):
             return type(a) is type(b) and len(a) == len(b) and all(same(x, y) for x, y in zip(a, b))
         if isinstance(a, dict):

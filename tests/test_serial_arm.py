@@ -573,6 +573,8 @@ def test_one_command_per_status_line_in_original_format(make_board, arms, versio
         board.fw.budget = 25  # exactly 25 more status lines
     wait_until(lambda: arm.stats().lines == lines_before + 25, "25 status lines")
     wait_until(lambda: len(board.fw.commands) >= 25, "25 commands")
+    # the driver counts a command just after writing it: wait for the count, then check it is exact
+    wait_until(lambda: arm.stats().commands_sent >= 25, "the driver to count 25 commands")
     assert arm.stats().commands_sent == 25
     assert board.fw.commands == [b"10 -20 30 0 45 -90\n"] * 25
     assert board.fw.rejected == []
