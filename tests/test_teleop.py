@@ -322,3 +322,15 @@ def test_bad_arguments_are_refused():
     closed.close()
     with pytest.raises(ArmError):
         Teleoperation(closed, SimulatedArm(realtime=False), JointSpaceMaster(FULL)).step()
+
+
+def test_gripper_open_and_closed_mean_the_same_to_the_master_and_the_viewer():
+    from umirobot_edu.arm import GRIPPER_CLOSED_RAD, GRIPPER_OPEN_RAD
+    from umirobot_edu.viz_scene import finger_opening
+
+    assert finger_opening(GRIPPER_OPEN_RAD) > finger_opening(GRIPPER_CLOSED_RAD)
+    import inspect
+
+    defaults = inspect.signature(TaskSpaceMaster).parameters
+    assert defaults["gripper_open"].default == GRIPPER_OPEN_RAD
+    assert defaults["gripper_closed"].default == GRIPPER_CLOSED_RAD

@@ -29,6 +29,10 @@ N_DIGITAL_INPUTS = 5
 SERVO_LIMIT_DEG = 90
 ADC_MAX_COUNTS = 1023
 ADC_REFERENCE_V = 5.0
+#: Servo 6's convention here (the viewer draws it so): a larger angle opens the fingers wider.
+#: A kit whose gripper linkage is mirrored inverts the gripper channel instead.
+GRIPPER_OPEN_RAD = math.radians(75.0)
+GRIPPER_CLOSED_RAD = math.radians(-75.0)
 #: The firmware loop: ~10 ms delay plus work, about 90 status lines a second.
 FIRMWARE_RATE_HZ = 90.0
 

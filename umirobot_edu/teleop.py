@@ -37,7 +37,7 @@ from abc import ABC, abstractmethod
 import numpy as np
 
 from . import quaternion as quat
-from .arm import N_DIGITAL_INPUTS, N_JOINTS, Arm, ArmState
+from .arm import GRIPPER_CLOSED_RAD, GRIPPER_OPEN_RAD, N_DIGITAL_INPUTS, N_JOINTS, Arm, ArmState
 from .calibration import Calibration
 
 __all__ = ["InputFilter", "Master", "JointSpaceMaster", "TaskSpaceMaster", "Teleoperation", "TeleoperationError"]
@@ -179,12 +179,13 @@ class TaskSpaceMaster(Master):
     gripper_button : int or None
         Digital input (0..4) that closes the gripper while pressed; ``None``: fixed open.
     gripper_open, gripper_closed : float
-        Gripper angles (rad).
+        Gripper angles (rad); default ``arm.GRIPPER_OPEN_RAD`` / ``GRIPPER_CLOSED_RAD``
+        (a larger angle opens wider, as the viewer draws it).
     """
 
     def __init__(self, calibration: Calibration, robot=None, home_q=None, translation_range=0.04,
                  rotation_range=0.5, controller=None, gripper_button: int | None = 0,
-                 gripper_open: float = 0.0, gripper_closed: float = 1.0,
+                 gripper_open: float = GRIPPER_OPEN_RAD, gripper_closed: float = GRIPPER_CLOSED_RAD,
                  cutoff_hz: float | None = DEFAULT_CUTOFF_HZ, deadband: float = DEFAULT_DEADBAND) -> None:
         super().__init__(calibration, cutoff_hz, deadband)
         if robot is None:
