@@ -30,7 +30,7 @@ def test_lecture_shape(stem):
     assert re.search(r'ARM = "sim"', source), "the real-arm section runs on the simulated arm by default"
     exercises = len(re.findall(r"\*\*Exercise \d", markdown))
     assert 2 <= exercises <= 4, f"{exercises} exercises (the course has two to four)"
-    checks = len(re.findall(r"(?m)^_ = check\(|^check\(", source))
+    checks = len(re.findall(r"(?m)^\s*(_ = )?check\(", source))
     assert checks >= exercises, f"{exercises} exercises but only {checks} self-checks"
     assert re.search(r"plt\.|matplotlib", source), "at least one figure"
     last = code[-1].source
