@@ -28,6 +28,7 @@ import serial.rfc2217
 from umirobot_edu import serial_arm as serial_arm_module
 from umirobot_edu.arm import ArmDisconnected, ArmError, connect
 from umirobot_edu.serial_arm import SerialArm, find_unos, list_serial_ports
+from waiting import wait_until
 
 # pyserial 3.5's rfc2217 client still calls Thread.setDaemon/setName
 pytestmark = pytest.mark.filterwarnings("ignore:set(Daemon|Name)\\(\\) is deprecated:DeprecationWarning")
@@ -37,16 +38,6 @@ DEADLINE_S = 15.0
 BOOT_GARBAGE = b"\x00\xf0\xff\xfe\r\n?\x1b junk 6 1 2 UMI\r\n 512 3 UMI\r\n"
 POTS = (0, 100, 512, 1023, 7, 900)
 DIGITAL = (1, 0, 1, 1, 0)
-
-
-def wait_until(predicate, what: str, timeout: float = DEADLINE_S):
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        value = predicate()
-        if value:
-            return value
-        time.sleep(0.005)
-    raise AssertionError(f"timed out after {timeout} s waiting for {what}")
 
 
 class FakeFirmware:

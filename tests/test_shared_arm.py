@@ -11,7 +11,6 @@ import signal
 import subprocess
 import sys
 import textwrap
-import time
 import uuid
 
 import numpy as np
@@ -20,6 +19,7 @@ import pytest
 from umirobot_edu.arm import ArmDisconnected, ArmError
 from umirobot_edu.shared_arm import SharedArm, SharedArmHost, _lock_path
 from umirobot_edu.sim import SimulatedArm
+from waiting import wait_until
 
 DEADLINE_S = 60
 
@@ -59,15 +59,6 @@ def expect(proc, prefix):
     line = proc.stdout.readline()
     assert line.startswith(prefix), f"expected {prefix!r}, got {line!r}; stderr: {proc.stderr.read() if proc.poll() is not None else ''}"
     return line
-
-
-def wait_until(predicate, what):
-    deadline = time.monotonic() + DEADLINE_S
-    while time.monotonic() < deadline:
-        if predicate():
-            return
-        time.sleep(0.01)
-    raise AssertionError(f"timed out waiting for {what}")
 
 
 @pytest.fixture
@@ -209,3 +200,18 @@ def test_an_owner_that_loses_its_arm_tells_the_readers(name):
 def test_attach_to_nothing_says_how_to_start_one(name):
     with pytest.raises(ArmError, match="no shared arm named .*SharedArmHost"):
         SharedArm.attach(name)
+
+
+def test_an_owner_frozen_mid_update_is_reported_as_disconnected(name, host):
+    from umirobot_edu.shared_arm import STATE_SEQ
+
+    arm = SharedArm.attach(name, stale_after_s=0.5)
+    arm.read()
+    host.send_signal(signal.SIGSTOP)  # frozen, as if killed between the two halves of an update
+    try:
+        arm._v[STATE_SEQ] = float(arm._v[STATE_SEQ]) + 1  # an odd sequence: "update in progress"
+        with pytest.raises(ArmDisconnected, match="stopped or crashed"):
+            arm.read()
+    finally:
+        host.send_signal(signal.SIGCONT)
+        arm.close()

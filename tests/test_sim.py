@@ -10,7 +10,6 @@ from __future__ import annotations
 import gc
 import math
 import threading
-import time
 import weakref
 
 import numpy as np
@@ -18,6 +17,7 @@ import pytest
 
 from umirobot_edu.arm import FIRMWARE_RATE_HZ, ArmError, ArmState, connect
 from umirobot_edu.sim import SimulatedArm
+from waiting import wait_until
 
 DEADLINE_S = 15.0
 
@@ -213,15 +213,6 @@ def test_bad_rate_raises():
 
 
 # -- real time ------------------------------------------------------------------------------
-def wait_until(predicate, what: str):
-    deadline = time.monotonic() + DEADLINE_S
-    while time.monotonic() < deadline:
-        if predicate():
-            return
-        time.sleep(0.01)
-    raise AssertionError(f"timed out after {DEADLINE_S} s waiting for {what}")
-
-
 def sim_threads() -> list[threading.Thread]:
     return [t for t in threading.enumerate() if t.name == "SimulatedArm firmware loop"]
 

@@ -8,7 +8,6 @@ conditions with generous deadlines, never timing thresholds.
 from __future__ import annotations
 
 import threading
-import time
 
 import numpy as np
 import pytest
@@ -17,17 +16,8 @@ from umirobot_edu import UMIRobot
 from umirobot_edu.arm import ArmError
 from umirobot_edu.sim import SimulatedArm
 from umirobot_edu.widgets import ControlPanel, EmergencyStopActive
+from waiting import wait_until
 
-DEADLINE_S = 15.0
-
-
-def wait_until(predicate, what: str):
-    deadline = time.monotonic() + DEADLINE_S
-    while time.monotonic() < deadline:
-        if predicate():
-            return
-        time.sleep(0.01)
-    raise AssertionError(f"timed out after {DEADLINE_S} s waiting for {what}")
 
 
 class RecordingViewer:

@@ -381,18 +381,25 @@ class SharedArm(Arm):
         self._check_open()
         self._check_host()
         v = self._v
-        for _ in range(10000):
-            s1 = float(v[STATE_SEQ])
-            if s1 % 2:
-                continue
-            snap = v.copy()
-            if float(v[STATE_SEQ]) == s1:
-                return ArmState(
-                    q=snap[Q].copy(), gripper=float(snap[GRIPPER]), potentiometers=snap[POTS].copy(),
-                    digital_inputs=snap[DIGITAL].astype(int), time=float(snap[STATE_TIME]),
-                    servo_degrees=snap[SERVO_DEG].astype(int),
-                )
-        raise ArmError(f"could not read a consistent state from shared arm {self.name!r}")
+        # an odd sequence number means the owner is mid-update; one killed mid-update leaves
+        # it odd for good, so keep trying only until the share would count as stale
+        deadline = time.monotonic() + self.stale_after_s
+        while True:
+            for _ in range(1000):
+                s1 = float(v[STATE_SEQ])
+                if s1 % 2:
+                    continue
+                snap = v.copy()
+                if float(v[STATE_SEQ]) == s1:
+                    return ArmState(
+                        q=snap[Q].copy(), gripper=float(snap[GRIPPER]), potentiometers=snap[POTS].copy(),
+                        digital_inputs=snap[DIGITAL].astype(int), time=float(snap[STATE_TIME]),
+                        servo_degrees=snap[SERVO_DEG].astype(int),
+                    )
+            if time.monotonic() > deadline:
+                self._check_host()  # raises ArmDisconnected for a dead or stalled owner
+                raise ArmError(f"could not read a consistent state from shared arm {self.name!r}")
+            time.sleep(0.001)
 
     # -- writing -------------------------------------------------------------------
     @property
