@@ -84,3 +84,9 @@ def test_doctor_reports_versions_and_ports(capsys):
     code = course.cli("doctor", ["--no-viewer"])
     out = capsys.readouterr().out
     assert "numpy" in out and code in (0, 1)
+
+
+def test_doctor_starts_the_viewer():
+    name, ok, message = course._check_viewer()
+    assert ok, message
+    assert "http://127.0.0.1:" in message

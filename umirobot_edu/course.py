@@ -243,7 +243,7 @@ def doctor_checks(start_viewer: bool = True) -> list[tuple[str, bool, str]]:
 
 
 def _check_viewer() -> tuple[str, bool, str]:
-    code = "from umirobot_edu.viz import Viewer\nv = Viewer()\nprint(v.url())\nv.close()\n"
+    code = "from umirobot_edu.viz import Viewer\nv = Viewer()\nprint(v.web_url, v.mode)\nv.close()\n"
     try:
         out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
     except subprocess.TimeoutExpired:
