@@ -12,6 +12,7 @@ import subprocess
 import sys
 import textwrap
 import uuid
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -208,8 +209,11 @@ def test_an_owner_frozen_mid_update_is_reported_as_disconnected(name, host):
     arm = SharedArm.attach(name, stale_after_s=0.5)
     arm.read()
     host.send_signal(signal.SIGSTOP)  # frozen, as if killed between the two halves of an update
+    # wait until it really is stopped, so that no update of its own lands after ours
+    wait_until(lambda: Path(f"/proc/{host.pid}/stat").read_text().split(") ")[1][0] == "T", "the owner to stop")
     try:
-        arm._v[STATE_SEQ] = float(arm._v[STATE_SEQ]) + 1  # an odd sequence: "update in progress"
+        seq = float(arm._v[STATE_SEQ])
+        arm._v[STATE_SEQ] = seq if seq % 2 else seq + 1  # odd: "update in progress" (it may be already)
         with pytest.raises(ArmDisconnected, match="stopped or crashed"):
             arm.read()
     finally:
