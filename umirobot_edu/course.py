@@ -22,7 +22,6 @@ import hashlib
 import importlib.metadata
 import json
 import os
-import shutil
 import subprocess
 import sys
 import tempfile
@@ -30,6 +29,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import nbformat
+
+from .safe_files import write_atomic
 
 MANIFEST = ".umirobot-course.json"
 INDEX = "index.ipynb"
@@ -197,14 +198,9 @@ def sync_workspace(workspace: Path, root: Path | None = None) -> SyncReport:
                     report.kept.append(rel)
                     continue
                 report.updated.append(rel)
-            dst.parent.mkdir(parents=True, exist_ok=True)
-            tmp = dst.with_name(dst.name + ".tmp-umirobot")
-            shutil.copyfile(src, tmp)
-            os.replace(tmp, dst)
+            write_atomic(dst, src.read_bytes())
             manifest[rel] = new_hash
-    tmp = manifest_path.with_name(MANIFEST + ".tmp")
-    tmp.write_text(json.dumps({"files": manifest}, indent=1, sort_keys=True))
-    os.replace(tmp, manifest_path)
+    write_atomic(manifest_path, json.dumps({"files": manifest}, indent=1, sort_keys=True))
     return report
 
 

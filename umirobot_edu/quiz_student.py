@@ -25,13 +25,13 @@ import hashlib
 import json
 import os
 import re
-import tempfile
 import uuid
 from dataclasses import dataclass, field
 from datetime import datetime, timezone
 from pathlib import Path
 
 from .quiz import Quiz, load_quizzes
+from .safe_files import write_atomic
 
 STUDENT_FORMAT = "umirobot-edu-quiz-student"
 RESPONSE_FORMAT = "umirobot-edu-quiz-responses"
@@ -115,22 +115,6 @@ def load_student_quiz(path: str | Path) -> dict:
         if key not in data:
             raise ValueError(f"{p}: student quiz file lacks {key!r}")
     return data
-
-
-def write_atomic(path: str | Path, text: str) -> None:
-    """Write ``text`` to ``path`` via a temporary file and ``os.replace``."""
-    p = Path(path)
-    p.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{p.name}.", suffix=".tmp", dir=p.parent)
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8", newline="\n") as fh:
-            fh.write(text)
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, p)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
 
 
 @dataclass

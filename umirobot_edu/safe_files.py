@@ -16,7 +16,29 @@ import tempfile
 import time
 from pathlib import Path
 
-__all__ = ["write_bytes_safely", "backup_name"]
+__all__ = ["write_atomic", "write_bytes_safely", "backup_name"]
+
+
+def write_atomic(path: str | os.PathLike, data: str | bytes) -> None:
+    """Replace ``path`` with ``data`` in one step: temporary file, flush to disk, ``os.replace``.
+
+    For files the caller means to replace (a response file, a course file the
+    student never changed); :func:`write_bytes_safely` is for files that must
+    not be replaced silently. Text is written as UTF-8 with LF line ends.
+    """
+    p = Path(path)
+    p.parent.mkdir(parents=True, exist_ok=True)
+    raw = data.encode("utf-8") if isinstance(data, str) else data
+    fd, tmp = tempfile.mkstemp(prefix=f".{p.name}.", suffix=".tmp", dir=p.parent)
+    try:
+        with os.fdopen(fd, "wb") as fh:
+            fh.write(raw)
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.replace(tmp, p)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
 
 
 def backup_name(path: Path) -> Path:
