@@ -17,7 +17,7 @@ import time
 import numpy as np
 
 from umirobot_edu import QPController, UMIRobot
-from umirobot_edu.control import LIMIT_MARGIN
+from umirobot_edu.control.qp import LIMIT_MARGIN
 
 T = 0.008
 

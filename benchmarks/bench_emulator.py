@@ -22,7 +22,7 @@ import time
 
 import serial
 
-from umirobot_edu.emulator import EmulatedBoard
+from umirobot_edu.arms.emulator import EmulatedBoard
 
 BAUD = 115200
 BITS_PER_CHAR = 10  # start + 8 data + stop

@@ -24,7 +24,7 @@ import warnings
 
 import numpy as np
 
-from umirobot_edu.viz import ROOT, Viewer
+from umirobot_edu.viz.viewer import ROOT, Viewer
 
 CHROMIUM_ARGS = ["--no-sandbox", "--disable-gpu", "--enable-unsafe-swiftshader", "--disable-quic",
                  "--no-first-run", "--disable-background-networking", "--disable-component-update", "--disable-sync"]

@@ -1,6 +1,6 @@
 """A fake UMIRobot board behind a pty, for the teleoperation and remote tests.
 
-Written from the facts page, independently of ``umirobot_edu.protocol``: it
+Written from the facts page, independently of ``umirobot_edu.arms.protocol``: it
 prints 22.4.x status lines by hand at ~90 Hz, slews each servo at most one
 degree per loop toward its target, and accepts a command only in the
 original firmware's exact shape (six integers, single spaces, ``\\n``),

@@ -11,8 +11,8 @@ import numpy as np
 import pytest
 
 from umirobot_edu import Arm, ArmError, ArmState, connect
-from umirobot_edu.arm import counts_to_volts, targets_to_degrees, volts_to_counts
-from umirobot_edu.sim import SimulatedArm
+from umirobot_edu.arms.base import counts_to_volts, targets_to_degrees, volts_to_counts
+from umirobot_edu.arms.sim import SimulatedArm
 
 
 class RecordingArm(Arm):

@@ -8,10 +8,10 @@ import time
 import numpy as np
 import pytest
 
-from umirobot_edu.calibration import (
+from umirobot_edu.teleop.calibration import (
     Calibration, CalibrationError, CalibrationSweep, ChannelCalibration, load_calibration, running_median,
 )
-from umirobot_edu.sim import SimulatedArm
+from umirobot_edu.arms.sim import SimulatedArm
 
 HALF_PI = math.pi / 2
 
@@ -171,7 +171,7 @@ def test_sweep_from_simulated_arm_readings():
 
 def test_widget_sweeps_refuses_and_saves(tmp_path):
     pytest.importorskip("ipywidgets")
-    from umirobot_edu.calibration import CalibrationWidget
+    from umirobot_edu.teleop.calibration import CalibrationWidget
 
     arm = SimulatedArm(realtime=False)
     path = tmp_path / "cal.json"
@@ -207,7 +207,7 @@ def test_widget_sweeps_refuses_and_saves(tmp_path):
 
 def test_widget_background_thread_records_a_realtime_arm(tmp_path):
     pytest.importorskip("ipywidgets")
-    from umirobot_edu.calibration import CalibrationWidget
+    from umirobot_edu.teleop.calibration import CalibrationWidget
 
     arm = SimulatedArm(realtime=True)
     widget = CalibrationWidget(arm, path=tmp_path / "c.json", sample_hz=200)

@@ -11,8 +11,9 @@ import os
 import numpy as np
 import pytest
 
-from umirobot_edu import QPController, UMIRobot, quaternion as Q, switching_rotation_error
-from umirobot_edu.control import (
+from umirobot_edu import QPController, UMIRobot, switching_rotation_error
+from umirobot_edu.maths import quaternion as Q
+from umirobot_edu.control.qp import (
     LIMIT_MARGIN, JointSpaceController, LinearConstraint, SolverError, rotation_angle_error,
     simulate, switching_error_jacobian, table_plane_constraint,
 )

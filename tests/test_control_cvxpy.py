@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 
 from umirobot_edu import QPController, UMIRobot
-from umirobot_edu.control import SolverError
-from umirobot_edu.control_cvxpy import TIGHT_OPTIONS  # cvxpy (with OSQP, Clarabel) is a runtime dependency
+from umirobot_edu.control.qp import SolverError
+from umirobot_edu.control.qp_cvxpy import TIGHT_OPTIONS  # cvxpy (with OSQP, Clarabel) is a runtime dependency
 
 
 @pytest.fixture(scope="module")

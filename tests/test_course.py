@@ -4,7 +4,7 @@ import json
 import nbformat
 import pytest
 
-from umirobot_edu import course
+from umirobot_edu.course import launcher as course
 
 
 def make_course(root, lectures):

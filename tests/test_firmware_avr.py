@@ -12,7 +12,8 @@ from pathlib import Path
 import pytest
 
 from conftest import require_tool
-from umirobot_edu import cli, firmware
+from umirobot_edu import cli
+from umirobot_edu.arms import firmware
 
 APT = "apt-get install -y gcc-avr avr-libc arduino-core-avr"
 

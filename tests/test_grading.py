@@ -13,9 +13,9 @@ import pytest
 
 from grading_submissions.cases import ASSIGNMENTS, FAST
 from umirobot_edu import cli as top_cli
-from umirobot_edu.grading import _stub_solutions, assign, grade
-from umirobot_edu.grading_runner import Assignment, AssignmentError
-from umirobot_edu.grading_sandbox import Limits, Sandbox, StudentCrash, StudentError, StudentTimeout
+from umirobot_edu.course.grading.commands import _stub_solutions, assign, grade
+from umirobot_edu.course.grading.runner import Assignment, AssignmentError
+from umirobot_edu.course.grading.sandbox import Limits, Sandbox, StudentCrash, StudentError, StudentTimeout
 
 A01 = ASSIGNMENTS / "01_servo_maths"
 
@@ -127,7 +127,7 @@ def test_gradescope_autograder_zip_runs_in_a_copy_of_the_layout(tmp_path):
     with zipfile.ZipFile(written["autograder"]) as zf:
         names = zf.namelist()
         assert {"setup.sh", "run_autograder", "grading/manifest.json", "grading/tests_hidden.py",
-                "package/umirobot_edu/grading.py", "package/pyproject.toml"} <= set(names)
+                "package/umirobot_edu/course/grading/commands.py", "package/pyproject.toml"} <= set(names)
         zf.extractall(root / "source")
     assert subprocess.run(["bash", "-n", str(root / "source" / "setup.sh")]).returncode == 0
     (root / "submission").mkdir()
@@ -166,7 +166,7 @@ def test_codec_round_trips_what_notebooks_return():
     from hypothesis import strategies as st
     from hypothesis.extra import numpy as hnp
 
-    from umirobot_edu.grading_child import decode, dumps, encode
+    from umirobot_edu.course.grading.child import decode, dumps, encode
 
     arrays = hnp.arrays(st.sampled_from([np.float64, np.int64, np.bool_]), hnp.array_shapes(max_dims=3, max_side=4))
     leaves = st.one_of(st.none(), st.booleans(), st.integers(-10**12, 10**12), st.floats(allow_nan=False),
@@ -199,7 +199,7 @@ def test_codec_round_trips_what_notebooks_return():
 
 
 def test_gradescope_entry_reports_a_broken_bundle_in_results(tmp_path):
-    from umirobot_edu.grading_gradescope import main
+    from umirobot_edu.course.grading.gradescope import main
 
     (tmp_path / "source" / "grading").mkdir(parents=True)
     (tmp_path / "submission").mkdir()
@@ -209,8 +209,8 @@ def test_gradescope_entry_reports_a_broken_bundle_in_results(tmp_path):
 
 
 def test_gradescope_without_a_notebook_says_what_to_upload(tmp_path):
-    from umirobot_edu.grading_gradescope import main
-    from umirobot_edu.grading import write_bundle
+    from umirobot_edu.course.grading.gradescope import main
+    from umirobot_edu.course.grading.commands import write_bundle
 
     write_bundle(Assignment.load(A01), tmp_path / "source" / "grading")
     (tmp_path / "submission").mkdir()

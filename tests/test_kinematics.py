@@ -5,8 +5,9 @@ import numpy as np
 import pytest
 import sympy as sp
 
-from umirobot_edu import UMIRobot, quaternion as Q
-from umirobot_edu.kinematics import UMIROBOT_DH, DHTable, SerialManipulator, dh_transform
+from umirobot_edu import UMIRobot
+from umirobot_edu.maths import quaternion as Q
+from umirobot_edu.maths.kinematics import UMIROBOT_DH, DHTable, SerialManipulator, dh_transform
 
 import dqrobotics.robot_modeling as dqr  # the outside reference (test extra: pip install -e .[test])
 
@@ -105,7 +106,7 @@ def test_as_matrix_is_product_of_dh_transforms():
 
 
 def test_symbolic_equals_numeric():
-    from umirobot_edu.kinematics_codegen import joint_symbols, symbolic_fkine, symbolic_jacobians, symbolic_pose
+    from umirobot_edu.maths.codegen import joint_symbols, symbolic_fkine, symbolic_jacobians, symbolic_pose
 
     robot = UMIRobot()
     q = joint_symbols()
@@ -123,10 +124,10 @@ def test_symbolic_equals_numeric():
 
 
 def test_committed_generated_code_is_up_to_date():
-    from umirobot_edu import kinematics_codegen
+    from umirobot_edu.maths import codegen as kinematics_codegen
 
     assert kinematics_codegen.GENERATED_PATH.read_text() == kinematics_codegen.generate_source(), (
-        "regenerate with: python -m umirobot_edu.kinematics_codegen"
+        "regenerate with: python -m umirobot_edu.maths.codegen"
     )
 
 

@@ -42,7 +42,7 @@ DEADLINE_S = 120.0  # JupyterLab's first page load on two busy cores is slow; th
 SETUP = """\
 import json, os, threading
 from umirobot_edu import connect
-from umirobot_edu.widgets import ControlPanel
+from umirobot_edu.ui.panel import ControlPanel
 
 arm = connect("sim")
 panel = ControlPanel(arm)

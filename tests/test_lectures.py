@@ -5,7 +5,7 @@ from pathlib import Path
 import nbformat
 import pytest
 
-from umirobot_edu import course
+from umirobot_edu.course import launcher as course
 
 ROOT = Path(__file__).resolve().parent.parent
 LECTURES = [stem for _, stem, _, _ in course.LECTURES]

@@ -9,7 +9,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from umirobot_edu.protocol import (
+from umirobot_edu.arms.protocol import (
     MAX_LINE_BYTES,
     LineSplitter,
     ProtocolError,

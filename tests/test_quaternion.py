@@ -7,7 +7,7 @@ from hypothesis import given
 from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
-from umirobot_edu import quaternion as Q
+from umirobot_edu.maths import quaternion as Q
 
 finite = st.floats(-10, 10, allow_nan=False, allow_infinity=False)
 quats = arrays(float, 4, elements=finite)

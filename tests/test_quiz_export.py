@@ -7,8 +7,8 @@ from pathlib import Path
 
 import pytest
 
-from umirobot_edu import quiz as qz
-from umirobot_edu import quiz_export as qe
+from umirobot_edu.course.quiz import format as qz
+from umirobot_edu.course.quiz import export as qe
 
 REPO = Path(__file__).resolve().parents[1]
 QUIZ_DIR = REPO / "quizzes"

@@ -5,7 +5,7 @@ from pathlib import Path
 
 import pytest
 
-from umirobot_edu import quiz as qz
+from umirobot_edu.course.quiz import format as qz
 
 REPO = Path(__file__).resolve().parents[1]
 QUIZ_DIR = REPO / "quizzes"

@@ -10,9 +10,9 @@ from pathlib import Path
 
 import pytest
 
-from umirobot_edu import quiz as qz
-from umirobot_edu import quiz_grade as qg
-from umirobot_edu import quiz_student as qs
+from umirobot_edu.course.quiz import format as qz
+from umirobot_edu.course.quiz import grade as qg
+from umirobot_edu.course.quiz import student as qs
 
 REPO = Path(__file__).resolve().parents[1]
 QUIZ_PATH = REPO / "quizzes" / "02_servo_motors.md"

@@ -9,8 +9,8 @@ from pathlib import Path
 
 import pytest
 
-from umirobot_edu import quiz as qz
-from umirobot_edu import quiz_student as qs
+from umirobot_edu.course.quiz import format as qz
+from umirobot_edu.course.quiz import student as qs
 
 REPO = Path(__file__).resolve().parents[1]
 QUIZ_DIR = REPO / "quizzes"
@@ -129,7 +129,7 @@ def test_cli_student_writes_files(tmp_path, capsys):
 # ------------------------------------------------------------------ widget
 @pytest.fixture()
 def widget_env(tmp_path):
-    from umirobot_edu import quiz_widget
+    from umirobot_edu.ui import quiz_widget
     qs.write_student_quizzes(QUIZ_DIR, tmp_path / "quizzes")
     widget = quiz_widget.show_quiz("02_servo_motors", student="s042",
                                    quizzes_dir=tmp_path / "quizzes", responses_dir=tmp_path / "responses")
@@ -164,7 +164,7 @@ def test_widget_feedback_and_saved_responses(widget_env):
 
 
 def test_widget_needs_student_and_answer(widget_env, monkeypatch):
-    from umirobot_edu import quiz_widget
+    from umirobot_edu.ui import quiz_widget
     widget, tmp_path = widget_env
     monkeypatch.delenv(quiz_widget.ENV_STUDENT, raising=False)
     anon = quiz_widget.show_quiz("02_servo_motors", quizzes_dir=tmp_path / "quizzes",
@@ -186,7 +186,7 @@ def test_widget_double_submit_keeps_both(widget_env):
 
 
 def test_find_quiz_errors_say_where_it_looked(tmp_path, monkeypatch):
-    from umirobot_edu import quiz_widget
+    from umirobot_edu.ui import quiz_widget
     monkeypatch.chdir(tmp_path)
     with pytest.raises(FileNotFoundError, match="looked for"):
         quiz_widget.find_quiz("02_servo_motors")
@@ -240,7 +240,7 @@ def test_widget_switching_student_keeps_attempts_apart(widget_env):
 
 
 def test_widget_after_kernel_restart_knows_earlier_attempts(widget_env):
-    from umirobot_edu import quiz_widget
+    from umirobot_edu.ui import quiz_widget
     widget, tmp_path = widget_env
     widget.select("period", ["a"])
     widget.check("period")
@@ -254,7 +254,7 @@ def test_widget_after_kernel_restart_knows_earlier_attempts(widget_env):
 
 
 def test_default_responses_folder_is_next_to_the_quiz(tmp_path, monkeypatch):
-    from umirobot_edu import quiz_widget
+    from umirobot_edu.ui import quiz_widget
     monkeypatch.delenv(quiz_widget.ENV_RESPONSES_DIR, raising=False)
     qs.write_student_quizzes(QUIZ_DIR, tmp_path / "ws" / "quizzes")
     (tmp_path / "ws" / "lectures").mkdir()

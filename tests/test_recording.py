@@ -6,12 +6,12 @@ import math
 import numpy as np
 import pytest
 
-from umirobot_edu.calibration import Calibration, ChannelCalibration
-from umirobot_edu.recording import (
+from umirobot_edu.teleop.calibration import Calibration, ChannelCalibration
+from umirobot_edu.teleop.recording import (
     Recorder, Recording, RecordingError, load_recording, mean_squared_jerk, replay, resample, session_figures,
 )
-from umirobot_edu.sim import SimulatedArm
-from umirobot_edu.teleop import JointSpaceMaster, Teleoperation
+from umirobot_edu.arms.sim import SimulatedArm
+from umirobot_edu.teleop.loop import JointSpaceMaster, Teleoperation
 
 FULL = Calibration(tuple(ChannelCalibration(0.0, 5.0) for _ in range(6)))
 #: distance of the flange from the base z axis at q = 0 (facts page: flange at (0.16519, 0, 0.1058))
@@ -147,7 +147,7 @@ def test_replay_resamples_for_the_viewer():
 
 
 def test_replay_in_the_real_viewer():
-    viz = pytest.importorskip("umirobot_edu.viz")
+    viz = pytest.importorskip("umirobot_edu.viz.viewer")
     t = np.linspace(0, 1, 20)
     q = np.zeros((20, 5))
     q[:, 1] = np.linspace(0, 0.5, 20)

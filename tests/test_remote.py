@@ -19,8 +19,9 @@ import threading
 import pytest
 
 from fake_board import PtyBoard
-from umirobot_edu.arm import ArmError, connect
-from umirobot_edu.remote import BUSY_MESSAGE, _CommandFilter, _is_loopback
+from umirobot_edu.arms import connect
+from umirobot_edu.arms.base import ArmError
+from umirobot_edu.arms.remote import BUSY_MESSAGE, _CommandFilter, _is_loopback
 
 DEADLINE_S = 60
 

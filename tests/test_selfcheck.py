@@ -1,7 +1,7 @@
 import numpy as np
 import pytest
 
-from umirobot_edu.selfcheck import check
+from umirobot_edu.course.selfcheck import check
 
 
 def test_not_attempted_is_not_a_failure(capsys):

@@ -1,7 +1,7 @@
 """The serial driver against fake boards written here: a pty pair and a loopback TCP socket.
 
 The fake firmware is written from the facts page, independently of
-``umirobot_edu.protocol``: it formats its status lines by hand and accepts a
+``umirobot_edu.arms.protocol``: it formats its status lines by hand and accepts a
 command only in the original firmware's exact shape (six integers, single
 spaces, then ``\\n``). It starts "booting" when the port is opened (the pty's
 speed is set to 115200, or a TCP client connects), like an UNO reset by DTR.
@@ -25,9 +25,10 @@ import pytest
 import serial
 import serial.rfc2217
 
-from umirobot_edu import serial_arm as serial_arm_module
-from umirobot_edu.arm import ArmDisconnected, ArmError, connect
-from umirobot_edu.serial_arm import SerialArm, find_unos, list_serial_ports
+from umirobot_edu.arms import serial_arm as serial_arm_module
+from umirobot_edu.arms import connect
+from umirobot_edu.arms.base import ArmDisconnected, ArmError
+from umirobot_edu.arms.serial_arm import SerialArm, find_unos, list_serial_ports
 from waiting import wait_until
 
 # pyserial 3.5's rfc2217 client still calls Thread.setDaemon/setName

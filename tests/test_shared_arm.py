@@ -17,17 +17,17 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from umirobot_edu.arm import ArmDisconnected, ArmError
-from umirobot_edu.shared_arm import SharedArm, SharedArmHost, _lock_path
-from umirobot_edu.sim import SimulatedArm
+from umirobot_edu.arms.base import ArmDisconnected, ArmError
+from umirobot_edu.arms.shared import SharedArm, SharedArmHost, _lock_path
+from umirobot_edu.arms.sim import SimulatedArm
 from waiting import wait_until
 
 DEADLINE_S = 60
 
 HOST = textwrap.dedent("""
     import sys
-    from umirobot_edu.sim import SimulatedArm
-    from umirobot_edu.shared_arm import SharedArmHost
+    from umirobot_edu.arms.sim import SimulatedArm
+    from umirobot_edu.arms.shared import SharedArmHost
     arm = SimulatedArm(potentiometers=[0.5, 1.0, 1.5, 2.0, 2.5, 3.0])
     host = SharedArmHost(arm, name=sys.argv[1])
     print("READY", flush=True)
@@ -42,7 +42,7 @@ HOST = textwrap.dedent("""
 
 WRITER = textwrap.dedent("""
     import sys, numpy as np
-    from umirobot_edu.shared_arm import SharedArm
+    from umirobot_edu.arms.shared import SharedArm
     arm = SharedArm.attach(sys.argv[1])
     arm.set_targets(np.radians([20, 0, 0, 0, 0]), 0.0)
     print("WRITER", flush=True)
@@ -204,7 +204,7 @@ def test_attach_to_nothing_says_how_to_start_one(name):
 
 
 def test_an_owner_frozen_mid_update_is_reported_as_disconnected(name, host):
-    from umirobot_edu.shared_arm import STATE_SEQ
+    from umirobot_edu.arms.shared import STATE_SEQ
 
     arm = SharedArm.attach(name, stale_after_s=0.5)
     arm.read()

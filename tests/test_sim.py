@@ -15,8 +15,9 @@ import weakref
 import numpy as np
 import pytest
 
-from umirobot_edu.arm import FIRMWARE_RATE_HZ, ArmError, ArmState, connect
-from umirobot_edu.sim import SimulatedArm
+from umirobot_edu.arms import connect
+from umirobot_edu.arms.base import FIRMWARE_RATE_HZ, ArmError, ArmState
+from umirobot_edu.arms.sim import SimulatedArm
 from waiting import wait_until
 
 DEADLINE_S = 15.0

@@ -7,11 +7,12 @@ import numpy as np
 import pytest
 
 from fake_board import PtyBoard
-from umirobot_edu.arm import ArmError, connect
-from umirobot_edu.calibration import Calibration, ChannelCalibration
-from umirobot_edu.kinematics import UMIRobot
-from umirobot_edu.sim import SimulatedArm
-from umirobot_edu.teleop import (
+from umirobot_edu.arms import connect
+from umirobot_edu.arms.base import ArmError
+from umirobot_edu.teleop.calibration import Calibration, ChannelCalibration
+from umirobot_edu.maths.kinematics import UMIRobot
+from umirobot_edu.arms.sim import SimulatedArm
+from umirobot_edu.teleop.loop import (
     InputFilter, JointSpaceMaster, Master, TaskSpaceMaster, Teleoperation, TeleoperationError,
 )
 
@@ -185,7 +186,7 @@ class CountingController:
 
 
 def test_task_space_master_moves_the_flange_by_the_knob_offsets():
-    from umirobot_edu.control import QPController
+    from umirobot_edu.control.qp import QPController
 
     robot = UMIRobot()
     ctrl = CountingController(QPController(robot))
@@ -211,7 +212,7 @@ def test_task_space_master_moves_the_flange_by_the_knob_offsets():
 
 
 def test_task_space_rotation_knob_turns_the_orientation():
-    from umirobot_edu import quaternion as quat
+    from umirobot_edu.maths import quaternion as quat
 
     master = TaskSpaceMaster(FULL, rotation_range=0.4, deadband=0.0, gripper_button=None)
     z = np.array([0.5, 0.5, 0.5, 0.5, 0.5, 1.0])  # knob 5 full: +0.4 rad about the base z axis
@@ -274,7 +275,7 @@ def test_real_master_with_real_follower(board):
 
 
 def test_remote_follower_shows_round_trip_latency(board):
-    from umirobot_edu.remote import ShareServer
+    from umirobot_edu.arms.remote import ShareServer
 
     follower_board = PtyBoard()
     server = ShareServer(follower_board.port, tcp_port=0).start()
@@ -293,7 +294,7 @@ def test_remote_follower_shows_round_trip_latency(board):
         assert "round trip" in teleop.status()
         teleop.stop()
         # the probe follows the arm across a reconnect; local arms have none
-        from umirobot_edu.remote import round_trip_probe
+        from umirobot_edu.arms.remote import round_trip_probe
 
         probe = round_trip_probe(follower)
         assert probe.measure() is not None
@@ -325,8 +326,8 @@ def test_bad_arguments_are_refused():
 
 
 def test_gripper_open_and_closed_mean_the_same_to_the_master_and_the_viewer():
-    from umirobot_edu.arm import GRIPPER_CLOSED_RAD, GRIPPER_OPEN_RAD
-    from umirobot_edu.viz_scene import finger_opening
+    from umirobot_edu.arms.base import GRIPPER_CLOSED_RAD, GRIPPER_OPEN_RAD
+    from umirobot_edu.viz.scene import finger_opening
 
     assert finger_opening(GRIPPER_OPEN_RAD) > finger_opening(GRIPPER_CLOSED_RAD)
     import inspect

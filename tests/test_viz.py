@@ -27,10 +27,10 @@ import pytest
 import umsgpack
 
 from umirobot_edu import UMIRobot
-from umirobot_edu import viz
-from umirobot_edu import viz_scene as scene
-from umirobot_edu.arm import ArmError, ArmState
-from umirobot_edu.viz import ROOT, Recording, Viewer, ViewerError, detect_mode
+from umirobot_edu.viz import viewer as viz
+from umirobot_edu.viz import scene
+from umirobot_edu.arms.base import ArmError, ArmState
+from umirobot_edu.viz.viewer import ROOT, Recording, Viewer, ViewerError, detect_mode
 
 DEADLINE_S = 15.0
 REPO = Path(__file__).resolve().parent.parent
@@ -179,7 +179,7 @@ def test_capture_image_is_refused_instead_of_blocking(viewer):
 CHILD = textwrap.dedent("""
     import sys, threading, time
     sys.path.insert(0, {repo!r})
-    from umirobot_edu.viz import Viewer
+    from umirobot_edu.viz.viewer import Viewer
     box = {{}}
     def make():
         box["v"] = Viewer()
@@ -236,7 +236,7 @@ def test_show_draws_every_frame_at_its_forward_kinematics(viewer):
         sub = UMIRobot().dh
         partial = viz.scene.transform()
         for j in range(i):
-            from umirobot_edu.kinematics import dh_transform
+            from umirobot_edu.maths.kinematics import dh_transform
 
             partial = partial @ dh_transform(sub.theta[j] + q[j], sub.d[j], sub.a[j], sub.alpha[j])
         np.testing.assert_allclose(tf[f"{ROOT}/arm/f{i}"], partial, atol=1e-12)
@@ -605,7 +605,7 @@ def test_a_private_server_stops_when_its_viewer_is_collected():
 
 
 def test_only_five_joint_arms_are_drawn():
-    from umirobot_edu.kinematics import DHTable, SerialManipulator
+    from umirobot_edu.maths.kinematics import DHTable, SerialManipulator
 
     three = SerialManipulator(DHTable(theta=(0, 0, 0), d=(0.1, 0, 0), a=(0, 0.1, 0.1), alpha=(1.5, 0, 0),
                                       q_min=(-1,) * 3, q_max=(1,) * 3))

@@ -20,7 +20,7 @@ import pytest
 
 from conftest import require_tool
 from umirobot_edu import UMIRobot
-from umirobot_edu.viz import ROOT, Viewer, _set_property
+from umirobot_edu.viz.viewer import ROOT, Viewer, _set_property
 
 CHROMIUM_ARGS = [
     "--no-sandbox", "--disable-gpu", "--enable-unsafe-swiftshader", "--disable-quic", "--no-first-run",

@@ -13,15 +13,15 @@ import numpy as np
 import pytest
 
 from umirobot_edu import UMIRobot
-from umirobot_edu.arm import ArmError
-from umirobot_edu.sim import SimulatedArm
-from umirobot_edu.widgets import ControlPanel, EmergencyStopActive
+from umirobot_edu.arms.base import ArmError
+from umirobot_edu.arms.sim import SimulatedArm
+from umirobot_edu.ui.panel import ControlPanel, EmergencyStopActive
 from waiting import wait_until
 
 
 
 class RecordingViewer:
-    """Stands in for umirobot_edu.viz.Viewer: records what the panel asks of it."""
+    """Stands in for umirobot_edu.viz.viewer.Viewer: records what the panel asks of it."""
 
     def __init__(self):
         self.calls = []
@@ -286,7 +286,7 @@ class RecordingBoard:
 
 
 def test_emulated_board_inputs_get_the_master_device_widgets():
-    from umirobot_edu.widgets import SimulatedInputs, input_source
+    from umirobot_edu.ui.panel import SimulatedInputs, input_source
 
     class SerialLike:
         """Not a SimulatedArm: reads like an arm, inputs on .board."""
@@ -320,7 +320,7 @@ def test_input_widget_errors_are_shown_not_lost(panel, arm):
 
 
 def test_a_real_viewer_follows_the_panels_arm_and_shows_the_jog_ghost(arm):
-    from umirobot_edu.viz import Viewer
+    from umirobot_edu.viz.viewer import Viewer
 
     viewer = Viewer(new_server=True)
     try:
@@ -342,7 +342,7 @@ def test_a_real_viewer_follows_the_panels_arm_and_shows_the_jog_ghost(arm):
 
 
 def test_calibration_tab_follows_the_connection(tmp_path):
-    from umirobot_edu.calibration_widget import CalibrationWidget
+    from umirobot_edu.ui.calibration_widget import CalibrationWidget
 
     panel = ControlPanel(refresh_hz=0, calibration_path=tmp_path / "cal.json")
     try:

@@ -12,14 +12,14 @@ import sys
 
 #: command -> (module, one-line help)
 COMMANDS: dict[str, tuple[str, str]] = {
-    "lab": ("umirobot_edu.course", "open JupyterLab on your course workspace (the default)"),
-    "doctor": ("umirobot_edu.course", "check your set-up and say what to fix"),
-    "firmware": ("umirobot_edu.firmware", "build the UNO firmware, or flash it to a kit"),
-    "board": ("umirobot_edu.emulator", "run the emulated UNO (--emulate) on a pty"),
-    "share": ("umirobot_edu.remote", "serve an arm to one remote client over RFC 2217"),
-    "assign": ("umirobot_edu.grading", "write the student version of an assignment"),
-    "grade": ("umirobot_edu.grading", "grade submissions of an assignment"),
-    "quiz": ("umirobot_edu.quiz", "check, grade or export the weekly quizzes"),
+    "lab": ("umirobot_edu.course.launcher", "open JupyterLab on your course workspace (the default)"),
+    "doctor": ("umirobot_edu.course.launcher", "check your set-up and say what to fix"),
+    "firmware": ("umirobot_edu.arms.firmware", "build the UNO firmware, or flash it to a kit"),
+    "board": ("umirobot_edu.arms.emulator", "run the emulated UNO (--emulate) on a pty"),
+    "share": ("umirobot_edu.arms.remote", "serve an arm to one remote client over RFC 2217"),
+    "assign": ("umirobot_edu.course.grading.commands", "write the student version of an assignment"),
+    "grade": ("umirobot_edu.course.grading.commands", "grade submissions of an assignment"),
+    "quiz": ("umirobot_edu.course.quiz.format", "check, grade or export the weekly quizzes"),
 }
 
 

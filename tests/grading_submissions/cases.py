@@ -7,8 +7,8 @@ from pathlib import Path
 
 import nbformat
 
-from umirobot_edu.grading import student_notebook
-from umirobot_edu.grading_runner import Assignment
+from umirobot_edu.course.grading.commands import student_notebook
+from umirobot_edu.course.grading.runner import Assignment
 
 ROOT = Path(__file__).resolve().parents[2]
 ASSIGNMENTS = ROOT / "assignments"

@@ -1,0 +1,39 @@
+"""The arms layer: one :class:`Arm` interface and every backend behind it.
+
+``connect()`` is the only place that knows every backend; everything above
+this package is written against :class:`Arm` and its capabilities.
+"""
+from __future__ import annotations
+
+from .base import Arm, ArmDisconnected, ArmError, ArmState
+
+__all__ = ["Arm", "ArmDisconnected", "ArmError", "ArmState", "connect"]
+
+
+def connect(target: str = "sim", **options) -> Arm:
+    """Open an arm.
+
+    Parameters
+    ----------
+    target : str
+        ``"sim"`` for a :class:`~umirobot_edu.arms.sim.SimulatedArm`; ``"emulated"``
+        for our firmware running on an emulated UNO (simavr); otherwise a
+        serial device path (``/dev/ttyACM0``, ``COM3``) or a pyserial URL
+        (``loop://``, ``socket://host:port``, ``rfc2217://host:port``) for the
+        real arm's serial driver.
+    **options
+        Passed to the backend's constructor.
+    """
+    if not isinstance(target, str) or not target:
+        raise ValueError(f"connect() needs a target string such as 'sim' or '/dev/ttyACM0', got {target!r}")
+    if target == "sim":
+        from .sim import SimulatedArm
+
+        return SimulatedArm(**options)
+    if target == "emulated":
+        from .emulator import connect_emulated
+
+        return connect_emulated(**options)
+    from .serial_arm import SerialArm
+
+    return SerialArm(target, **options)

@@ -1,0 +1,299 @@
+"""One interface for every UMIRobot arm: simulated, emulated or real.
+
+Every backend (``SimulatedArm``, the serial driver on a real or emulated UNO)
+derives from :class:`Arm`, so a notebook written against ``connect("sim")``
+runs unchanged on ``connect("/dev/ttyACM0")``.
+
+Units are the same everywhere:
+
+* joint targets and readings in radians, joint angle == servo angle
+  (``deg = round(180/pi * q)``, the firmware works in integer degrees);
+* the gripper is servo 6's angle, also in radians;
+* potentiometers in volts, ``V = 5.0 * counts / 1023`` (10-bit ADC, 5 V
+  reference);
+* digital inputs 0/1 with pull-ups (1 = open, 0 = pressed).
+"""
+from __future__ import annotations
+
+import math
+import threading
+from abc import ABC, abstractmethod
+from dataclasses import dataclass, field
+
+import numpy as np
+
+N_JOINTS = 5
+N_SERVOS = 6  # five joints plus the gripper
+N_POTENTIOMETERS = 6
+N_DIGITAL_INPUTS = 5
+SERVO_LIMIT_DEG = 90
+ADC_MAX_COUNTS = 1023
+ADC_REFERENCE_V = 5.0
+#: Servo 6's convention here (the viewer draws it so): a larger angle opens the fingers wider.
+#: A kit whose gripper linkage is mirrored inverts the gripper channel instead.
+GRIPPER_OPEN_RAD = math.radians(75.0)
+GRIPPER_CLOSED_RAD = math.radians(-75.0)
+#: The firmware loop: ~10 ms delay plus work, about 90 status lines a second.
+FIRMWARE_RATE_HZ = 90.0
+
+
+class ArmError(RuntimeError):
+    """Something went wrong talking to an arm (closed, unplugged, timed out)."""
+
+
+class ArmDisconnected(ArmError):
+    """The arm stopped answering (cable pulled, board reset, port closed)."""
+
+
+@dataclass(frozen=True)
+class ArmState:
+    """One reading of an arm.
+
+    Attributes
+    ----------
+    q : (5,) ndarray
+        The commanded (slewed) joint angles in radians. Hobby servos have no
+        feedback: this is what the firmware drives, not a measurement.
+    gripper : float
+        Servo 6's commanded angle in radians.
+    potentiometers : (6,) ndarray
+        The six potentiometer voltages in volts (0..5 V).
+    digital_inputs : (5,) ndarray of int
+        The five digital inputs, 1 = open (pull-up), 0 = closed.
+    time : float
+        When the reading was taken, seconds (``time.monotonic()`` for live
+        arms, simulated time for a stepped simulation).
+    """
+
+    q: np.ndarray
+    gripper: float
+    potentiometers: np.ndarray
+    digital_inputs: np.ndarray
+    time: float
+    servo_degrees: np.ndarray = field(default=None, repr=False)  # (6,) int, raw
+
+    @classmethod
+    def from_firmware(cls, servo_degrees, pot_counts, digital, time: float) -> "ArmState":
+        """Build a state from the firmware's integer units (degrees, ADC counts)."""
+        deg = np.asarray(servo_degrees, dtype=int).reshape(N_SERVOS)
+        rad = np.deg2rad(deg.astype(float))
+        return cls(
+            q=rad[:N_JOINTS].copy(),
+            gripper=float(rad[N_JOINTS]),
+            potentiometers=counts_to_volts(pot_counts),
+            digital_inputs=np.asarray(digital, dtype=int).reshape(N_DIGITAL_INPUTS).copy(),
+            time=float(time),
+            servo_degrees=deg.copy(),
+        )
+
+
+def counts_to_volts(counts) -> np.ndarray:
+    """ADC counts to volts: ``V = V_ref * counts / 1023`` (10-bit, V_ref = 5 V)."""
+    c = np.asarray(counts, dtype=float)
+    return ADC_REFERENCE_V * c / ADC_MAX_COUNTS
+
+
+def volts_to_counts(volts) -> np.ndarray:
+    """Volts to the nearest ADC count, clamped to 0..1023 (inverse of :func:`counts_to_volts`)."""
+    v = np.asarray(volts, dtype=float)
+    if not np.all(np.isfinite(v)):
+        raise ValueError(f"potentiometer voltages must be finite, got {v!r}")
+    return np.clip(np.rint(v / ADC_REFERENCE_V * ADC_MAX_COUNTS), 0, ADC_MAX_COUNTS).astype(int)
+
+
+def targets_to_degrees(q, gripper: float, limit_rad: float = math.pi / 2) -> np.ndarray:
+    """Check joint targets (radians) and turn them into six integer servo degrees.
+
+    ``deg_i = round(180/pi * q_i)``; index 5 is the gripper.
+
+    Raises
+    ------
+    ValueError
+        If ``q`` is not five finite numbers, or a target lies outside
+        ``[-limit_rad, limit_rad]`` (the arm never receives such a command).
+    """
+    arr = np.asarray(q, dtype=float)
+    if arr.shape != (N_JOINTS,):
+        raise ValueError(
+            f"joint targets must have shape (5,) (radians, one per joint), got shape {arr.shape}"
+        )
+    g = float(gripper)
+    full = np.append(arr, g)
+    if not np.all(np.isfinite(full)):
+        raise ValueError(f"joint targets must be finite numbers, got q={arr.tolist()}, gripper={g}")
+    tol = 1e-9
+    bad = np.flatnonzero(np.abs(full) > limit_rad + tol)
+    if bad.size:
+        names = [f"q{i}" if i < N_JOINTS else "gripper" for i in bad]
+        raise ValueError(
+            "joint targets outside the limits [-pi/2, pi/2] rad: "
+            + ", ".join(f"{n}={full[i]:.4f}" for n, i in zip(names, bad))
+            + " (clip them first, e.g. np.clip(q, robot.q_min, robot.q_max))"
+        )
+    deg = np.rint(np.rad2deg(full)).astype(int)
+    return np.clip(deg, -SERVO_LIMIT_DEG, SERVO_LIMIT_DEG)
+
+
+class Inputs(ABC):
+    """Capability: the master device's inputs of a board whose inputs are simulated.
+
+    The simulated arm and the emulated UNO both have one; a real kit's inputs
+    are its physical potentiometers and buttons, so ``arm.inputs`` is ``None``
+    there. Code above the arms layer (panel, teleoperation) uses this, never a
+    backend's own methods.
+    """
+
+    @abstractmethod
+    def set_potentiometer(self, index: int, volts: float) -> None:
+        """Set potentiometer ``index`` (0..5) to ``volts`` (0..5 V)."""
+
+    @abstractmethod
+    def set_digital_input(self, index: int, value: int) -> None:
+        """Set digital input ``index`` (0..4) to 0 (closed) or 1 (open)."""
+
+    def set_potentiometers(self, volts) -> None:
+        """Set all six potentiometers (volts)."""
+        v = np.asarray(volts, dtype=float).reshape(-1)
+        if v.shape != (N_POTENTIOMETERS,):
+            raise ValueError(f"expected {N_POTENTIOMETERS} potentiometer voltages, got shape {v.shape}")
+        for i, x in enumerate(v):
+            self.set_potentiometer(i, float(x))
+
+    def set_digital_inputs(self, values) -> None:
+        """Set all five digital inputs (0 or 1)."""
+        d = np.asarray(values).reshape(-1)
+        if d.shape != (N_DIGITAL_INPUTS,):
+            raise ValueError(f"expected {N_DIGITAL_INPUTS} digital inputs, got shape {d.shape}")
+        for i, x in enumerate(d):
+            self.set_digital_input(i, int(x))
+
+
+class Stepping(ABC):
+    """Capability: an arm on simulated time, which moves only when stepped.
+
+    ``SimulatedArm(realtime=False)`` has one; arms on the wall clock do not
+    (``arm.stepping is None``).
+    """
+
+    #: simulated seconds per firmware loop
+    loop_period_s: float
+
+    @abstractmethod
+    def step(self, n: int = 1) -> "ArmState":
+        """Run ``n`` firmware loops of simulated time; the state after them."""
+
+
+class Arm(ABC):
+    """The interface every UMIRobot backend implements.
+
+    Use it as a context manager so the connection is closed::
+
+        with connect("sim") as arm:
+            arm.set_targets([0, 0.3, 0, 0, 0], gripper=0.5)
+            print(arm.read().q)
+    """
+
+    def __init__(self) -> None:
+        self._gripper_target = 0.0
+        self._target_degrees: np.ndarray | None = None  # the last command sent, (6,) int
+        self._closed = False
+        self._lock = threading.Lock()
+
+    # -- what a backend provides ------------------------------------------------
+    @abstractmethod
+    def _send_degrees(self, degrees: np.ndarray) -> None:
+        """Send six checked integer servo degrees (the backend's only write)."""
+
+    @abstractmethod
+    def read(self) -> ArmState:
+        """The latest state of the arm."""
+
+    def _close(self) -> None:  # pragma: no cover - backends override when needed
+        pass
+
+    # -- shared behaviour -------------------------------------------------------
+    def set_targets(self, q, gripper: float | None = None) -> None:
+        """Command the five joints (radians) and, optionally, the gripper.
+
+        Parameters
+        ----------
+        q : array_like, shape (5,)
+            Joint targets in radians, each within [-pi/2, pi/2].
+        gripper : float, optional
+            Servo 6's angle in radians; ``None`` keeps the previous gripper target.
+        """
+        self._check_open()
+        g = self._gripper_target if gripper is None else gripper
+        deg = targets_to_degrees(q, g)
+        self._send_degrees(deg)
+        self._gripper_target = float(g)
+        self._target_degrees = deg.copy()
+
+    @property
+    def target_degrees(self) -> np.ndarray | None:
+        """The last command given to the arm: six integer servo degrees (index 5 = gripper).
+
+        ``None`` until :meth:`set_targets` is first called. This is the target,
+        not where the servos are now (``read().servo_degrees``): the firmware
+        slews toward it at 1 degree per loop.
+        """
+        deg = self._target_degrees
+        return None if deg is None else deg.copy()
+
+    # -- optional capabilities (``None`` where a backend has not got them) -----------
+    @property
+    def inputs(self) -> Inputs | None:
+        """Settable potentiometers and digital inputs (simulated or emulated boards), else ``None``."""
+        return None
+
+    @property
+    def stepping(self) -> Stepping | None:
+        """Stepping of simulated time (a stepped simulation), else ``None`` (the arm runs on the wall clock)."""
+        return None
+
+    def round_trip_s(self) -> float | None:
+        """The median network round trip (s) to a remote arm, ``None`` for a local one."""
+        return None
+
+    @property
+    def description(self) -> str:
+        """A short human-readable name of this arm, for status lines."""
+        return type(self).__name__
+
+    # -- what a status line shows (backends with a link override these) --------------
+    @property
+    def line_rate_hz(self) -> float | None:
+        """Status lines (firmware loops) per second, or ``None`` if the backend cannot tell."""
+        return None
+
+    @property
+    def last_error(self) -> str | None:
+        """The recorded failure of the connection, if any."""
+        return None
+
+    def close(self) -> None:
+        """Disconnect; further calls raise :class:`ArmError`. Safe to call twice."""
+        if not self._closed:
+            self._closed = True
+            self._close()
+
+    @property
+    def closed(self) -> bool:
+        return self._closed
+
+    def _check_open(self) -> None:
+        if self._closed:
+            raise ArmError(f"{type(self).__name__} is closed; connect again with umirobot_edu.connect(...)")
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    def __del__(self):  # best effort: never leave threads/processes behind
+        try:
+            self.close()
+        except Exception:
+            pass
+

@@ -1,0 +1,1 @@
+"""Assignments and their autograder: student versions, sandboxed grading, Gradescope."""

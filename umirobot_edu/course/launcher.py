@@ -1,0 +1,292 @@
+"""The course launcher: the student's workspace, the course index, ``doctor``.
+
+``python -m umirobot_edu`` (``umirobot-edu lab``) copies the course into the
+student's own workspace (default ``~/umirobot-course``, or ``--workspace``, or
+the ``UMIROBOT_WORKSPACE`` environment variable) and opens JupyterLab there at
+the course index.
+
+Copying never loses a student's work. The workspace keeps a manifest
+(``.umirobot-course.json``) of the hash of every file as the course installed
+it. On each run a file is
+
+* **added** when the workspace lacks it,
+* **updated** when the course changed it and the student did not (the file
+  still has the hash the course installed),
+* **kept** when the student changed it (its hash differs from the manifest),
+  and reported, so a newer course version never overwrites a student's notebook.
+"""
+from __future__ import annotations
+
+import argparse
+import hashlib
+import importlib.metadata
+import json
+import os
+import subprocess
+import sys
+import tempfile
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import nbformat
+
+from .safe_files import write_atomic
+
+MANIFEST = ".umirobot-course.json"
+INDEX = "index.ipynb"
+
+#: (number, file stem, title, goals) of the thirteen lectures
+LECTURES: list[tuple[int, str, str, str]] = [
+    (1, "01_welcome_and_the_kit", "Welcome and the kit", "the course, the challenge and its judging, the kit, safety, sim and real arm"),
+    (2, "02_servo_motors", "Servo motors", "PWM at 50 Hz, pulse width to angle, MG996R vs SG90, slewing"),
+    (3, "03_electronics_and_arduino", "Electronics and Arduino programming", "the shield, power, ADC, pull-ups, the firmware loop and protocol"),
+    (4, "04_master_interfaces", "Master interfaces and configuration-space control", "potentiometer masters, calibration, deadband, filtering"),
+    (5, "05_cad_for_grippers", "CAD for grippers", "gripper constraints, a parametric STL gripper, a torque budget"),
+    (6, "06_rotations", "Rotations", "rotation matrices, axis-angle, Euler angles and gimbal lock"),
+    (7, "07_quaternions", "Quaternions", "Hamilton product, conjugate, rotating vectors, double cover, H+/H-, vec4"),
+    (8, "08_dh_forward_kinematics", "DH convention and forward kinematics", "the UMIRobot's DH table, FK symbolically and numerically, the workspace"),
+    (9, "09_differential_kinematics", "Differential kinematics", "translation and rotation Jacobians, singularities, manipulability"),
+    (10, "10_task_space_control", "Task-space control without constraints", "pseudo-inverse and damped least squares, and their joint-limit problem"),
+    (11, "11_quaternion_errors", "Quaternion errors and orientation control", "the switching error and the double cover, alpha"),
+    (12, "12_constrained_control_qp", "Constrained control as a QP", "the paper's controller in cvxpy, joint limits, quadprog's speed"),
+    (13, "13_teleoperation_challenge", "Task-space teleoperation and the challenge", "the teleoperation loop, latency, recording, judging"),
+]
+
+#: assignment number -> the lecture it follows
+ASSIGNMENT_AFTER_LECTURE: dict[str, int] = {"01": 4, "02": 7, "03": 8, "04": 9, "05": 11, "06": 12}
+
+
+def course_root() -> Path:
+    """The folder holding ``lectures/``, ``assignments/`` and ``quizzes/`` (the repository)."""
+    root = Path(__file__).resolve().parents[2]
+    if not (root / "lectures").is_dir():
+        raise FileNotFoundError(
+            f"the course files were not found next to the package ({root}/lectures); "
+            "install umirobot-edu from a clone of its repository (pip install -e .)"
+        )
+    return root
+
+
+def default_workspace() -> Path:
+    return Path(os.environ.get("UMIROBOT_WORKSPACE", Path.home() / "umirobot-course")).expanduser()
+
+
+def _sha256(path: Path) -> str:
+    return hashlib.sha256(path.read_bytes()).hexdigest()
+
+
+@dataclass
+class SyncReport:
+    """What :func:`sync_workspace` did, file by file (paths relative to the workspace)."""
+
+    added: list[str] = field(default_factory=list)
+    updated: list[str] = field(default_factory=list)
+    kept: list[str] = field(default_factory=list)  # changed by the student: left alone
+    unchanged: list[str] = field(default_factory=list)
+
+    def summary(self) -> str:
+        lines = [
+            f"{len(self.added)} added, {len(self.updated)} updated, "
+            f"{len(self.unchanged)} unchanged, {len(self.kept)} kept as you changed them"
+        ]
+        lines += [f"  kept (yours): {p}" for p in self.kept]
+        return "\n".join(lines)
+
+
+def _course_files(root: Path, staging: Path) -> dict[str, Path]:
+    """Workspace-relative path -> the file to install, for everything students receive."""
+    files: dict[str, Path] = {}
+    for nb in sorted((root / "lectures").glob("*.ipynb")):
+        files[f"lectures/{nb.name}"] = nb
+    for extra in sorted((root / "lectures").glob("*")):
+        if extra.is_file() and extra.suffix in {".stl", ".png", ".md", ".csv", ".json"}:
+            files[f"lectures/{extra.name}"] = extra
+    # assignments: only the student version (no solutions, no hidden tests)
+    assignments = root / "assignments"
+    if assignments.is_dir():
+        from umirobot_edu.course.grading import commands as grading
+
+        for src in sorted(p for p in assignments.iterdir() if (p / "manifest.json").is_file()):
+            out = staging / "assignments" / src.name
+            student = Path(grading.assign(src, out)["student"]).parent  # never the grading bundle
+            for f in sorted(student.rglob("*")):
+                if f.is_file():
+                    files[f"assignments/{src.name}/{f.relative_to(student).as_posix()}"] = f
+    # quizzes: the student version (answers as salted hashes only)
+    quizzes = root / "quizzes"
+    if quizzes.is_dir() and any(quizzes.iterdir()):
+        from umirobot_edu.course.quiz.student import write_student_quizzes
+
+        out = staging / "quizzes"
+        write_student_quizzes(quizzes, out)
+        for f in sorted(out.rglob("*")):
+            if f.is_file():
+                files[f"quizzes/{f.relative_to(out).as_posix()}"] = f
+    index = staging / INDEX
+    nbformat.write(course_index(root), index)
+    files[INDEX] = index
+    return files
+
+
+def course_index(root: Path | None = None) -> nbformat.NotebookNode:
+    """The course index notebook: every lecture with its goals, assignment, quiz and links."""
+    root = root or course_root()
+    quiz_files = {p.name[:2]: p for p in (root / "quizzes").glob("*")} if (root / "quizzes").is_dir() else {}
+    assignments = {}
+    if (root / "assignments").is_dir():
+        for a in sorted((root / "assignments").iterdir()):
+            if a.is_dir() and a.name[:2] in ASSIGNMENT_AFTER_LECTURE:
+                assignments[ASSIGNMENT_AFTER_LECTURE[a.name[:2]]] = a.name
+    lines = [
+        "# Teleoperated robots: the basics of design, fabrication, and control",
+        "",
+        "Welcome! Work through the lectures in order; each ends with a short quiz. "
+        "Everything runs on the simulated UMIRobot first; one argument switches to your kit.",
+        "",
+        "| # | Lecture | Goals | Assignment | Quiz |",
+        "|---|---|---|---|---|",
+    ]
+    for number, stem, title, goals in LECTURES:
+        exists = (root / "lectures" / f"{stem}.ipynb").exists()
+        link = f"[{title}](lectures/{stem}.ipynb)" if exists else f"{title} *(coming soon)*"
+        assignment = assignments.get(number)
+        a_link = f"[{assignment}](assignments/{assignment}/)" if assignment else ""
+        q = quiz_files.get(f"{number:02d}")
+        q_link = f"[quiz {number:02d}](quizzes/{q.name})" if q else ""
+        lines.append(f"| {number:02d} | {link} | {goals} | {a_link} | {q_link} |")
+    lines += [
+        "",
+        "Your work lives in this folder. Running the course launcher again adds new course "
+        "files but never overwrites a file you changed.",
+    ]
+    nb = nbformat.v4.new_notebook()
+    cell = nbformat.v4.new_markdown_cell("\n".join(lines))
+    cell.id = "course-index"  # fixed, so an unchanged index is byte-identical between runs
+    nb.cells = [cell]
+    return nb
+
+
+def sync_workspace(workspace: Path, root: Path | None = None) -> SyncReport:
+    """Copy the course into ``workspace`` without ever overwriting a student's change."""
+    root = root or course_root()
+    workspace = Path(workspace)
+    workspace.mkdir(parents=True, exist_ok=True)
+    manifest_path = workspace / MANIFEST
+    manifest: dict[str, str] = {}
+    if manifest_path.exists():
+        try:
+            manifest = json.loads(manifest_path.read_text())["files"]
+        except (ValueError, KeyError, TypeError) as exc:
+            raise ValueError(
+                f"{manifest_path} is damaged ({exc}); move it away and run again "
+                "(no course file you changed will be overwritten: existing files are kept)"
+            ) from exc
+    report = SyncReport()
+    with tempfile.TemporaryDirectory() as staging:
+        for rel, src in _course_files(root, Path(staging)).items():
+            dst = workspace / rel
+            new_hash = _sha256(src)
+            if not dst.exists():
+                report.added.append(rel)
+            else:
+                current = _sha256(dst)
+                if current == new_hash:
+                    report.unchanged.append(rel)
+                    manifest[rel] = new_hash
+                    continue
+                if manifest.get(rel) != current:  # the student edited it (or it was never ours)
+                    report.kept.append(rel)
+                    continue
+                report.updated.append(rel)
+            write_atomic(dst, src.read_bytes())
+            manifest[rel] = new_hash
+    write_atomic(manifest_path, json.dumps({"files": manifest}, indent=1, sort_keys=True))
+    return report
+
+
+def lab(workspace: Path, open_browser: bool = True, extra: list[str] | None = None) -> int:
+    """Sync the workspace and run JupyterLab on it, opened at the course index."""
+    report = sync_workspace(workspace)
+    print(f"Your course workspace: {workspace}\n{report.summary()}")
+    cmd = [
+        sys.executable, "-m", "jupyter", "lab",
+        f"--ServerApp.root_dir={workspace}",
+        f"--LabApp.default_url=/lab/tree/{INDEX}",
+    ]
+    if not open_browser:
+        cmd.append("--no-browser")
+    return subprocess.call(cmd + list(extra or []))
+
+
+# -- doctor -------------------------------------------------------------------------
+PACKAGES = ["numpy", "sympy", "cvxpy", "quadprog", "matplotlib", "meshcat", "pyserial", "ipywidgets", "jupyterlab"]
+
+
+def doctor_checks(start_viewer: bool = True) -> list[tuple[str, bool, str]]:
+    """(check, ok, message) for a student's set-up; messages say what to fix."""
+    checks: list[tuple[str, bool, str]] = []
+    ok_py = sys.version_info >= (3, 10)
+    checks.append(("python", ok_py, f"Python {sys.version.split()[0]}" + ("" if ok_py else ": install Python >= 3.10")))
+    for name in PACKAGES:
+        try:
+            checks.append((name, True, f"{name} {importlib.metadata.version(name)}"))
+        except importlib.metadata.PackageNotFoundError:
+            checks.append((name, False, f"{name} is missing: run ./course again, or pip install -e . in the course folder"))
+    if start_viewer:
+        checks.append(_check_viewer())
+    checks.extend(_check_serial_ports())
+    return checks
+
+
+def _check_viewer() -> tuple[str, bool, str]:
+    code = "from umirobot_edu.viz.viewer import Viewer\nv = Viewer()\nprint(v.web_url, v.mode)\nv.close()\n"
+    try:
+        out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
+    except subprocess.TimeoutExpired:
+        return ("viewer", False, "the meshcat viewer did not start within 60 s")
+    if out.returncode != 0:
+        last = (out.stderr.strip().splitlines() or ["no message"])[-1]
+        return ("viewer", False, f"the meshcat viewer failed to start: {last}")
+    return ("viewer", True, f"the meshcat viewer starts ({out.stdout.strip().splitlines()[-1] if out.stdout.strip() else 'ok'})")
+
+
+def _check_serial_ports() -> list[tuple[str, bool, str]]:
+    from serial.tools import list_ports
+
+    ports = list(list_ports.comports())
+    if not ports:
+        return [("serial", True, "no serial ports found (fine without a kit; plug the UNO in to use the real arm)")]
+    out = []
+    for p in ports:
+        label = f"{p.device} ({p.description})"
+        if sys.platform.startswith("linux") and not os.access(p.device, os.R_OK | os.W_OK):
+            out.append((
+                "serial", False,
+                f"{label}: you may not open it; add yourself to the dialout group: "
+                "sudo usermod -aG dialout $USER, then log out and in again",
+            ))
+        else:
+            out.append(("serial", True, f"{label}: can be opened"))
+    return out
+
+
+def cli(command: str, argv: list[str]) -> int:
+    parser = argparse.ArgumentParser(prog=f"umirobot-edu {command}")
+    if command == "doctor":
+        parser.add_argument("--no-viewer", action="store_true", help="skip starting the viewer")
+        args = parser.parse_args(argv)
+        checks = doctor_checks(start_viewer=not args.no_viewer)
+        for name, ok, message in checks:
+            print(f"[{'ok' if ok else 'FIX'}] {message}")
+        bad = [c for c in checks if not c[1]]
+        print("All good." if not bad else f"{len(bad)} thing(s) to fix, see [FIX] above.")
+        return 0 if not bad else 1
+    parser.add_argument("--workspace", type=Path, default=default_workspace(), help="your course folder (default %(default)s)")
+    parser.add_argument("--no-browser", action="store_true", help="do not open a browser")
+    parser.add_argument("--sync-only", action="store_true", help="update the workspace and exit")
+    args, extra = parser.parse_known_args(argv)
+    workspace = args.workspace.expanduser().resolve()
+    if args.sync_only:
+        print(sync_workspace(workspace).summary())
+        return 0
+    return lab(workspace, open_browser=not args.no_browser, extra=extra)

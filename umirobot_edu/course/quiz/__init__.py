@@ -1,0 +1,1 @@
+"""The weekly quizzes: the Markdown format, student files, grading and LMS exports."""

@@ -1,0 +1,218 @@
+"""The weekly quiz in a notebook: answer, get feedback at once, responses saved.
+
+In a lecture notebook (answers go to ``responses/`` next to the quiz file)::
+
+    from umirobot_edu.ui.quiz_widget import show_quiz
+    show_quiz("02_servo_motors")
+
+The widget reads the *student* file ``NN_name.quiz.json`` (no answer key:
+right/wrong comes from comparing salted hashes, the explanation opens with
+the correct selection; see :mod:`umirobot_edu.course.quiz.student`). Every "Check"
+is one attempt, saved at once to ``responses/NN_name__STUDENT.json`` (atomic
+write, merged with what is on disk). Your **first** attempt per question is
+the one graded; after that you may try again to see the explanation.
+"""
+from __future__ import annotations
+
+import html
+import os
+from pathlib import Path
+
+import ipywidgets as w
+
+from umirobot_edu.course.quiz.export import inline_html, markdown_to_html
+from umirobot_edu.course.quiz.student import (STUDENT_SUFFIX, answer_hash, attempt_order, load_student_quiz,
+                           new_attempt, read_attempts, response_path, save_responses,
+                           student_version, unseal)
+
+#: Environment variables the course launcher may set.
+ENV_QUIZ_DIR = "UMIROBOT_EDU_QUIZ_DIR"
+ENV_STUDENT = "UMIROBOT_EDU_STUDENT"
+ENV_RESPONSES_DIR = "UMIROBOT_EDU_RESPONSES_DIR"
+
+
+def locate_quiz(name: str, quizzes_dir: str | Path | None = None) -> Path:
+    """Find a quiz file by path or by name (``"02_servo_motors"``).
+
+    Looks for ``name`` as a path, then ``NN_name.quiz.json`` in ``quizzes_dir``,
+    ``$UMIROBOT_EDU_QUIZ_DIR``, ``./quizzes``, ``../quizzes`` and ``.``. In the
+    course repository (instructor side) an ``NN_name.md`` source is accepted.
+    """
+    p = Path(name)
+    if p.is_file():
+        return p
+    stem = p.name.removesuffix(STUDENT_SUFFIX).removesuffix(".md")
+    dirs = [quizzes_dir, os.environ.get(ENV_QUIZ_DIR), "quizzes", "../quizzes", "."]
+    tried = []
+    for d in dirs:
+        if not d:
+            continue
+        for candidate in (Path(d) / f"{stem}{STUDENT_SUFFIX}", Path(d) / f"{stem}.md"):
+            tried.append(str(candidate))
+            if candidate.is_file():
+                return candidate
+    raise FileNotFoundError(f"quiz {name!r} not found; looked for: {', '.join(tried)}. "
+                            "Open the course with 'umirobot-edu lab' so your workspace has its quizzes.")
+
+
+def find_quiz(name: str, quizzes_dir: str | Path | None = None) -> dict:
+    """The student version of quiz ``name`` (see :func:`locate_quiz`)."""
+    return _load_any(locate_quiz(name, quizzes_dir))
+
+
+def _load_any(path: Path) -> dict:
+    if path.suffix == ".md":
+        from umirobot_edu.course.quiz.format import parse_quiz
+        return student_version(parse_quiz(path, min_questions=1))
+    return load_student_quiz(path)
+
+
+class QuizWidget:
+    """One quiz as widgets. ``select``/``check`` drive it without a browser.
+
+    Parameters
+    ----------
+    quiz : dict
+        A student quiz (see :func:`find_quiz`).
+    student : str, optional
+        Student id; otherwise ``$UMIROBOT_EDU_STUDENT``, otherwise typed in.
+    responses_dir : path, optional
+        Where response files go (default ``$UMIROBOT_EDU_RESPONSES_DIR`` or
+        ``./responses``; :func:`show_quiz` uses ``responses/`` next to the quiz file).
+    """
+
+    def __init__(self, quiz: dict, student: str | None = None,
+                 responses_dir: str | Path | None = None):
+        self.quiz = quiz
+        self.responses_dir = Path(responses_dir or os.environ.get(ENV_RESPONSES_DIR) or "responses")
+        self._attempts: dict[str, list[dict]] = {}  # per student id typed in
+        self._questions = {q["id"]: q for q in quiz["questions"]}
+        self.student_box = w.Text(value=student or os.environ.get(ENV_STUDENT, ""),
+                                  description="Student id", placeholder="your student id")
+        self.status = w.HTML()
+        self.inputs: dict[str, object] = {}
+        self.feedback: dict[str, w.HTML] = {}
+        rows = [w.HTML(f"<h3>Quiz: {html.escape(quiz.get('title', quiz['quiz']))}</h3>"
+                       f"<p>{html.escape(quiz.get('lecture', ''))}. Your first answer to each "
+                       "question is the one graded; try again afterwards to see the explanation.</p>"),
+                self.student_box]
+        for number, q in enumerate(quiz["questions"], start=1):
+            rows.append(self._question_box(number, q))
+        rows.append(self.status)
+        self.widget = w.VBox(rows)
+
+    def _question_box(self, number: int, q: dict) -> w.VBox:
+        # One row per choice: a checkbox and the text as HTML, so long choices
+        # wrap and `code` renders. Single-answer questions behave as radio buttons.
+        boxes, rows = [], []
+        for c in q["choices"]:
+            box = w.Checkbox(value=False, indent=False, layout=w.Layout(width="2.2em"))
+            label = w.HTML(f"<b>{c['letter']})</b> {inline_html(c['text'])}")
+            boxes.append(box)
+            rows.append(w.HBox([box, label]))
+        if not q["multiple"]:
+            for box in boxes:
+                box.observe(lambda change, me=box, group=boxes: self._exclusive(me, group, change),
+                            names="value")
+        self.inputs[q["id"]] = boxes
+        hint = " <i>(select all that apply)</i>" if q["multiple"] else " <i>(one answer)</i>"
+        button = w.Button(description="Check", button_style="primary")
+        button.on_click(lambda _b, qid=q["id"]: self.check(qid))
+        self.feedback[q["id"]] = w.HTML()
+        head = w.HTML(f"<b>{number}.</b>{hint}" + markdown_to_html(q["text"]))
+        return w.VBox([head, w.VBox(rows), button, self.feedback[q["id"]]])
+
+    @staticmethod
+    def _exclusive(me: w.Checkbox, group: list, change: dict) -> None:
+        if change["new"]:
+            for other in group:
+                if other is not me:
+                    other.value = False
+
+    # ----------------------------------------------------------- actions
+    def selection(self, question_id: str) -> list[str]:
+        """The letters currently ticked for a question."""
+        choices = self._questions[question_id]["choices"]
+        return [c["letter"] for c, box in zip(choices, self.inputs[question_id]) if box.value]
+
+    def select(self, question_id: str, letters) -> None:
+        """Set the selection of a question (what clicking does)."""
+        chosen = {x.lower() for x in letters}
+        for c, box in zip(self._questions[question_id]["choices"], self.inputs[question_id]):
+            box.value = c["letter"] in chosen
+
+    def is_correct(self, question_id: str, letters) -> bool:
+        q = self._questions[question_id]
+        return answer_hash(self.quiz["salt"], question_id, letters) == q["answer_hash"]
+
+    def check(self, question_id: str) -> bool | None:
+        """Record an attempt, save it, show feedback. Returns correctness (None: not recorded)."""
+        out = self.feedback[question_id]
+        student = self.student_box.value.strip()
+        letters = self.selection(question_id)
+        if not student:
+            out.value = "<span style='color:#b00'>Type your student id above first.</span>"
+            return None
+        if not letters:
+            out.value = "<span style='color:#b00'>Pick an answer first.</span>"
+            return None
+        attempts = self._load_saved(student)  # a restarted kernel still knows earlier attempts
+        first = not any(a["question"] == question_id for a in attempts)
+        attempts.append(new_attempt(question_id, letters, seq=len(attempts)))
+        saved = self._save(student, attempts)
+        q = self._questions[question_id]
+        if self.is_correct(question_id, letters):
+            explanation = unseal(q["explanation_sealed"], self.quiz["salt"], question_id, letters)
+            note = "" if first else " (your first answer is the one graded)"
+            out.value = (f"<div style='color:#060'><b>Correct.</b>{note}</div>"
+                         + markdown_to_html(explanation))
+            return True
+        recorded = "Your answer is recorded. " if saved else "Your answer is NOT saved yet (see below). "
+        out.value = ("<div style='color:#b00'><b>Not quite.</b> "
+                     + (recorded if first else "")
+                     + "Try again to see the explanation.</div>")
+        return False
+
+    @property
+    def attempts(self) -> list[dict]:
+        """The current student's attempts (in memory and, after a check, on disk)."""
+        return self._attempts.get(self.student_box.value.strip(), [])
+
+    def _load_saved(self, student: str) -> list[dict]:
+        attempts = self._attempts.setdefault(student, [])
+        path = response_path(self.responses_dir, self.quiz["quiz"], student)
+        known = {a["id"] for a in attempts}
+        attempts += [a for a in read_attempts(path) if a["id"] not in known]
+        attempts.sort(key=attempt_order)
+        return attempts
+
+    def _save(self, student: str, attempts: list[dict]) -> bool:
+        path = response_path(self.responses_dir, self.quiz["quiz"], student)
+        try:
+            result = save_responses(path, self.quiz["quiz"], self.quiz["digest"], student, attempts)
+        except OSError as exc:  # keep the attempts in memory; the next check retries
+            self.status.value = (f"<span style='color:#b00'>Could not save your answers to "
+                                 f"{html.escape(str(path))}: {html.escape(str(exc))}. They are kept "
+                                 "in this notebook and saved with your next check.</span>")
+            return False
+        msg = f"Saved {result.attempts} attempt(s) to <code>{html.escape(str(result.path))}</code>."
+        if result.moved_aside:
+            msg += (f" An unreadable older file was kept as "
+                    f"<code>{html.escape(str(result.moved_aside))}</code>.")
+        self.status.value = msg
+        return True
+
+    def _repr_mimebundle_(self, **kwargs):  # pragma: no cover - needs a front end
+        return self.widget._repr_mimebundle_(**kwargs)
+
+
+def show_quiz(name: str, student: str | None = None, quizzes_dir: str | Path | None = None,
+              responses_dir: str | Path | None = None) -> QuizWidget:
+    """Find quiz ``name`` (e.g. ``"02_servo_motors"``) and return its widget.
+
+    Responses go to ``responses_dir``, else ``$UMIROBOT_EDU_RESPONSES_DIR``,
+    else a ``responses`` folder next to the quiz file, wherever the notebook runs.
+    """
+    path = locate_quiz(name, quizzes_dir)
+    where = responses_dir or os.environ.get(ENV_RESPONSES_DIR) or path.parent / "responses"
+    return QuizWidget(_load_any(path), student=student, responses_dir=where)
