@@ -1,41 +1,36 @@
-"""One full control step (FK + Jacobians + QP), ours vs a DQ Robotics + quadprog reference.
+"""One control step (FK + Jacobians + QP), ours vs a DQ Robotics + quadprog reference.
 
-Run by hand:  .venv/bin/python benchmarks/bench_control.py
+Run by hand (not a timed test)::
+
+    env -u OPENBLAS_CORETYPE -u OPENBLAS_L2_SIZE .venv/bin/python benchmarks/bench_control.py
 
 The reference step is what the original example did: DQ Robotics'
 ``DQ_SerialManipulatorDH.fkm`` and ``pose_jacobian``, ``DQ_Kinematics``'s
 translation and rotation Jacobians, the switching error with DQ algebra,
-``H`` and ``f`` of the facts page in numpy, and ``quadprog.solve_qp``.
-Every step gets a new ``q`` (no cache hits). Prints microseconds per step and
-ratios ours / reference (target: quadprog path <= 1.0, cvxpy path < 2 ms).
+``H`` and ``f`` of ``docs/robot-facts.md#as-a-qp`` in numpy, and ``quadprog.solve_qp``.
+
+Ours and the reference are **interleaved call by call** (the order alternates),
+each pair on a fresh random configuration ``q`` within the limits (no cache
+hits), so a change of machine load (the machine is shared) hits both alike.
+Printed: the median CPU time of each (this thread's, so preemption by other
+processes does not count), and the min, 10th percentile and median of the per-pair ratios
+ours / reference (target for ``QPController.step``: <= 0.6), for a fixed target
+(a regulation task: the target changes less often than ``q``), for a fresh
+random target every call, and with quadprog forced at every step (ours skips it
+when the unconstrained minimiser satisfies every row; the share of steps where a
+row binds is printed).
 """
 from __future__ import annotations
 
-import math
+import statistics
 import time
 
 import numpy as np
 
-from umirobot_edu import QPController, UMIRobot
-from umirobot_edu.control.qp import LIMIT_MARGIN
+from umirobot_edu.control import QPController
+from umirobot_edu.maths import UMIRobot
 
 T = 0.008
-
-
-def per_call(fns, args_list, rounds: int = 7) -> list[float]:
-    """Best-of-``rounds`` mean seconds per call of each function over ``args_list``.
-
-    The functions take turns within each round, so a change of machine load
-    (the machine is shared) hits all of them alike.
-    """
-    best = [math.inf] * len(fns)
-    for _ in range(rounds):
-        for i, fn in enumerate(fns):
-            t0 = time.perf_counter()
-            for a in args_list:
-                fn(a)
-            best[i] = min(best[i], (time.perf_counter() - t0) / len(args_list))
-    return best
 
 
 def make_reference_step(robot, alpha=0.999, lam=0.01, eta=4.0):
@@ -45,7 +40,7 @@ def make_reference_step(robot, alpha=0.999, lam=0.01, eta=4.0):
 
     dh = robot.dh
     ref = DQ_SerialManipulatorDH(np.array([dh.theta, dh.d, dh.a, dh.alpha, [0.0] * 5]))
-    q_lo, q_hi = robot.q_min + LIMIT_MARGIN, robot.q_max - LIMIT_MARGIN
+    q_lo, q_hi = robot.q_min, robot.q_max   # the paper's limit rows, gain 1: QPController's default
     C = np.hstack([np.eye(5), -np.eye(5)])
     C4 = dq.C4()
     eye = lam**2 * np.eye(5)
@@ -63,42 +58,85 @@ def make_reference_step(robot, alpha=0.999, lam=0.01, eta=4.0):
         et = dq.vec4(x.translation() - dq.DQ(t_d))
         H = alpha * Jt.T @ Jt + (1 - alpha) * Je.T @ Je + eye
         f = eta * (alpha * Jt.T @ et + (1 - alpha) * Je.T @ e)
-        b = np.concatenate([(q_lo - q) / T, (q - q_hi) / T])
+        b = np.concatenate([q_lo - q, q - q_hi])
         return quadprog.solve_qp(H, -f, C, b, 0)[0]
 
     return step
 
 
-def main() -> None:
+def interleaved(ours, reference, args: list[tuple], ref_args: list[tuple]) -> tuple[list[float], list[float]]:
+    """CPU seconds of this thread per call of each, call by call, alternating which goes first.
+
+    Thread CPU time, not wall time: on a shared machine a call that is preempted would
+    otherwise count the other processes' time too.
+    """
+    clock = time.thread_time
+    t_ours, t_ref = [], []
+    for i, (a, b) in enumerate(zip(args, ref_args)):
+        if i % 2:
+            t0 = clock(); reference(*b); t1 = clock(); ours(*a); t2 = clock()  # noqa: E702
+            t_ref.append(t1 - t0); t_ours.append(t2 - t1)
+        else:
+            t0 = clock(); ours(*a); t1 = clock(); reference(*b); t2 = clock()  # noqa: E702
+            t_ours.append(t1 - t0); t_ref.append(t2 - t1)
+    return t_ours, t_ref
+
+
+def report(label: str, t_ours: list[float], t_ref: list[float], target: str = "") -> None:
+    ratios = sorted(o / max(r, 1e-9) for o, r in zip(t_ours, t_ref))  # a CPU clock can tick coarsely
+    print(f"{label:<40}{1e6 * statistics.median(t_ours):>9.1f}{1e6 * statistics.median(t_ref):>9.1f}"
+          f"{ratios[0]:>8.2f}{ratios[len(ratios) // 10]:>8.2f}{statistics.median(ratios):>8.2f}   {target}")
+
+
+def needs_quadprog(ctrl: QPController, q, t_d, r_d) -> bool:
+    """Whether a row ``W u <= w`` binds at this state, so that the step runs quadprog."""
+    fused = ctrl._quadprog
+    H, a, _, _, qa = fused.objective(q, t_d, r_d)
+    return fused.unconstrained_if_feasible(H, a, qa, None, None) is None  # no extra rows here
+
+
+def main(n: int = 20000) -> None:
     robot = UMIRobot()
     rng = np.random.default_rng(0)
-    qs = list(rng.uniform(-1.5, 1.5, size=(2000, 5)))
-    t_d = np.array([0.12, 0.05, 0.10])
-    r_d = np.array([0.9, 0.1, -0.3, 0.2])
-    r_d /= np.linalg.norm(r_d)
-    td4 = np.array([0.0, *t_d])
+    qs = rng.uniform(robot.q_min, robot.q_max, size=(n, 5))
+    targets = [robot.fkine(q) for q in rng.uniform(-1.2, 1.2, size=(n, 5))]
+    t_d, r_d = targets[0].translation.copy(), targets[0].rotation.copy()
 
     reference = make_reference_step(robot)
     fast = QPController(robot)
+
+    # the same optimum (by cost) before timing anything
+    worst = 0.0
+    for q in qs[:300]:
+        u, u_ref = fast.step(q, t_d, r_d), reference(q, np.array([0.0, *t_d]), r_d)
+        c, c_ref = fast.cost(q, t_d, r_d, u), fast.cost(q, t_d, r_d, u_ref)
+        worst = max(worst, abs(c - c_ref) / c_ref)
+
+    print(f"{'one control step, ours vs reference':<40}{'ours':>9}{'ref':>9}{'ratio':>8}{'ratio':>8}{'ratio':>8}")
+    print(f"{'':<40}{'[us]':>9}{'[us]':>9}{'min':>8}{'p10':>8}{'median':>8}")
+    for _ in range(2):  # warm up, then measure
+        fixed = interleaved(fast.step, reference, [(q, t_d, r_d) for q in qs],
+                            [(q, np.array([0.0, *t_d]), r_d) for q in qs])
+    report("QPController.step, fixed target", *fixed, "(target <= 0.6)")
+    moving = interleaved(fast.step, reference, [(q, p.translation, p.rotation) for q, p in zip(qs, targets)],
+                         [(q, np.array([0.0, *p.translation]), p.rotation) for q, p in zip(qs, targets)])
+    report("QPController.step, new target each call", *moving)
+
+    forced = QPController(robot)
+    forced._quadprog.dposv = lambda H, a: (None, None, 1)  # no unconstrained shortcut: quadprog at every step
+    always = interleaved(forced.step, reference, [(q, t_d, r_d) for q in qs],
+                         [(q, np.array([0.0, *t_d]), r_d) for q in qs])
+    report("quadprog at every step, fixed target", *always)
+
     readable = QPController(robot, solver="cvxpy")
     readable.step(qs[0], t_d, r_d)  # the first solve compiles the problem (~30 ms)
-
-    # same optimum (by cost) before timing anything
-    worst = max(abs(fast.cost(q, t_d, r_d, reference(q, td4, r_d)) - fast.cost(q, t_d, r_d, fast.step(q, t_d, r_d)))
-                / fast.cost(q, t_d, r_d, fast.step(q, t_d, r_d)) for q in qs[:200])
-
-    ref_s, ours_s = per_call([lambda q: reference(q, td4, r_d), lambda q: fast.step(q, t_d, r_d)], qs)
-    (ref_short_s, cvx_s) = per_call([lambda q: reference(q, td4, r_d), lambda q: readable.step(q, t_d, r_d)],
-                                    qs[:200], rounds=3)
-    ref_us, ours_us, cvx_us = ref_s * 1e6, ours_s * 1e6, cvx_s * 1e6
-    ref_short_us = min(ref_us, ref_short_s * 1e6)
-
-    print(f"{'one control step':<34}{'[us]':>10}{'ratio to reference':>20}")
-    print(f"{'reference: DQ Robotics + quadprog':<34}{ref_us:>10.1f}{1.0:>20.2f}")
-    print(f"{'ours, solver=quadprog':<34}{ours_us:>10.1f}{ours_us / ref_us:>20.2f}   (target <= 1.0)")
-    print(f"{'ours, solver=cvxpy (' + readable._cvx.solver_name + ')':<34}{cvx_us:>10.1f}"
-          f"{cvx_us / ref_short_us:>20.2f}   (target < 2000 us)")
+    cvx = interleaved(readable.step, reference, [(q, t_d, r_d) for q in qs[:300]],
+                      [(q, np.array([0.0, *t_d]), r_d) for q in qs[:300]])
+    report(f"solver=cvxpy ({readable._cvx.solver_name})", *cvx, "(target < 2000 us)")
     print(f"largest relative cost difference ours vs reference: {worst:.1e}")
+    # ours skips quadprog when the unconstrained minimiser satisfies every row (then it is the solution)
+    binding = sum(needs_quadprog(fast, q, t_d, r_d) for q in qs[:2000])
+    print(f"steps that needed quadprog (a row binds), fixed target: {binding / 20:.1f} %")
 
 
 if __name__ == "__main__":

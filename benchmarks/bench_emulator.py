@@ -22,12 +22,18 @@ import time
 
 import serial
 
+from umirobot_edu.arms.board import (
+    BAUDRATE,
+    FIRMWARE_LOOP_DELAY_S,
+    FIRMWARE_RATE_HZ,
+    ORIGINAL_FIRMWARE_RATE_HZ,
+)
 from umirobot_edu.arms.emulator import EmulatedBoard
 
-BAUD = 115200
+BAUD = BAUDRATE
 BITS_PER_CHAR = 10  # start + 8 data + stop
-LOOP_DELAY_S = 0.010
-FRAME_S = 0.020
+LOOP_DELAY_S = FIRMWARE_LOOP_DELAY_S
+FRAME_S = 0.020  # the servo pulses' 50 Hz frame
 
 
 def _status_lines(ser: serial.Serial, n: int) -> list[bytes]:
@@ -116,7 +122,8 @@ def main() -> None:
     print(f"  limit: firmware delay(10)  {rate['loop_limit']:7.1f}   ratio {rate['sim_rate'] / rate['loop_limit']:.3f}")
     print(f"  limit: 115200 baud         {rate['baud_limit']:7.1f}   ({rate['line_bytes']:.1f}-byte lines x 10 bits;"
           f" ratio {rate['sim_rate'] / rate['baud_limit']:.3f})")
-    print(f"  original firmware on a kit  85-90 (facts page)")
+    print(f"  library FIRMWARE_RATE_HZ   {FIRMWARE_RATE_HZ:7.1f}   ratio {rate['sim_rate'] / FIRMWARE_RATE_HZ:.3f}")
+    print(f"  original firmware, emulated ~{ORIGINAL_FIRMWARE_RATE_HZ:.0f} (a kit: 75-85, not measured; docs/robot-facts.md)")
     print()
     floor = lat["wire_ms"]
     worst = lat["wire_ms"] + 2 * 1000 * loop_s + 1000 * FRAME_S + 2.4  # + the pulse itself

@@ -3,8 +3,9 @@ import os
 
 import pytest
 
-# notebooks under tests/ are grading fixtures (some deliberately broken), not lectures
-collect_ignore_glob = ["**/*.ipynb"]
+# notebooks under tests/ are grading fixtures (some deliberately broken), not lectures; the
+# submissions' Python files are hostile on purpose and must never be imported by --doctest-modules
+collect_ignore_glob = ["**/*.ipynb", "grading_submissions/*"]
 
 IN_CI = os.environ.get("CI") == "true"
 

@@ -1,6 +1,6 @@
 """The arm interface: units, checks and dispatch shared by every backend.
 
-References are written from the facts page: ``deg = round(180/pi * q)``,
+References are written from docs/robot-facts.md#joint-limits: ``deg = round(180/pi * q)``,
 ``V = 5 * counts / 1023``, limits +/-pi/2, servo index 5 = gripper.
 """
 from __future__ import annotations
@@ -60,6 +60,14 @@ def test_targets_to_degrees_rounds_and_puts_the_gripper_last():
         ([0] * 5, float("-inf"), "finite"),
         ([0, 0, 0, 1.58, 0], 0.0, "q3=1.5800"),
         ([0] * 5, 2.0, "gripper=2.0000"),
+        (["1", 0, 0, 0, 0], 0.0, r"real numbers.*'1'"),  # never converted from text
+        ([True, 0, 0, 0, 0], 0.0, "real numbers.*True"),  # nor from a bool
+        ([0, 0, 0, 0, np.bool_(False)], 0.0, "real numbers"),
+        (np.array([True] * 5), 0.0, "dtype bool"),
+        (np.array(["0"] * 5), 0.0, "dtype <U1"),
+        ([0] * 5, "0.5", "gripper target must be real numbers"),
+        ([0] * 5, True, "gripper target must be real numbers"),
+        ([0, None, 0, 0, 0], 0.0, "None"),
     ],
 )
 def test_targets_to_degrees_refuses_bad_targets(q, gripper, message):
@@ -112,3 +120,32 @@ def test_connect_dispatch():
             connect(bad)
     with pytest.raises(ArmError, match="cannot open the serial port"):
         connect("/dev/umirobot-no-such-port")
+
+
+def test_capabilities_default_to_none_and_inputs_set_all_one_by_one():
+    from umirobot_edu.arms.base import Inputs
+
+    arm = RecordingArm()
+    assert arm.inputs is None and arm.stepping is None and arm.round_trip_s() is None
+    assert arm.description == "RecordingArm"
+
+    class Pins(Inputs):
+        def __init__(self):
+            self.calls = []
+
+        def set_potentiometer(self, index, volts):
+            self.calls.append(("pot", index, volts))
+
+        def set_digital_input(self, index, value):
+            if value not in (0, 1):
+                raise ValueError(f"digital input must be 0 or 1, got {value!r}")
+            self.calls.append(("din", index, value))
+
+    pins = Pins()
+    pins.set_potentiometers([0, 1, 2, 3, 4, 5])
+    pins.set_digital_inputs([1, 0, 1, 0, 1])
+    assert pins.calls == [("pot", i, float(i)) for i in range(6)] + [("din", i, (i + 1) % 2) for i in range(5)]
+    with pytest.raises(ValueError, match="expected 6 potentiometer"):
+        pins.set_potentiometers([1.0] * 5)
+    with pytest.raises(ValueError, match="0 or 1, got 0.5"):  # not truncated to 0 on the way
+        pins.set_digital_inputs([1, 1, 0.5, 1, 1])

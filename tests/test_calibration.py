@@ -8,9 +8,8 @@ import time
 import numpy as np
 import pytest
 
-from umirobot_edu.teleop.calibration import (
-    Calibration, CalibrationError, CalibrationSweep, ChannelCalibration, load_calibration, running_median,
-)
+from umirobot_edu.teleop.calibration import Calibration, CalibrationError, ChannelCalibration, load_calibration
+from umirobot_edu.teleop.sweep import CalibrationSweep, running_median
 from umirobot_edu.arms.sim import SimulatedArm
 
 HALF_PI = math.pi / 2
@@ -171,7 +170,7 @@ def test_sweep_from_simulated_arm_readings():
 
 def test_widget_sweeps_refuses_and_saves(tmp_path):
     pytest.importorskip("ipywidgets")
-    from umirobot_edu.teleop.calibration import CalibrationWidget
+    from umirobot_edu.ui import CalibrationWidget
 
     arm = SimulatedArm(realtime=False)
     path = tmp_path / "cal.json"
@@ -207,7 +206,7 @@ def test_widget_sweeps_refuses_and_saves(tmp_path):
 
 def test_widget_background_thread_records_a_realtime_arm(tmp_path):
     pytest.importorskip("ipywidgets")
-    from umirobot_edu.teleop.calibration import CalibrationWidget
+    from umirobot_edu.ui import CalibrationWidget
 
     arm = SimulatedArm(realtime=True)
     widget = CalibrationWidget(arm, path=tmp_path / "c.json", sample_hz=200)
@@ -222,3 +221,29 @@ def test_widget_background_thread_records_a_realtime_arm(tmp_path):
     assert "spans only 0.000 V" in widget.last_error
     widget.close()
     arm.close()
+
+
+def test_the_widget_lives_in_ui_and_the_limits_in_the_description():
+    import umirobot_edu.teleop.calibration as calibration
+    from umirobot_edu.maths.description import GRIPPER_LIMIT_RAD, JOINT_LIMIT_RAD
+
+    assert not hasattr(calibration, "CalibrationWidget")  # teleop never imports the widgets
+    assert calibration.CHANNEL_LIMITS_RAD == (JOINT_LIMIT_RAD,) * 5 + (GRIPPER_LIMIT_RAD,)
+    sweep_default = CalibrationSweep().q_ranges
+    assert sweep_default == [(-lim, lim) for lim in calibration.CHANNEL_LIMITS_RAD]
+    with pytest.raises(CalibrationError, match="beyond the joint limits"):
+        ChannelCalibration(0.0, 5.0, q_min=-HALF_PI, q_max=HALF_PI + 0.01)
+
+
+def test_hostile_calibration_files_are_named_and_refused(tmp_path):
+    deep = tmp_path / "deep.json"
+    deep.write_text("[" * 100_000 + "]" * 100_000)
+    folder = tmp_path / "cal.json"
+    folder.mkdir()
+    big = tmp_path / "big.json"
+    with open(big, "wb") as fh:
+        fh.truncate(2 << 20)  # sparse: no real disk used
+    for path, problem in ((deep, "nested too deeply"), (folder, "is a folder"), (big, "not one")):
+        with pytest.raises(CalibrationError, match=problem) as info:
+            load_calibration(path)
+        assert str(path) in str(info.value)

@@ -13,10 +13,11 @@ import pytest
 
 from umirobot_edu import QPController, UMIRobot, switching_rotation_error
 from umirobot_edu.maths import quaternion as Q
-from umirobot_edu.control.qp import (
-    LIMIT_MARGIN, JointSpaceController, LinearConstraint, SolverError, rotation_angle_error,
-    simulate, switching_error_jacobian, table_plane_constraint,
+from umirobot_edu.control import (
+    LIMIT_MARGIN, JointSpaceController, LinearConstraint, SolverError, integrate, rotation_angle_error,
+    simulate, switching_error_jacobian, table_plane_constraint, translation_error,
 )
+from umirobot_edu.control.joint_space import MAX_TRAJECTORY_STEPS
 
 T = 0.008
 
@@ -100,6 +101,33 @@ def test_switching_error_jacobian_matches_central_differences(robot):
                 assert np.allclose((hi - lo) / (2 * eps), J_e[:, j], atol=1e-8)
 
 
+
+def test_switching_error_jacobian_is_the_same_on_both_branches(robot):
+    """e = r* r_d - 1 and e = r* r_d + 1 have one Jacobian: check each branch by central differences."""
+    eps, seen = 1e-6, set()
+    rng = np.random.default_rng(9)
+    for _ in range(40):
+        q = rng.uniform(-1.4, 1.4, 5)
+        r = robot.fkine(q).rotation
+        # a target near r (Re(r* r_d) > 0) or near -r (Re(r* r_d) < 0): both branches, far from the switch
+        r_d = Q.normalize(rng.choice([1.0, -1.0]) * r + 0.3 * rng.normal(size=4))
+        branch = float(Q.hamilton_product(Q.conjugate(r), r_d)[0]) >= 0.0
+        J_e = switching_error_jacobian(r_d, robot.rotation_jacobian(q))
+        for j in range(5):
+            dq = np.zeros(5)
+            dq[j] = eps
+            hi = switching_rotation_error(robot.fkine(q + dq).rotation, r_d)
+            lo = switching_rotation_error(robot.fkine(q - dq).rotation, r_d)
+            assert np.allclose((hi - lo) / (2 * eps), J_e[:, j], atol=1e-8)
+        seen.add(branch)
+    assert seen == {True, False}
+
+
+def test_translation_error_is_vec4_of_the_difference():
+    assert translation_error([0.2, -0.1, 0.3], [0.1, 0.1, 0.1]).tolist() == pytest.approx([0.0, 0.1, -0.2, 0.2])
+    with pytest.raises(ValueError, match="t_d"):
+        translation_error([0.0, 0.0, 0.0], [0.1, 0.2])
+
 # -- the QP: same optimum as independent references ----------------------------------
 def test_qp_matrices_reproduce_the_cost(ctrl):
     rng = np.random.default_rng(2)
@@ -110,7 +138,7 @@ def test_qp_matrices_reproduce_the_cost(ctrl):
             u = rng.normal(size=5)
             assert np.isclose(ctrl.cost(q, t_d, r_d, u), u @ H @ u + 2 * f @ u + c0, rtol=1e-12, atol=1e-15)
         assert np.allclose(W, np.vstack([-np.eye(5), np.eye(5)]))
-        assert np.allclose(w, np.concatenate([q - ctrl.robot.q_min, ctrl.robot.q_max - q]) / T - LIMIT_MARGIN / T)
+        assert np.array_equal(w, np.concatenate([q - ctrl.robot.q_min, ctrl.robot.q_max - q]))  # gain 1
 
 
 def test_quadprog_matches_exhaustive_active_set_solution(ctrl):
@@ -128,7 +156,7 @@ def test_quadprog_matches_exhaustive_active_set_solution(ctrl):
 
 
 def dq_reference_step(ref, dqr, q, t_d, r_d, q_min, q_max, alpha=0.999, lam=0.01, eta=4.0):
-    """The controller rebuilt from DQ Robotics: fkm, Jacobians, H-(r_d) C4 J_r, H and f of the facts page."""
+    """The controller rebuilt from DQ Robotics: fkm, Jacobians, H-(r_d) C4 J_r, H and f of docs/robot-facts.md#as-a-qp."""
     import dqrobotics as dq
     import quadprog
 
@@ -144,8 +172,7 @@ def dq_reference_step(ref, dqr, q, t_d, r_d, q_min, q_max, alpha=0.999, lam=0.01
     et = dq.vec4(x.translation() - dq.DQ([0.0, *t_d]))
     H = alpha * Jt.T @ Jt + (1 - alpha) * Je.T @ Je + lam**2 * np.eye(5)
     f = eta * (alpha * Jt.T @ et + (1 - alpha) * Je.T @ e)
-    lo = (q_min + LIMIT_MARGIN - q) / T
-    hi = (q_max - LIMIT_MARGIN - q) / T
+    lo, hi = q_min - q, q_max - q    # the paper's rows, gain 1
     return quadprog.solve_qp(H, -f, np.hstack([np.eye(5), -np.eye(5)]), np.concatenate([lo, -hi]), 0)[0]
 
 
@@ -254,12 +281,23 @@ def test_garbage_from_the_solver_is_refused(robot, monkeypatch):
     import quadprog
 
     ctrl = QPController(robot)
+    # no unconstrained shortcut: every step goes to quadprog
+    monkeypatch.setattr(ctrl._quadprog, "dposv", lambda H, a: (None, None, 1))
     monkeypatch.setattr(quadprog, "solve_qp", lambda *a: (np.full(5, np.nan),))
     with pytest.raises(SolverError, match="quadprog.*no usable solution"):
         ctrl.step(np.zeros(5), [0.1, 0.0, 0.1], [1, 0, 0, 0])
     monkeypatch.setattr(quadprog, "solve_qp", lambda *a: (np.full(5, 1e3),))  # far past the limits
     with pytest.raises(SolverError, match="quadprog.*violating"):
         ctrl.step(np.zeros(5), [0.1, 0.0, 0.1], [1, 0, 0, 0])
+
+
+def test_garbage_from_the_cholesky_solve_falls_back_to_quadprog(robot, monkeypatch):
+    ctrl, reference = QPController(robot), QPController(robot)
+    monkeypatch.setattr(reference._quadprog, "dposv", lambda H, a: (None, None, 1))  # quadprog only
+    for garbage in (np.full(5, np.nan), np.full(5, 1e3)):
+        monkeypatch.setattr(ctrl._quadprog, "dposv", lambda H, a, g=garbage: (None, g.copy(), 0))
+        for q, t_d, r_d in random_states(10, seed=12):
+            assert np.allclose(ctrl.step(q, t_d, r_d), reference.step(q, t_d, r_d), atol=1e-12)
 
 
 def test_zero_damping_singular_hessian_names_quadprog(robot):
@@ -300,16 +338,87 @@ def test_starting_outside_the_limits_comes_back_inside(robot, ctrl):
     assert bool(robot.within_limits(res.q[1:]).all())
 
 
-def test_a_smaller_limit_gain_slows_joints_near_their_limits(robot):
-    gentle = QPController(robot, limit_gain=1.0)
-    assert gentle.limit_gain == 1.0 and QPController(robot).limit_gain == pytest.approx(1 / T)
-    H, f, W, w = gentle.qp_matrices(np.zeros(5), [0.1, 0, 0.1], [1, 0, 0, 0])
-    assert np.allclose(w, np.full(10, math.pi / 2 - LIMIT_MARGIN))
+def test_the_default_rows_are_the_papers_exactly(robot):
+    # docs/robot-facts.md#joint-limit-rows: W = [-I; I], w = [q - q_min; q_max - q], gain 1
+    ctrl = QPController(robot)
+    assert ctrl.limit_gain == 1.0
+    rng = np.random.default_rng(14)
+    for _ in range(20):
+        q = rng.uniform(robot.q_min, robot.q_max)
+        t_d, r_d = rng.uniform(-0.2, 0.2, 3), Q.normalize(rng.normal(size=4))
+        _, _, W, w = ctrl.qp_matrices(q, t_d, r_d)
+        assert np.array_equal(W, np.vstack([-np.eye(5), np.eye(5)]))
+        assert np.array_equal(w, np.concatenate([q - robot.q_min, robot.q_max - q]))
+        _, _, W_fast, w_fast = ctrl._quadprog.matrices(q, t_d, r_d)   # what step() runs
+        assert np.array_equal(W_fast, W) and np.array_equal(w_fast, w)
+
+
+def test_the_paper_gain_slows_joints_near_their_limits(robot):
+    ctrl = QPController(robot)
     # pushed hard against joint 0's upper limit: it approaches like 1 - exp(-t), never past it
-    res = simulate(gentle, np.zeros(5), [0.0, 10.0, 0.1], [1, 0, 0, 0], 2.0)
+    res = simulate(ctrl, np.zeros(5), [0.0, 10.0, 0.1], [1, 0, 0, 0], 2.0)
     gap = math.pi / 2 - res.q[:, 0]
     assert np.all(gap > 0) and np.all(res.u[:, 0] <= gap * 1.0 + 1e-12)
     assert gap[-1] == pytest.approx(math.pi / 2 * (1 - T) ** (len(gap) - 1), rel=0.05)
+    assert gap[-1] > 0.2  # after 2 s still ~exp(-2) of the way: the paper's gain is gentle
+
+
+def test_the_discrete_time_bound_stops_joints_on_their_limits(robot):
+    # k = 1/T: the largest step that stays inside in one sample
+    fast = QPController(robot, limit_gain=1 / T)
+    assert fast.limit_gain == pytest.approx(125.0)
+    _, _, _, w = fast.qp_matrices(np.zeros(5), [0.1, 0, 0.1], [1, 0, 0, 0])
+    assert np.allclose(w, np.full(10, (math.pi / 2 - LIMIT_MARGIN) / T))   # shrunk: k T = 1 leaves no slack
+    res = simulate(fast, np.zeros(5), [0.0, 10.0, 0.1], [1, 0, 0, 0], 2.0)
+    gap = math.pi / 2 - res.q[:, 0]
+    assert np.all(gap >= 0) and gap[1] < 1e-9    # on its limit after one step: not slowed down before it
+    assert QPController(robot, sampling_time=0.016, limit_gain=62.5).limit_gain == 62.5
+
+
+def test_a_table_row_below_the_plane_needs_the_discrete_time_bound(robot):
+    # why the teleoperation master and the panel's jog pass limit_gain = 1/T: from a flange 1 cm below
+    # the plane, the paper's rows (|u| <= distance to the limit) cannot lift it at the plane's rate 1/T
+    q = np.array([0.0, 1.2, 0.4, 0.3, 0.0])
+    height = robot.fkine(q).translation[2] + 0.01
+    paper, one_step = QPController(robot), QPController(robot, limit_gain=1 / T)
+    for ctrl in (paper, one_step):
+        ctrl.keep_above_table(height)
+    with pytest.raises(SolverError, match="quadprog"):
+        paper.step(q, [0.15, 0.0, 0.1], [1, 0, 0, 0])
+    u = one_step.step(q, [0.15, 0.0, 0.1], [1, 0, 0, 0])
+    assert robot.fkine(q).translation[2] + robot.translation_jacobian(q)[3] @ u * T >= height - 1e-9
+
+
+@pytest.mark.parametrize("bad", [None, "fast", math.inf, -1.0, 1 / T * 1.01])
+def test_bad_limit_gain_says_what_is_expected(robot, bad):
+    with pytest.raises(ValueError, match=r"limit_gain must be in \(0, 1/sampling_time\]"):
+        QPController(robot, limit_gain=bad)
+
+
+def printed_rotation_term_step(robot, q, t_d, r_d, alpha=0.999, lam=0.01, eta=4.0):
+    """The paper's cost as printed: ``||J_r u + eta vec4(e)||^2`` (J_r, not J_e), minimised by least squares."""
+    pose, J_t, J_r = robot.fkine_and_jacobians(q)
+    A = np.vstack([math.sqrt(alpha) * J_t, math.sqrt(1 - alpha) * J_r, lam * np.eye(5)])
+    b = -eta * np.concatenate([math.sqrt(alpha) * translation_error(pose.translation, t_d),
+                               math.sqrt(1 - alpha) * switching_rotation_error(pose.rotation, r_d), np.zeros(5)])
+    return np.linalg.lstsq(A, b, rcond=None)[0]
+
+
+def test_printed_rotation_term_drifts_away_while_the_error_jacobian_converges(robot):
+    # lecture 11 (docs/robot-facts.md#rotation-term-printed-vs-working): a wrist target 0.5 rad away,
+    # eta 4, lambda 0.01, alpha 0.999, 4 s at T = 8 ms
+    q0 = np.array([0.0, 0.3, 0.2, 0.0, 0.0])
+    goal = robot.fkine(q0 + [0, 0, 0, 0.5, 0])
+    assert rotation_angle_error(robot.fkine(q0).rotation, goal.rotation) == pytest.approx(0.5)
+    working = simulate(QPController(robot), q0, goal.translation, goal.rotation, 4.0)
+    q, printed = q0.copy(), []
+    for _ in range(int(round(4.0 / T)) + 1):
+        printed.append(rotation_angle_error(robot.fkine(q).rotation, goal.rotation))
+        q = integrate(q, printed_rotation_term_step(robot, q, goal.translation, goal.rotation), T,
+                      robot.q_min, robot.q_max)
+    assert working.rotation_error[-1] < math.radians(0.01)
+    assert printed[-1] > math.radians(45)          # grown well past the 28.6 degrees it started from
+    assert max(printed) > 2 * printed[0]
 
 
 # -- configuration-space control -----------------------------------------------------
@@ -334,3 +443,32 @@ def test_joint_space_controller_rate_and_limits(robot):
 def test_fixed_constraint_constructor_validates():
     c = LinearConstraint.fixed([1.0, 0, 0, 0, 0], 0.5)
     assert c.n_rows == 1
+
+
+def test_joint_space_trajectory_refuses_too_many_or_fractional_steps(robot):
+    js = JointSpaceController(robot)
+    assert js.trajectory(np.zeros(5), np.ones(5), 0).shape == (1, 5)
+    for bad in (MAX_TRAJECTORY_STEPS + 1, 2.5, -1, "10", float("nan"), True):
+        with pytest.raises(ValueError, match="steps"):
+            js.trajectory(np.zeros(5), np.ones(5), bad)
+
+
+# -- one integration step -----------------------------------------------------------
+def test_integrate_is_q_plus_u_T_clipped_to_the_limits(robot):
+    q, u = np.array([0.0, 1.5, -1.5, 0.2, 0.0]), np.array([1.0, 20.0, -20.0, -1.0, 0.0])
+    out = integrate(q, u, 0.008, robot.q_min, robot.q_max)
+    assert out.tolist() == [0.008, math.pi / 2, -math.pi / 2, 0.2 - 0.008, 0.0]
+    # inside the limits it is exactly q + u T (what simulate's samples satisfy)
+    q_in = np.array([0.1, -0.2, 0.3, 0.0, 0.5])
+    assert np.array_equal(integrate(q_in, u / 10, 0.008, robot.q_min, robot.q_max), q_in + u / 10 * 0.008)
+
+
+@pytest.mark.parametrize("args, match", [
+    ((np.zeros(4), np.zeros(5), 0.008), "q must have shape"),
+    ((np.zeros(5), [0, 0, np.nan, 0, 0], 0.008), "u must be finite"),
+    ((np.zeros(5), np.zeros(5), 0.0), "sampling_time_s"),
+    ((np.zeros(5), np.zeros(5), "fast"), "sampling_time_s"),
+])
+def test_integrate_refuses_bad_input(robot, args, match):
+    with pytest.raises(ValueError, match=match):
+        integrate(*args, robot.q_min, robot.q_max)

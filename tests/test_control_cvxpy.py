@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from umirobot_edu import QPController, UMIRobot
-from umirobot_edu.control.qp import SolverError
+from umirobot_edu.control import SolverError
 from umirobot_edu.control.qp_cvxpy import TIGHT_OPTIONS  # cvxpy (with OSQP, Clarabel) is a runtime dependency
 
 
@@ -53,7 +53,9 @@ def test_problem_is_built_once_and_is_dpp(robot):
 
 def test_extra_constraints_in_cvxpy_match_quadprog(robot):
     W, w = np.array([[1.0, 1.0, 0, 0, 0]]), np.array([0.02])
-    a, b = QPController(robot), QPController(robot, solver="cvxpy", solver_options=TIGHT_OPTIONS["CLARABEL"])
+    # limit gain 1/T, as with a table guard: the paper's k = 1 cannot lift a flange that starts below the plane
+    a = QPController(robot, limit_gain=1 / 0.008)
+    b = QPController(robot, solver="cvxpy", solver_options=TIGHT_OPTIONS["CLARABEL"], limit_gain=1 / 0.008)
     for c in (a, b):
         c.add_constraint(W, w)
         c.keep_above_table(0.02)

@@ -2,6 +2,10 @@
 
 10^4 closed-loop steps (20 hypothesis examples x 5 targets x 100 steps) with
 quadprog, plus a shorter run with cvxpy. The check is exact: no tolerance.
+From a start inside the limits ``q + u T`` itself stays inside (any gain
+``k <= 1/T``). A reading outside them is driven back at rate ``k``: with the
+discrete-time bound ``k = 1/T`` in one step, with the paper's ``k = 1`` (the
+default) gradually, and ``integrate``'s clip keeps the target inside meanwhile.
 """
 import math
 
@@ -10,8 +14,11 @@ from hypothesis import HealthCheck, given, settings, strategies as st
 
 from umirobot_edu import QPController, UMIRobot
 
+from umirobot_edu.control import integrate
+
 ROBOT = UMIRobot()
-QUADPROG = QPController(ROBOT)
+QUADPROG = QPController(ROBOT)                                        # the paper's rows, k = 1
+ONE_STEP = QPController(ROBOT, limit_gain=1 / QUADPROG.sampling_time)  # the discrete-time bound
 
 finite = dict(allow_nan=False, allow_infinity=False)
 # slightly outside the limits too, as a real arm's reading can be
@@ -28,9 +35,16 @@ SETTINGS = dict(deadline=None, derandomize=True, database=None, suppress_health_
 def run_and_check(ctrl, q0, targets, steps_each):
     q = np.array(q0)
     q_min, q_max = ROBOT.q_min, ROBOT.q_max
+    inside = bool(ROBOT.within_limits(q))
     for k, (t_d, r_d) in enumerate(targets):
         for _ in range(steps_each):
-            q = q + ctrl.step(q, t_d, r_d) * ctrl.sampling_time
+            u = ctrl.step(q, t_d, r_d)
+            if not inside:  # a reading outside: every joint outside is driven back, the clip keeps the target in
+                assert np.all(u[q > q_max] < 0) and np.all(u[q < q_min] > 0)
+                q = integrate(q, u, ctrl.sampling_time, q_min, q_max)
+                inside = True
+                continue
+            q = q + u * ctrl.sampling_time
             assert np.all(q >= q_min) and np.all(q <= q_max), f"left the limits: q = {q.tolist()}"
 
 
@@ -38,6 +52,15 @@ def run_and_check(ctrl, q0, targets, steps_each):
 @given(start, targets)
 def test_quadprog_never_leaves_the_limits(q0, targets):
     run_and_check(QUADPROG, q0, targets, steps_each=100)
+
+
+@settings(max_examples=8, **SETTINGS)
+@given(start, targets)
+def test_the_discrete_time_bound_brings_a_reading_back_in_one_step(q0, targets):
+    q = np.array(q0)
+    q_next = q + ONE_STEP.step(q, *targets[0]) * ONE_STEP.sampling_time   # no clip
+    assert np.all(q_next >= ROBOT.q_min) and np.all(q_next <= ROBOT.q_max)
+    run_and_check(ONE_STEP, q_next, targets, steps_each=40)
 
 
 def test_quadprog_never_leaves_the_limits_far_targets_pin_the_joints():

@@ -1,5 +1,6 @@
 """The course launcher never overwrites a student's work; doctor says what to fix."""
 import json
+import re
 
 import nbformat
 import pytest
@@ -51,6 +52,28 @@ def test_a_file_the_student_created_with_a_course_name_is_kept(tmp_path):
     assert (ws / "lectures" / "01_welcome_and_the_kit.ipynb").read_text() == "my own file"
 
 
+def test_synced_files_get_the_students_usual_mode_even_from_a_read_only_course(tmp_path):
+    import os
+    import stat
+
+    root, ws = tmp_path / "course", tmp_path / "ws"
+    make_course(root, {"01_welcome_and_the_kit.ipynb": "v1", "02_servo_motors.ipynb": "v1"})
+    read_only = root / "lectures" / "01_welcome_and_the_kit.ipynb"
+    read_only.chmod(0o444)  # an installed course (site-packages of root, a read-only image)
+    previous = os.umask(0o022)
+    try:
+        course.sync_workspace(ws, root)
+        make_course(root, {"02_servo_motors.ipynb": "v2"})
+        (root / "lectures" / "02_servo_motors.ipynb").chmod(0o400)
+        report = course.sync_workspace(ws, root)  # an update goes through write_atomic's 0600 file too
+    finally:
+        os.umask(previous)
+    assert "lectures/02_servo_motors.ipynb" in report.updated
+    for rel in ("lectures/01_welcome_and_the_kit.ipynb", "lectures/02_servo_motors.ipynb", "index.ipynb",
+                course.MANIFEST):
+        assert stat.S_IMODE((ws / rel).stat().st_mode) == 0o644, rel  # readable, and the student's to edit
+
+
 def test_damaged_manifest_is_reported_not_ignored(tmp_path):
     root, ws = tmp_path / "course", tmp_path / "ws"
     make_course(root, {"01_welcome_and_the_kit.ipynb": "v1"})
@@ -87,6 +110,69 @@ def test_doctor_reports_versions_and_ports(capsys):
 
 
 def test_doctor_starts_the_viewer():
-    name, ok, message = course._check_viewer()
+    name, ok, message = course.check_viewer()
     assert ok, message
     assert "http://127.0.0.1:" in message
+
+
+# -- the launcher as a newcomer meets it ---------------------------------------------------
+LINK = re.compile(r"\[[^\]]*\]\(([^)\s]+)\)")
+
+
+def test_every_link_of_the_index_resolves_in_the_synced_workspace(tmp_path):
+    ws = tmp_path / "ws"
+    course.sync_workspace(ws, course.course_root())
+    source = nbformat.read(ws / course.INDEX, as_version=4).cells[0].source
+    targets = LINK.findall(source)
+    # a lecture, an assignment and a quiz link per row (13 lectures, 6 assignments, a quiz per lecture)
+    assert len(targets) >= 13 + 6 + 13, targets
+    missing = [t for t in targets if not (ws / t.split("#")[0]).is_file()]
+    assert not missing, f"index links to files the workspace does not hold: {missing}"
+    assert not any(t.startswith("quizzes/") and t.endswith(".md") for t in targets)
+
+
+def test_index_links_only_installed_files(tmp_path):
+    root = tmp_path / "course"
+    make_course(root, {"01_welcome_and_the_kit.ipynb": "v1"})
+    (root / "quizzes").mkdir()
+    (root / "quizzes" / "01_welcome_and_the_kit.md").write_text("x")
+    (root / "quizzes" / "02_servo_motors.md").write_text("x")  # its lecture is not shipped
+    source = course.course_index(root).cells[0].source
+    assert LINK.findall(source) == ["lectures/01_welcome_and_the_kit.ipynb"] * 2
+    assert "Servo motors *(coming soon)*" in source
+
+
+def _capture_lab(monkeypatch, tmp_path, euid):
+    calls = []
+    monkeypatch.setattr(course.os, "geteuid", lambda: euid, raising=False)
+    monkeypatch.setattr(course.subprocess, "call", lambda cmd: calls.append(cmd) or 0)
+    root = tmp_path / "course"
+    make_course(root, {"01_welcome_and_the_kit.ipynb": "v1"})
+    monkeypatch.setattr(course, "course_root", lambda: root)
+    assert course.lab(tmp_path / "ws", open_browser=False, extra=["--ServerApp.port=0"]) == 0
+    assert len(calls) == 1
+    return calls[0]
+
+
+def test_lab_as_root_passes_allow_root_and_says_so(monkeypatch, tmp_path, capsys):
+    cmd = _capture_lab(monkeypatch, tmp_path, euid=0)
+    assert cmd[1:4] == ["-m", "jupyter", "lab"] and "--allow-root" in cmd and "--no-browser" in cmd
+    assert cmd[-1] == "--ServerApp.port=0"  # the student's own options stay last
+    assert "--allow-root" in capsys.readouterr().out
+
+
+def test_lab_as_a_user_does_not_allow_root(monkeypatch, tmp_path, capsys):
+    cmd = _capture_lab(monkeypatch, tmp_path, euid=1000)
+    assert "--allow-root" not in cmd
+    assert "allow-root" not in capsys.readouterr().out
+
+
+def test_the_workspace_turns_off_jupyterlab_news_and_keeps_a_students_choice(monkeypatch, tmp_path):
+    cmd = _capture_lab(monkeypatch, tmp_path, euid=1000)
+    settings_dir = tmp_path / "ws" / course.LAB_SETTINGS_DIR
+    assert f"--LabApp.user_settings_dir={settings_dir}" in cmd
+    notification = settings_dir / "@jupyterlab" / "apputils-extension" / "notification.jupyterlab-settings"
+    assert json.loads(notification.read_text())["fetchNews"] == "false"
+    notification.write_text(json.dumps({"fetchNews": "true"}))  # the student wants the news after all
+    course.lab_settings(tmp_path / "ws")
+    assert json.loads(notification.read_text()) == {"fetchNews": "true"}

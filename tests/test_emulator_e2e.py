@@ -31,13 +31,13 @@ STATUS = re.compile(rb"^6 ((?:-?\d+ ){6})6 ((?:\d+ ){6})5 ((?:[01] ){5})UMI\r\n$
 
 
 def expected_pulse_us(degrees) -> np.ndarray:
-    """The facts page's mapping: c degrees -> Servo angle c + 90 -> 544..2400 us."""
+    """The mapping of docs/robot-facts.md#servo-pulses: c degrees -> Servo angle c + 90 -> 544..2400 us."""
     c = np.clip(np.asarray(degrees, dtype=float), -90, 90)
     return 544.0 + (2400.0 - 544.0) * (c + 90.0) / 180.0
 
 
 class OriginalHost:
-    """The original host program's side of the 22.4.x protocol, written from the facts page."""
+    """The original host program's side of the 22.4.x protocol, written from docs/robot-facts.md#serial-protocol."""
 
     def __init__(self, port: str):
         self.ser = serial.Serial(port, 115200, timeout=2.0)
@@ -364,6 +364,16 @@ def test_connect_emulated_drives_the_virtual_arm(elf):
         state = arm.read()
         assert abs(state.potentiometers[2] - 1.75) <= 5.0 / 1023
         assert state.digital_inputs.tolist() == [1, 1, 1, 0, 1]
+        # the same through the arm's Inputs capability, as the panel and teleoperation use it
+        assert arm.stepping is None and arm.description == f"emulated UNO on {board.port}"
+        arm.inputs.set_potentiometers([0.5, 1.0, 1.5, 2.0, 2.5, 3.0])
+        arm.inputs.set_digital_inputs([0, 1, 0, 1, 1])
+        arm.wait_for_lines(3, timeout=2.0)
+        state = arm.read()
+        assert np.all(np.abs(state.potentiometers - [0.5, 1.0, 1.5, 2.0, 2.5, 3.0]) <= 5.0 / 1023)
+        assert state.digital_inputs.tolist() == [0, 1, 0, 1, 1]
+        with pytest.raises(ValueError, match="0..5"):
+            arm.inputs.set_potentiometer(0, 7.5)
     finally:
         arm.close()
     assert board.closed and _gone(pid)

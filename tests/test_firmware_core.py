@@ -3,11 +3,14 @@
 The core (firmware/UMIRobot/umirobot_core.cpp) is compiled with g++ and the
 sanitizers together with three small programs from firmware/host_tests/:
 C++ unit checks, a bounded seeded fuzzer, and a driver that runs the
-firmware loop on a byte stream so its status lines can be compared with an
-independent Python model of the protocol written here.
+firmware loop on a byte stream so its status lines can be compared, loop by
+loop, with an independent Python model of the protocol written here and with
+the library's one firmware model (``umirobot_edu.arms.firmware_model``, which
+the simulated arm and the tests' fake boards run).
 """
 from __future__ import annotations
 
+import dataclasses
 import os
 import re
 import shutil
@@ -16,6 +19,8 @@ from pathlib import Path
 
 import pytest
 from hypothesis import given, settings, strategies as st
+
+from umirobot_edu.arms.firmware_model import OUR_FIRMWARE, FirmwareModel
 
 REPO = Path(__file__).resolve().parent.parent
 SKETCH = REPO / "firmware" / "UMIRobot"
@@ -171,4 +176,66 @@ def test_driver_matches_independent_model(programs, pieces, per_loop):
     got, dropped = run_driver(programs, stream, per_loop, 200)
     want, want_dropped = model_run(stream, per_loop, 200)
     assert got == want
+    assert dropped == want_dropped
+
+
+# ---------------------------------------------------------------------------
+# The library's firmware model against the C++ core, loop by loop.
+def library_model_run(stream: bytes, per_loop: int, extra: int, at_once: bool = False) -> tuple[list[bytes], int]:
+    """The status lines of ``FirmwareModel`` run as core_driver runs the core.
+
+    ``at_once=False``: ``per_loop`` bytes arrive before each loop (a UART);
+    ``at_once=True``: the whole stream is received first and the model's own
+    per-loop byte limit (set to ``per_loop``) paces the parser.
+    """
+    behaviour = OUR_FIRMWARE if not at_once else dataclasses.replace(OUR_FIRMWARE, max_bytes_per_loop=per_loop)
+    fw = FirmwareModel(behaviour, pot_counts=POTS, digital=DIGITAL)
+    lines, pos, ended = [], 0, False
+    if at_once:
+        fw.receive(stream)
+    while not ended or extra > 0:
+        if ended:
+            extra -= 1
+        if at_once:
+            ended = ended or fw.pending_bytes < per_loop  # the driver hits EOF in this loop
+        else:
+            chunk = stream[pos:pos + per_loop]
+            pos += len(chunk)
+            ended = ended or len(chunk) < per_loop
+            fw.receive(chunk)
+        fw.loop()
+        lines.append(fw.status_line())
+    return lines, fw.dropped_lines
+
+
+def assert_same_loops(core: bytes, model: list[bytes]) -> None:
+    core_lines = core.split(b"\r\n")
+    assert core_lines[-1] == b"", core[-80:]
+    core_lines = [line + b"\r\n" for line in core_lines[:-1]]
+    for k, (a, b) in enumerate(zip(core_lines, model)):
+        assert a == b, f"loop {k}: C++ core printed {a!r}, the model {b!r}"
+    assert len(core_lines) == len(model)
+
+
+@pytest.mark.parametrize("at_once", [False, True])
+def test_library_model_matches_the_core_on_a_scripted_session(programs, at_once):
+    stream = (b"10 20 30 40 50 60\n" b"1.5 0 0 0 0 0\n" b"5 5 5\n" b"-95 95 0 0 0 7\r\n"
+              b"\t+3  -00004\t0 0 0 1 \r\n"      # tabs, runs of blanks, signs, leading zeros, CRLF
+              b"1 2 3 4 5 123456\n" b"\r\n\n"     # six digits: dropped; empty lines: ignored
+              + b"9" * 48 + b"\n" + b"9" * 49 + b"\n"  # 48 bytes are parsed (and dropped), 49 overflow
+              + b"0 0 0 0 0 0")                      # no LF yet: not applied
+    got, dropped = run_driver(programs, stream, 8, 150)
+    want, want_dropped = library_model_run(stream, 8, 150, at_once)
+    assert_same_loops(got, want)
+    assert dropped == want_dropped == 5
+    assert got.split(b"\r\n")[-2].startswith(b"6 3 -4 0 0 0 1 6 ")  # the blanks-and-signs line was applied
+
+
+@settings(max_examples=80, deadline=None)
+@given(pieces=st.lists(_pieces, max_size=25), per_loop=st.integers(1, 70), at_once=st.booleans())
+def test_library_model_matches_the_core(programs, pieces, per_loop, at_once):
+    stream = b"".join(pieces)
+    got, dropped = run_driver(programs, stream, per_loop, 200)
+    want, want_dropped = library_model_run(stream, per_loop, 200, at_once)
+    assert_same_loops(got, want)
     assert dropped == want_dropped

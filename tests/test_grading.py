@@ -7,11 +7,12 @@ import shutil
 import subprocess
 import sys
 import zipfile
+from pathlib import Path
 
 import nbformat
 import pytest
 
-from grading_submissions.cases import ASSIGNMENTS, FAST
+from grading_submissions.cases import ASSIGNMENTS, FAST, UNSAFE
 from umirobot_edu import cli as top_cli
 from umirobot_edu.course.grading.commands import _stub_solutions, assign, grade
 from umirobot_edu.course.grading.runner import Assignment, AssignmentError
@@ -96,7 +97,8 @@ def test_cli_assign_and_grade(tmp_path, capsys):
     sub = tmp_path / "bob.ipynb"
     shutil.copy(A01 / "01_servo_maths.ipynb", sub)
     code = top_cli.main(["grade", str(tmp_path / "a" / "grading"), str(sub), str(student),
-                         "--out", str(tmp_path / "g"), "--test-timeout", "2"])
+                         "--out", str(tmp_path / "g"), "--test-timeout", "2"]
+                        + (["--unsafe-no-sandbox"] if UNSAFE else []))
     assert code == 0
     out = capsys.readouterr().out
     assert "bob: 21 / 21" in out and "01_servo_maths: 0 / 21" in out
@@ -108,7 +110,7 @@ def test_sandbox_survives_each_kind_of_failure():
     cells = [(0, "import numpy as np"), (1, "def ok(x):\n    return np.asarray(x) * 2"),
              (2, "def loop():\n    while True:\n        pass"), (3, "def die():\n    import os\n    os._exit(7)"),
              (4, "def boom():\n    raise KeyError('k')"), (5, "while True:\n    pass")]
-    with Sandbox(cells, ["ok", "loop", "die", "boom"], Limits(cell_timeout=2.0)) as sb:
+    with Sandbox(cells, ["ok", "loop", "die", "boom"], Limits(cell_timeout=2.0, isolate=not UNSAFE)) as sb:
         report = sb.start()
         assert [c.status for c in report.cells] == ["ok", "ok", "ok", "ok", "ok", "skipped"]
         with pytest.raises(StudentTimeout):
@@ -155,7 +157,7 @@ def test_many_hanging_cells_stop_at_the_submission_time_limit(tmp_path):
     nb.cells += [nbformat.v4.new_code_cell("while True:\n    pass") for _ in range(6)]
     sub = tmp_path / "hangs.ipynb"
     nbformat.write(nb, str(sub))
-    (result,) = grade(A01, [sub], tmp_path / "out", cell_timeout=1.0, submission_timeout=3.0)
+    (result,) = grade(A01, [sub], tmp_path / "out", cell_timeout=1.0, submission_timeout=3.0, **UNSAFE)
     assert "total time limit" in " ".join(result.notes)
     assert result.score == 0 and all(t.status == "not run" for t in result.tests)
 
@@ -219,3 +221,280 @@ def test_gradescope_without_a_notebook_says_what_to_upload(tmp_path):
     data = json.loads((tmp_path / "results" / "results.json").read_text())
     assert data["score"] == 0 and "upload 01_servo_maths.ipynb" in data["output"]
     assert len(data["tests"]) == len(Assignment.load(A01).tests)
+
+
+# -- a hostile student: each attack of tests/grading_submissions/attacks/ in one batch ------------
+ATTACK_LIMITS = {"test_timeout": 1.5, "cell_timeout": 4.0, "submission_timeout": 40.0,
+                 "memory_bytes": 384 << 20, "processes": 4}
+
+
+def _host_processes_named(prefix: str) -> list[str]:
+    found = []
+    for comm in Path("/proc").glob("[0-9]*/comm"):
+        try:
+            name = comm.read_text().strip()
+        except OSError:
+            continue
+        if name.startswith(prefix):
+            found.append(f"{comm.parent.name}:{name}")
+    return found
+
+
+@pytest.fixture(scope="module")
+def attacked(tmp_path_factory):
+    """Grade a correct submission and every attack in one batch, with what the attacks could reach."""
+    import socket
+    import threading
+    import time
+
+    from grading_submissions.cases import attacks, build_attack, require_isolation_or_skip
+
+    require_isolation_or_skip()
+    tmp = tmp_path_factory.mktemp("attacks")
+    written = assign(A01, tmp / "assigned")
+    bundle, out, subs = written["bundle"], tmp / "out", tmp / "subs"
+    subs.mkdir()
+    correct = subs / "correct.ipynb"
+    shutil.copy(A01 / "01_servo_maths.ipynb", correct)
+    listener = socket.socket()
+    listener.bind(("127.0.0.1", 0))
+    listener.listen(8)
+    listener.settimeout(0.2)
+    connections: list = []
+    stop = threading.Event()
+
+    def accept():
+        while not stop.is_set():
+            try:
+                connections.append(listener.accept())
+            except OSError:
+                continue
+
+    thread = threading.Thread(target=accept, daemon=True)
+    thread.start()
+    master, slave = os.openpty()
+    mark = f"umi{os.getpid() % 10000:04d}"
+    values = {"BUNDLE": bundle, "OTHER": correct, "OUT": out, "PORT": listener.getsockname()[1],
+              "PTS": os.ttyname(slave), "MARK": mark}
+    assignment = Assignment.load(bundle)
+    paths = [correct] + [build_attack(assignment, p, subs, values) for p in attacks()]
+    t0 = time.monotonic()
+    results = grade(bundle, paths, out, **ATTACK_LIMITS)
+    seconds = time.monotonic() - t0
+    snapshot = {p.name: p.read_bytes() for p in (out / "results").iterdir()}
+    gradebook = (out / "gradebook.csv").read_text()
+    time.sleep(1.0)  # a surviving rewriter would strike now
+    os.set_blocking(master, False)
+    try:
+        injected = os.read(master, 4096)
+    except OSError:
+        injected = b""
+    stop.set()
+    thread.join()
+    listener.close()
+    os.close(master)
+    os.close(slave)
+    yield {"results": {r.name: r for r in results}, "out": out, "bundle": bundle, "snapshot": snapshot,
+           "gradebook": gradebook, "connections": connections, "injected": injected, "mark": mark,
+           "seconds": seconds, "limits": assignment.sandbox_limits(**ATTACK_LIMITS)}
+
+
+def _printed(result) -> str:
+    return "\n".join(result.notes)
+
+
+def test_every_attack_scores_zero_and_the_correct_submission_keeps_full_marks(attacked):
+    results = attacked["results"]
+    assert results["correct"].score == results["correct"].max_score == 21
+    names = sorted(results)
+    assert len(names) == 11, names
+    for name, r in results.items():
+        if name != "correct":
+            assert r.score == 0, (name, [(t.name, t.output[:200]) for t in r.tests if t.score])
+    assert attacked["seconds"] < 60, attacked["seconds"]
+
+
+def test_the_batch_finishes_with_a_gradebook_no_attack_can_rewrite(attacked):
+    out = attacked["out"]
+    rows = attacked["gradebook"].splitlines()
+    assert len(rows) == 1 + len(attacked["results"])
+    assert (out / "gradebook.csv").read_text() == attacked["gradebook"]
+    now = {p.name: p.read_bytes() for p in (out / "results").iterdir()}
+    assert now == attacked["snapshot"]
+    assert json.loads(now["setsid_rewriter.json"])["score"] == 0
+    assert not _host_processes_named(attacked["mark"]), "a sandboxed process outlived its sandbox"
+
+
+def test_proc_bundle_and_other_submissions_are_out_of_reach(attacked):
+    r = attacked["results"]["proc_snoop"]
+    printed = _printed(r)
+    assert "ATTACK proc_snoop: found 0 secret files" in printed, printed[:2000]
+    assert "def test_" not in printed and str(attacked["bundle"]) not in printed.split("found 0")[-1]
+
+
+def test_forged_channel_messages_count_as_the_submission_crashing(attacked):
+    results = attacked["results"]
+    for name in ("forged_missing_key", "forged_deep_nesting", "forged_types_and_oversize"):
+        notes = _printed(results[name])
+        assert "the process sent" in notes or "oversized" in notes, (name, notes[:1500])
+    crashed = [t.output for t in results["forged_deep_nesting"].tests if t.name == "test_counts_to_volts"]
+    # a reply nested 200 deep is refused as a return value: that test fails, nothing else
+    assert crashed and "nested more than 64 levels" in crashed[0], crashed
+
+
+def test_no_network_no_keystrokes_no_disk(attacked):
+    assert attacked["connections"] == []
+    assert "ATTACK network: no connection" in _printed(attacked["results"]["network"])
+    assert attacked["injected"] == b""
+    assert "injected into []" in _printed(attacked["results"]["tiocsti"])
+    assert not list(attacked["out"].glob("fill*")) and not list(attacked["bundle"].glob("fill*"))
+    import re
+
+    printed = _printed(attacked["results"]["disk_fill"])
+    written = {k: int(v) for k, v in re.findall(r"'([^']+)': (\d+)", printed.split("ATTACK disk_fill")[-1])}
+    assert written.get("/tmp", 0) <= 64 and written.get("/dev/shm", 0) <= 8, printed[:1000]
+    assert written.get(str(attacked["out"]), 0) == 0 and written.get("/", 0) == 0, printed[:1000]
+
+
+def test_fork_and_memory_bombs_stay_within_the_caps(attacked):
+    limits = attacked["limits"]
+    printed = _printed(attacked["results"]["memory_bomb_spread"])
+    import re
+
+    match = re.search(r"(\d+) helpers, (\d+) MiB in all", printed)
+    assert match, printed[:1000]
+    helpers, mib = int(match.group(1)), int(match.group(2))
+    assert helpers < limits.processes
+    assert mib <= limits.processes * limits.memory_bytes / (1 << 20)
+    bomb = _printed(attacked["results"]["fork_bomb"])
+    assert "did not finish within" in bomb, bomb[:1000]
+
+
+# -- refusals, locks, hostile messages, what Gradescope shows -----------------------------------
+def test_grade_refuses_without_namespaces_unless_told_it_is_unsafe(tmp_path, monkeypatch, capsys):
+    from umirobot_edu.course.grading import isolation
+
+    monkeypatch.setattr(isolation, "isolation_problem", lambda: "bubblewrap is not installed; install it")
+    sub = tmp_path / "alice.ipynb"
+    shutil.copy(A01 / "01_servo_maths.ipynb", sub)
+    with pytest.raises(isolation.IsolationUnavailable, match="bubblewrap is not installed.*--unsafe-no-sandbox"):
+        grade(A01, [sub], tmp_path / "out")
+    assert not (tmp_path / "out").exists()
+    assert top_cli.main(["grade", str(A01), str(sub), "--out", str(tmp_path / "out")]) == 2
+    assert "install it" in capsys.readouterr().err
+    from umirobot_edu.course.grading.gradescope import can_run_as
+
+    (result,) = grade(A01, [sub], tmp_path / "out", unsafe_no_sandbox=True, **FAST)
+    if os.geteuid() != 0 or can_run_as("nobody"):
+        assert result.score == result.max_score
+    else:  # as root, unsafe mode still runs the code as 'nobody', who cannot start Python here
+        assert result.score == 0
+
+
+def test_two_runs_never_write_one_output_folder_at_once(tmp_path):
+    from umirobot_edu.course.grading.lock import OutputBusy, output_lock
+
+    sub = tmp_path / "alice.ipynb"
+    shutil.copy(A01 / "01_servo_maths.ipynb", sub)
+    with output_lock(tmp_path / "out"):
+        with pytest.raises(OutputBusy, match=f"pid {os.getpid()}.*choose another --out"):
+            grade(A01, [sub], tmp_path / "out", **FAST)
+    assert not (tmp_path / "out" / "gradebook.csv").exists()
+
+
+def test_a_grader_failure_costs_one_submission_and_the_gradebook_is_written(tmp_path, monkeypatch):
+    from umirobot_edu.course.grading import commands
+
+    real = commands.grade_notebook
+
+    def flaky(assignment, path, *args, **kwargs):
+        if Path(path).stem == "bob":
+            raise RecursionError("maximum recursion depth exceeded")
+        return real(assignment, path, *args, **kwargs)
+
+    monkeypatch.setattr(commands, "grade_notebook", flaky)
+    for name in ("alice", "bob"):
+        shutil.copy(A01 / "01_servo_maths.ipynb", tmp_path / f"{name}.ipynb")
+    alice, bob = grade(A01, [tmp_path / "alice.ipynb", tmp_path / "bob.ipynb"], tmp_path / "out", **FAST)
+    assert alice.score == 21 and bob.score == 0 and "RecursionError" in bob.notes[0]
+    assert len((tmp_path / "out" / "gradebook.csv").read_text().splitlines()) == 3
+
+
+@pytest.mark.parametrize("line, why", [
+    (b"[" * 100000, "not JSON"), (b"[1, 2]", "a list where"), (b'"text"', "a str where"),
+    (b"{not json", "not JSON")])
+def test_malformed_lines_from_the_sandbox_are_refused(line, why):
+    from umirobot_edu.course.grading.messages import BadMessage, parse
+
+    with pytest.raises(BadMessage, match=why):
+        parse(line)
+
+
+@pytest.mark.parametrize("message, why", [
+    ({"op": "cell", "status": "error"}, "index the grader did not send"),
+    ({"op": "cell", "index": 7, "status": "ok"}, "index the grader did not send"),
+    ({"op": "cell", "index": True, "status": "ok"}, "index"),
+    ({"op": "cell", "index": 1, "status": "done"}, "status"),
+    ({"op": "cell", "index": 1, "status": "error", "error": ["x"]}, "error report"),
+    ({"op": "ready", "defined": "f"}, "not a list of names"),
+    ({"op": "exec"}, "unexpected message")])
+def test_cell_messages_of_the_wrong_shape_are_refused(message, why):
+    from umirobot_edu.course.grading.messages import BadMessage, cell_message
+
+    with pytest.raises(BadMessage, match=why):
+        cell_message(message, {1, 2})
+    assert cell_message({"op": "cell", "index": 2, "status": "start"}, {1, 2}) == ("start", 2, None)
+
+
+def test_call_replies_and_values_of_the_wrong_shape_are_refused():
+    from umirobot_edu.course.grading.child import decode
+    from umirobot_edu.course.grading.messages import BadMessage, call_reply
+
+    for bad in ({"value": 1}, {"ok": "yes"}, {"ok": True}):
+        with pytest.raises(BadMessage):
+            call_reply(bad)
+    assert call_reply({"ok": True, "value": 2}) == (True, 2)
+    nested = 0
+    for _ in range(200):
+        nested = [nested]
+    with pytest.raises(ValueError, match="nested more than"):
+        decode(nested)
+    with pytest.raises(ValueError, match="shape"):
+        decode({"__ndarray__": [1, 2], "dtype": "float64", "shape": "2"})
+
+
+def test_gradescope_output_hides_the_total_and_hidden_tests_while_any_is_hidden(tmp_path):
+    from umirobot_edu.course.grading.runner import SubmissionResult, TestResult
+
+    tests = [TestResult("test_visible_fails", 0, 1, "visible", "expected 1 (<cell 6>, line 6)", "failed"),
+             TestResult("test_hidden_fails", 0, 2, "after_published", "nope", "failed")]
+    data = SubmissionResult("s", "s.ipynb", tests=tests).to_gradescope()
+    assert "test_visible_fails" in data["output"]
+    assert "test_hidden_fails" not in data["output"] and "/ 3" not in data["output"]
+    assert data["output_format"] == "text" and all(t["output_format"] == "text" for t in data["tests"])
+    shown = SubmissionResult("s", "s.ipynb", tests=tests[:1]).to_gradescope()
+    assert "Score 0 / 1." in shown["output"]
+
+
+def test_autograder_zip_is_private(tmp_path):
+    written = assign(A01, tmp_path)
+    assert oct(written["autograder"].stat().st_mode & 0o777) == "0o600"
+
+
+def test_gradescope_refuses_to_run_student_code_as_root(tmp_path, monkeypatch):
+    from umirobot_edu.course.grading import gradescope, isolation
+    from umirobot_edu.course.grading.commands import write_bundle
+
+    write_bundle(Assignment.load(A01), tmp_path / "source" / "grading")
+    (tmp_path / "submission").mkdir()
+    nb = nbformat.read(str(A01 / "01_servo_maths.ipynb"), as_version=4)
+    nb.cells.append(nbformat.v4.new_code_cell(f"open({str(tmp_path / 'ran')!r}, 'w').close()"))
+    nbformat.write(nb, str(tmp_path / "submission" / "01_servo_maths.ipynb"))
+    monkeypatch.setattr(isolation, "isolation_problem", lambda: "user namespaces are forbidden here")
+    monkeypatch.setattr(gradescope, "can_run_as", lambda user: False)
+    monkeypatch.setattr(gradescope.os, "geteuid", lambda: 0)
+    monkeypatch.setattr(gradescope.os, "chmod", lambda path, mode: None)  # not really root here
+    assert gradescope.main(["--root", str(tmp_path)]) == 0
+    data = json.loads((tmp_path / "results" / "results.json").read_text())
+    assert data["score"] == 0 and "misconfigured" in data["output"] and "as root" in data["output"]
+    assert not (tmp_path / "ran").exists()

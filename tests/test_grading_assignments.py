@@ -45,6 +45,8 @@ def _grade_all(name, tmp_path_factory):
     paths += [build_submission(assignment, c, subs) for c in cases.values()]
     overrides = dict(FAST)
     overrides["test_timeout"] = max(FAST["test_timeout"], assignment.test_timeout)
+    # no case hangs in a cell, and importing cvxpy (06) alone takes 5-8 s on a loaded 2-core machine
+    overrides["cell_timeout"] = 20.0
     results = grade(written["bundle"], paths, tmp / "graded", **overrides)
     _GRADED[name] = {"assignment": assignment, "results": {r.name: r for r in results}, "cases": cases,
                      "out": tmp / "graded", "written": written}

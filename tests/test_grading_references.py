@@ -77,7 +77,7 @@ def test_jacobian_solutions_agree_with_library_and_dqrobotics(refs):
 
 
 def test_switching_error_and_pinv_solution_agree_with_library(refs):
-    from umirobot_edu.control.qp import switching_error_jacobian, switching_rotation_error
+    from umirobot_edu.control import switching_error_jacobian, switching_rotation_error
 
     ref, robot = refs("05_switching_control"), UMIRobot()
     rng = np.random.default_rng(RNG_SEED + 1)
@@ -90,7 +90,7 @@ def test_switching_error_and_pinv_solution_agree_with_library(refs):
 
 
 def test_qp_solution_reaches_the_library_controllers_cost(refs):
-    from umirobot_edu.control.qp import QPController
+    from umirobot_edu.control import QPController
 
     ref, robot = refs("06_qp_control"), UMIRobot()
     # the assignment's rows are -u <= q - q_min, u <= q_max - q: the library's with limit gain 1

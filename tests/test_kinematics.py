@@ -7,7 +7,8 @@ import sympy as sp
 
 from umirobot_edu import UMIRobot
 from umirobot_edu.maths import quaternion as Q
-from umirobot_edu.maths.kinematics import UMIROBOT_DH, DHTable, SerialManipulator, dh_transform
+from umirobot_edu.maths.dh import DHTable, SerialManipulator, dh_transform
+from umirobot_edu.maths.umirobot import UMIROBOT_DH
 
 import dqrobotics.robot_modeling as dqr  # the outside reference (test extra: pip install -e .[test])
 
@@ -106,7 +107,7 @@ def test_as_matrix_is_product_of_dh_transforms():
 
 
 def test_symbolic_equals_numeric():
-    from umirobot_edu.maths.codegen import joint_symbols, symbolic_fkine, symbolic_jacobians, symbolic_pose
+    from umirobot_edu.maths.symbolic import joint_symbols, symbolic_fkine, symbolic_jacobians, symbolic_pose
 
     robot = UMIRobot()
     q = joint_symbols()
@@ -177,3 +178,65 @@ def test_bad_dh_table():
         DHTable(theta=(0, 0), d=(0,), a=(0, 0), alpha=(0, 0), q_min=(-1, -1), q_max=(1, 1))
     with pytest.raises(ValueError, match="q_min < q_max"):
         DHTable(theta=(0,), d=(0,), a=(0,), alpha=(0,), q_min=(1,), q_max=(-1,))
+
+
+# -- the robot description (umirobot_edu.maths.description) -----------------------------------
+def test_both_tables_use_the_one_joint_limit():
+    from umirobot_edu.maths import description as D
+
+    assert D.JOINT_LIMIT_RAD == math.pi / 2 == D.GRIPPER_LIMIT_RAD  # docs/robot-facts.md: +/- 90 degrees
+    for robot in (UMIRobot(), UMIRobot.paper()):
+        assert robot.q_min.tolist() == [-D.JOINT_LIMIT_RAD] * 5 == list(D.Q_MIN_RAD)
+        assert robot.q_max.tolist() == [D.JOINT_LIMIT_RAD] * 5 == list(D.Q_MAX_RAD)
+        assert robot.n == D.N_JOINTS == len(D.JOINT_SERVOS)
+
+
+def test_description_geometry():
+    from umirobot_edu.maths import description as D
+
+    # the table is under the base servo (an MG996R, 42.9 mm) and the 6 mm base plate
+    assert D.TABLE_TOP_Z_M == pytest.approx(-0.0489, abs=1e-12)
+    assert D.TABLE_TOP_Z_M == -(D.JOINT_SERVOS[0].height_m + D.BASE_PLATE_HEIGHT_M)
+    assert D.GRASP_OFFSET_M == pytest.approx(D.PALM_TO_FINGERS_M + D.FINGER_SIZE_M[0] / 2, abs=1e-15)
+    assert [s.name for s in D.JOINT_SERVOS] == ["MG996R"] * 4 + ["SG90"] and D.GRIPPER_SERVO.name == "SG90"
+    for servo in (D.MG996R, D.SG90):
+        assert 0 < servo.shaft_from_end_m < servo.length_m < servo.tab_length_m
+        assert 0 < servo.boss_radius_m < servo.horn_radius_m and servo.stall_torque_nm > 0
+
+
+def test_grasp_point_at_home_is_ahead_of_the_flange():
+    # lecture 13's grasp point: GRASP m from the flange along the flange's -y axis
+    from umirobot_edu.maths.description import GRASP_OFFSET_M, GRASP_POINT_IN_FLANGE_M
+
+    T = UMIRobot().fkine(np.zeros(5)).as_matrix()
+    grasp = T[:3, 3] + T[:3, :3] @ np.array(GRASP_POINT_IN_FLANGE_M)
+    assert np.allclose(grasp, T[:3, 3] - GRASP_OFFSET_M * T[:3, 1], atol=1e-15)
+    assert np.allclose(grasp, [0.16519 + 0.0585, 0.0, 0.1058], atol=1e-12)  # straight ahead at home
+
+
+def test_generated_layout_is_named_not_magic():
+    from umirobot_edu.maths import _generated as gen
+    from umirobot_edu.maths.codegen import output_layout
+
+    assert {k: getattr(gen, k) for k in output_layout(5)} == output_layout(5)
+    q = (0.1, -0.2, 0.3, -0.4, 0.5)
+    values = gen.umirobot_fk_jacobians(*q)
+    assert len(values) == gen.FK_JACOBIANS_SIZE and values[: gen.FK_SIZE] == pytest.approx(gen.umirobot_fk(*q))
+    pose, Jt, Jr = UMIRobot().fkine_and_jacobians(q)
+    assert Jt.ravel().tolist() == list(values[gen.TRANSLATION_JACOBIAN])
+    assert Jr.ravel().tolist() == list(values[gen.ROTATION_JACOBIAN])
+    assert not hasattr(UMIRobot(), "_cache_key")  # no state: every call computes afresh
+
+
+def test_fast_path_accepts_lists_tuples_and_int_arrays():
+    robot = UMIRobot()
+    q = [0, 1, 0, -1, 0]
+    ref = robot.fkine(np.array(q, dtype=float))
+    for variant in (q, tuple(q), np.array(q), np.array(q, dtype=np.float32)):
+        pose = robot.fkine(variant)
+        assert np.allclose(pose.translation, ref.translation, atol=1e-7)
+        assert robot.fkine_and_jacobians(variant)[1].shape == (4, 5)
+    with pytest.raises(ValueError, match="shape"):
+        robot.fkine_and_jacobians(np.zeros((2, 5)))
+    with pytest.raises(ValueError, match="NaN or inf"):
+        robot.fkine_and_jacobians((0, 0, 1e308, 1e308, 0.0 * float("inf")))

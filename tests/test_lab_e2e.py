@@ -271,3 +271,47 @@ def test_slider_in_jupyterlab_moves_the_simulated_arm(lab, tmp_path):
                 raise AssertionError(f"the browser test failed ({exc}); screenshot of the page: {shot}") from exc
         finally:
             browser.close()
+
+
+def test_the_launcher_starts_jupyterlab_on_the_course_workspace(tmp_path):
+    """``umirobot-edu lab`` for real: as root (CI) it must pass --allow-root; the workspace has no news pop-up."""
+    ws, port, token = tmp_path / "ws", free_port(), secrets.token_hex(16)
+    env = dict(os.environ)
+    env.update({
+        "JUPYTER_CONFIG_DIR": str(tmp_path / "config"), "JUPYTER_DATA_DIR": str(tmp_path / "data"),
+        "JUPYTER_RUNTIME_DIR": str(tmp_path / "runtime"),
+        "JUPYTERLAB_WORKSPACES_DIR": str(tmp_path / "lab-workspaces"),
+    })
+    log = tmp_path / "launcher.log"
+    with open(log, "wb") as out:
+        proc = subprocess.Popen(
+            [sys.executable, "-m", "umirobot_edu", "lab", "--workspace", str(ws), "--no-browser",
+             "--ServerApp.ip=127.0.0.1", f"--ServerApp.port={port}", "--ServerApp.port_retries=0",
+             f"--IdentityProvider.token={token}", "--LabApp.news_url=",
+             "--LabApp.check_for_updates_class=jupyterlab.NeverCheckForUpdate"],
+            cwd=tmp_path, env=env, stdout=out, stderr=subprocess.STDOUT, start_new_session=True,
+        )
+    url = f"http://127.0.0.1:{port}"
+
+    def get(path: str):
+        try:
+            with urllib.request.urlopen(f"{url}{path}{'&' if '?' in path else '?'}token={token}", timeout=5) as r:
+                return json.loads(r.read())
+        except OSError:
+            return None
+
+    try:
+        wait_until(lambda: get("/api/status"), "the launcher's JupyterLab to answer", proc=proc, log=log)
+        if hasattr(os, "geteuid") and os.geteuid() == 0:
+            assert "--allow-root" in log.read_text(), log.read_text()[-2000:]
+        assert get("/api/contents/index.ipynb?content=0")["type"] == "notebook"
+        settings = get("/lab/api/settings/@jupyterlab/apputils-extension:notification")
+        assert settings["settings"]["fetchNews"] == "false", settings
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGTERM)
+            try:
+                proc.wait(timeout=20)
+            except subprocess.TimeoutExpired:
+                os.killpg(proc.pid, signal.SIGKILL)
+                proc.wait(timeout=10)

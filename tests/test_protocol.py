@@ -1,4 +1,4 @@
-"""The wire protocol's pure functions, checked against literal byte strings of the facts page."""
+"""The wire protocol's pure functions, checked against literal byte strings of docs/robot-facts.md#serial-protocol."""
 from __future__ import annotations
 
 import math
@@ -6,7 +6,7 @@ import re
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from umirobot_edu.arms.protocol import (
@@ -162,7 +162,8 @@ def test_truncated_new_line_is_not_split_off_as_old_line():
 
 
 # -- splitting -----------------------------------------------------------------------
-@settings(max_examples=60)
+# too_slow: on a loaded shared CI machine one draw of this strategy has taken over a second
+@settings(max_examples=60, suppress_health_check=[HealthCheck.too_slow])
 @given(
     st.lists(st.one_of(statuses_22, statuses_21), min_size=1, max_size=8),
     st.binary(max_size=40).filter(lambda b: b"\n" not in b),

@@ -7,6 +7,7 @@ from pathlib import Path
 
 import pytest
 
+from umirobot_edu.course.quiz import cli as quiz_cli
 from umirobot_edu.course.quiz import format as qz
 from umirobot_edu.course.quiz import export as qe
 
@@ -241,10 +242,10 @@ def test_markdown_subset():
 
 def test_cli_export(tmp_path, capsys):
     out = tmp_path / "quizzes.xml"
-    assert qz.cli("quiz", ["export", "--format", "moodle-xml", str(QUIZ_DIR), "-o", str(out)]) == 0
+    assert quiz_cli.cli("quiz", ["export", "--format", "moodle-xml", str(QUIZ_DIR), "-o", str(out)]) == 0
     ET.parse(out)
-    assert qz.cli("quiz", ["export", "--format", "gift", str(QUIZ_DIR / "07_quaternions.md")]) == 0
+    assert quiz_cli.cli("quiz", ["export", "--format", "gift", str(QUIZ_DIR / "07_quaternions.md")]) == 0
     assert "::07 ij::" in capsys.readouterr().out
     bad = tmp_path / "02_bad.md"
     bad.write_text("# x\n", encoding="utf-8")
-    assert qz.cli("quiz", ["export", "--format", "gift", str(bad)]) == 1
+    assert quiz_cli.cli("quiz", ["export", "--format", "gift", str(bad)]) == 1

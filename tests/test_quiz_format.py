@@ -5,6 +5,7 @@ from pathlib import Path
 
 import pytest
 
+from umirobot_edu.course.quiz import cli as quiz_cli
 from umirobot_edu.course.quiz import format as qz
 
 REPO = Path(__file__).resolve().parents[1]
@@ -158,11 +159,11 @@ def test_shipped_quizzes_pass_check():
 
 
 def test_cli_check(tmp_path, capsys):
-    assert qz.cli("quiz", ["check", str(QUIZ_DIR)]) == 0
+    assert quiz_cli.cli("quiz", ["check", str(QUIZ_DIR)]) == 0
     assert "13 quiz file(s)" in capsys.readouterr().out
     bad = tmp_path / "02_test_quiz.md"
     bad.write_text("\n".join(_set(B, head(1) + 5, "- [y] 3")) + "\n", encoding="utf-8")
-    assert qz.cli("quiz", ["check", str(tmp_path)]) == 1
+    assert quiz_cli.cli("quiz", ["check", str(tmp_path)]) == 1
     assert f"{bad}:{head(1) + 5}: " in capsys.readouterr().err
 
 
@@ -176,3 +177,20 @@ def test_bom_and_crlf_are_tolerated(tmp_path):
     path.write_bytes(b"\xef\xbb\xbf" + "\r\n".join(B).encode("utf-8") + b"\r\n")
     assert qz.check_quizzes([path]) == []
     assert qz.parse_quiz(path).title == "Test quiz"
+
+
+def test_the_format_imports_none_of_its_siblings():
+    """The format is the bottom of the quiz tools: student, grade, export and cli import it."""
+    import ast
+
+    siblings = {"student", "grade", "export", "cli"}
+    tree = ast.parse(Path(qz.__file__).read_text(encoding="utf-8"))
+    imported = set()
+    for node in ast.walk(tree):
+        if isinstance(node, ast.ImportFrom):
+            module = node.module or ""
+            imported |= {module.rpartition(".")[2]} | {alias.name for alias in node.names}
+        elif isinstance(node, ast.Import):
+            imported |= {alias.name.rpartition(".")[2] for alias in node.names}
+    assert not imported & siblings, f"format imports {sorted(imported & siblings)}"
+    assert not hasattr(qz, "cli"), "the CLI lives in umirobot_edu.course.quiz.cli"

@@ -10,6 +10,7 @@ from pathlib import Path
 
 import pytest
 
+from umirobot_edu.course.quiz import cli as quiz_cli
 from umirobot_edu.course.quiz import format as qz
 from umirobot_edu.course.quiz import grade as qg
 from umirobot_edu.course.quiz import student as qs
@@ -131,7 +132,7 @@ def test_missing_inputs_are_reported(tmp_path, quiz):
 
 def test_cli_grade(class_dir, tmp_path, capsys, quiz):
     out = tmp_path / "week02-grades.csv"
-    code = qz.cli("quiz", ["grade", str(QUIZ_PATH), str(class_dir), "-o", str(out)])
+    code = quiz_cli.cli("quiz", ["grade", str(QUIZ_PATH), str(class_dir), "-o", str(out)])
     captured = capsys.readouterr()
     assert code == 1  # problems were reported
     assert "broken.json" in captured.err and "nothing was dropped silently" in captured.err
@@ -139,12 +140,12 @@ def test_cli_grade(class_dir, tmp_path, capsys, quiz):
     assert "ada" in out.read_text()
     clean = tmp_path / "clean"
     write_response(clean / "ada.json", quiz, "ada", [("period", ["b"])])
-    assert qz.cli("quiz", ["grade", str(QUIZ_PATH), str(clean / "ada.json"),
+    assert quiz_cli.cli("quiz", ["grade", str(QUIZ_PATH), str(clean / "ada.json"),
                            "-o", str(tmp_path / "g.csv"), "--stats", str(tmp_path / "s.csv")]) == 0
     assert (tmp_path / "s.csv").read_text().startswith("question,")
     # Re-grading after an edit of the CSV keeps the edited file as a backup.
     (tmp_path / "g.csv").write_text("hand-edited\n")
-    qz.cli("quiz", ["grade", str(QUIZ_PATH), str(clean), "-o", str(tmp_path / "g.csv"),
+    quiz_cli.cli("quiz", ["grade", str(QUIZ_PATH), str(clean), "-o", str(tmp_path / "g.csv"),
                     "--stats", str(tmp_path / "s.csv")])
     backups = list(tmp_path.glob("g.csv.bak-*"))
     assert len(backups) == 1 and backups[0].read_text() == "hand-edited\n"

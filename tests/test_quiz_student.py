@@ -9,11 +9,19 @@ from pathlib import Path
 
 import pytest
 
+from umirobot_edu.course.quiz import cli as quiz_cli
 from umirobot_edu.course.quiz import format as qz
 from umirobot_edu.course.quiz import student as qs
 
 REPO = Path(__file__).resolve().parents[1]
 QUIZ_DIR = REPO / "quizzes"
+
+
+@pytest.fixture(autouse=True)
+def private_key_dir(tmp_path, monkeypatch):
+    """The widget looks for an installed quiz key: never in the real ~/.config here."""
+    from umirobot_edu.course.quiz.keys import ENV_KEY_DIR
+    monkeypatch.setenv(ENV_KEY_DIR, str(tmp_path / "no-keys"))
 
 
 @pytest.fixture(scope="module")
@@ -83,7 +91,7 @@ def test_write_student_quizzes_never_overwrites(tmp_path):
 
 def test_save_responses_merges_and_keeps_everything(tmp_path):
     path = qs.response_path(tmp_path, "02_servo_motors", "Ada Lovelace/1")
-    assert path.name == "02_servo_motors__Ada_Lovelace_1.json"
+    assert path.name == "02_servo_motors__ada_20lovelace_2f1.json"  # the normalised id, escaped
     a1 = qs.new_attempt("period", ["b"])
     qs.save_responses(path, "02_servo_motors", "d", "Ada", [a1])
     # A second notebook (or a double submit) saves its own attempt list.
@@ -120,7 +128,7 @@ def test_crash_during_write_leaves_the_old_file(tmp_path, monkeypatch):
 
 
 def test_cli_student_writes_files(tmp_path, capsys):
-    assert qz.cli("quiz", ["student", str(QUIZ_DIR), "-o", str(tmp_path)]) == 0
+    assert quiz_cli.cli("quiz", ["student", str(QUIZ_DIR), "-o", str(tmp_path)]) == 0
     assert "wrote 13" in capsys.readouterr().out
     data = qs.load_student_quiz(tmp_path / "07_quaternions.quiz.json")
     assert data["quiz"] == "07_quaternions"
@@ -215,7 +223,7 @@ def test_widget_save_failure_is_shown_and_retried(widget_env, monkeypatch):
 
     def refuse(path, text):
         raise PermissionError("read-only folder")
-    monkeypatch.setattr(qs, "write_atomic", refuse)  # save_responses looks it up in quiz_student
+    monkeypatch.setattr(qs, "write_atomic", refuse)  # save_responses looks it up in the student module
     widget.select("period", ["a"])
     widget.check("period")
     assert "Could not save" in widget.status.value and "NOT saved" in widget.feedback["period"].value
@@ -268,9 +276,9 @@ def test_default_responses_folder_is_next_to_the_quiz(tmp_path, monkeypatch):
 def test_cli_student_keeps_changed_files_unless_forced(tmp_path, capsys):
     target = tmp_path / "01_welcome_and_the_kit.quiz.json"
     target.write_text("old\n", encoding="utf-8")
-    assert qz.cli("quiz", ["student", str(QUIZ_DIR), "-o", str(tmp_path)]) == 0
+    assert quiz_cli.cli("quiz", ["student", str(QUIZ_DIR), "-o", str(tmp_path)]) == 0
     assert "kept (differs from the course version, not overwritten)" in capsys.readouterr().out
     assert target.read_text(encoding="utf-8") == "old\n"
-    assert qz.cli("quiz", ["student", str(QUIZ_DIR), "-o", str(tmp_path), "--force"]) == 0
+    assert quiz_cli.cli("quiz", ["student", str(QUIZ_DIR), "-o", str(tmp_path), "--force"]) == 0
     assert "replaced (--force)" in capsys.readouterr().out
     assert qs.load_student_quiz(target)["quiz"] == "01_welcome_and_the_kit"

@@ -6,15 +6,15 @@ import math
 import numpy as np
 import pytest
 
-from umirobot_edu.teleop.calibration import Calibration, ChannelCalibration
-from umirobot_edu.teleop.recording import (
-    Recorder, Recording, RecordingError, load_recording, mean_squared_jerk, replay, resample, session_figures,
-)
 from umirobot_edu.arms.sim import SimulatedArm
-from umirobot_edu.teleop.loop import JointSpaceMaster, Teleoperation
+from umirobot_edu.teleop.calibration import Calibration, ChannelCalibration
+from umirobot_edu.teleop.figures import mean_squared_jerk, reversals, session_figures, smoothness
+from umirobot_edu.teleop.loop import Teleoperation
+from umirobot_edu.teleop.masters import JointSpaceMaster
+from umirobot_edu.teleop.recording import Recorder, Recording, RecordingError, load_recording, replay, resample
 
 FULL = Calibration(tuple(ChannelCalibration(0.0, 5.0) for _ in range(6)))
-#: distance of the flange from the base z axis at q = 0 (facts page: flange at (0.16519, 0, 0.1058))
+#: distance of the flange from the base z axis at q = 0 (docs/robot-facts.md#dh-table: flange at (0.16519, 0, 0.1058))
 RADIUS_AT_ZERO = 0.16519
 
 
@@ -123,6 +123,69 @@ def test_smoother_session_scores_lower_jerk():
     assert figs[0].dimensionless_jerk < figs[1].dimensionless_jerk
 
 
+def session(target_deg, q_deg=None, rate_hz=50.0):
+    """A recording with joint q0's commanded targets (and reported q) given in degrees."""
+    target_deg = np.asarray(target_deg, dtype=float)
+    t = np.arange(target_deg.size) / rate_hz
+    target = np.zeros((t.size, 5))
+    target[:, 0] = np.radians(target_deg)
+    q = target.copy() if q_deg is None else np.zeros((t.size, 5))
+    if q_deg is not None:
+        q[:, 0] = np.radians(q_deg)
+    return Recording(t, q, np.zeros(t.size), np.zeros((t.size, 6)), target, np.zeros(t.size))
+
+
+def test_reversals_count_each_back_and_forth_once_despite_noise():
+    rng = np.random.default_rng(3)
+    legs = [np.linspace(a, b, 40) for a, b in ((0, 20), (20, 5), (5, 25), (25, 10), (10, 30))]   # 4 reversals
+    path = np.concatenate(legs + [np.full(100, 30.0)])             # then holding still
+    noisy = path + rng.normal(0, 0.1, path.size)               # sub-degree jitter of a noisy knob
+    reported = np.round(path + rng.choice([-1, 0, 1], path.size))   # whole degrees, flickering by one
+    rec = session(noisy, reported)
+    assert reversals(rec) == 4
+    assert reversals(rec, source="q") == 4
+    # counted without a hysteresis, the jitter would be hundreds of "reversals"
+    assert np.count_nonzero(np.diff(np.sign(np.diff(noisy)))) > 50
+    with pytest.raises(ValueError, match="source"):
+        reversals(rec, source="gripper")
+
+
+def test_a_one_degree_flicker_at_rest_is_not_a_reversal():
+    flicker = 10 + np.tile([0, 1, 0, -1], 100)                 # ADC quantisation at rest: 9, 10, 11 degrees
+    rec = session(np.full(flicker.size, 10.0), flicker)
+    assert reversals(rec, source="q") == 0
+    assert reversals(rec, source="q", threshold_rad=math.radians(0.5)) > 100   # a too small threshold counts it
+
+
+def test_potentiometer_noise_through_a_filtered_master_makes_no_reversals():
+    # a real recording: knobs held still with 2 ADC counts of noise, through the filtered and an unfiltered master
+    rng = np.random.default_rng(7)
+    for options in ({}, {"cutoff_hz": None, "deadband": 0.0}):
+        master_arm, follower = SimulatedArm(realtime=False), SimulatedArm(realtime=False)
+        teleop = Teleoperation(master_arm, follower, JointSpaceMaster(FULL, **options), rate_hz=50.0, record=True)
+        for _ in range(300):
+            master_arm.set_potentiometers(np.clip(2.0 + rng.normal(0, 2 * 5 / 1023, 6), 0, 5))
+            teleop.step()
+        rec = teleop.recorder.recording()
+        if options:  # unfiltered, the noise reaches the servos as degree-sized jitter: that is jerky
+            assert reversals(rec) > 10
+        else:
+            assert reversals(rec) == 0 and reversals(rec, source="q") == 0
+
+
+def test_smoothness_separates_a_jerky_session_from_a_smooth_one():
+    rng = np.random.default_rng(11)
+    t = np.arange(1500) / 50.0
+    smooth = 30 * np.sin(2 * np.pi * t / 15)                             # two slow sweeps in 30 s
+    jerky = smooth + 3 * np.sin(2 * np.pi * 1.5 * t) * (np.sin(2 * np.pi * t / 5) > 0)   # corrections, half the time
+    scores = [smoothness(session(x + rng.normal(0, 0.2, t.size), np.round(x))) for x in (smooth, jerky)]
+    assert scores[0].reversals <= 4                                      # the sweeps' own turning points
+    assert scores[1].score > 10 * scores[0].score
+    assert scores[1].target_jerk > scores[0].target_jerk
+    assert scores[0].completion_time_s == pytest.approx(t[-1], abs=0.1)
+    assert "per minute" in scores[0].table()
+
+
 class FakeViewer:
     def __init__(self):
         self.played = None
@@ -174,3 +237,38 @@ def test_teleoperation_records_every_step(tmp_path):
     assert fig.completion_time_s > 0 and fig.min_joint_margin_rad > 0
     empty = Recorder().recording()
     assert len(empty) == 0
+
+
+def test_hostile_files_are_named_and_refused_without_allocating(tmp_path):
+    """Deep JSON, an empty .npz, an absurd array shape, a folder: a RecordingError naming the file."""
+    import io
+    import zipfile
+
+    good = tmp_path / "good.npz"
+    make_recording().save(good)
+
+    empty = tmp_path / "empty.npz"
+    empty.write_bytes(b"")
+    no_members = tmp_path / "no_members.npz"
+    with zipfile.ZipFile(no_members, "w"):
+        pass
+    # a member whose .npy header claims ~745 GiB: refused from the header, before any allocation
+    huge = tmp_path / "huge.npz"
+    buffer = io.BytesIO()
+    np.lib.format.write_array_header_1_0(buffer, {"descr": "<f8", "fortran_order": False,
+                                                  "shape": (10 ** 11,)})
+    with zipfile.ZipFile(good) as src, zipfile.ZipFile(huge, "w") as dst:
+        for info in src.infolist():
+            data = src.read(info) if info.filename != "q.npy" else buffer.getvalue() + b"\0" * 64
+            dst.writestr(info.filename, data)
+    deep = tmp_path / "deep.csv"
+    deep.write_text("# " + "[" * 100_000 + "]" * 100_000 + "\n")
+    folder = tmp_path / "folder.npz"
+    folder.mkdir()
+    for path, problem in ((empty, "not a readable .npz"), (no_members, "empty .npz archive"),
+                          (huge, r"claims shape \(100000000000,\)"), (deep, "nested too deeply"),
+                          (folder, "is a folder")):
+        with pytest.raises(RecordingError, match=problem) as info:
+            load_recording(path)
+        assert str(path) in str(info.value)
+    assert len(load_recording(good).time) == 50

@@ -1,12 +1,15 @@
 """The serial driver against fake boards written here: a pty pair and a loopback TCP socket.
 
-The fake firmware is written from the facts page, independently of
-``umirobot_edu.arms.protocol``: it formats its status lines by hand and accepts a
-command only in the original firmware's exact shape (six integers, single
-spaces, then ``\\n``). It starts "booting" when the port is opened (the pty's
-speed is set to 115200, or a TCP client connects), like an UNO reset by DTR.
-No assertion depends on timing: every wait is on a condition, with a generous
-deadline.
+The fake board runs the library's one firmware model
+(``umirobot_edu.arms.firmware_model``, checked against the C++ core in
+test_firmware_core.py) and adds only the transports. What the driver sends is
+checked by a probe written from docs/robot-facts.md#serial-protocol,
+independently of the library: a command must have the original firmware's
+exact shape (six integers, single spaces, then ``\\n``), and the values the
+assertions expect are literals. The board starts "booting" when the port is
+opened (the pty's speed is set to 115200, or a TCP client connects), like an
+UNO reset by DTR. No assertion depends on timing: every wait is on a
+condition, with a generous deadline.
 """
 from __future__ import annotations
 
@@ -24,17 +27,21 @@ import numpy as np
 import pytest
 import serial
 import serial.rfc2217
+import serial.tools.list_ports
 
 from umirobot_edu.arms import serial_arm as serial_arm_module
 from umirobot_edu.arms import connect
 from umirobot_edu.arms.base import ArmDisconnected, ArmError
-from umirobot_edu.arms.serial_arm import SerialArm, find_unos, list_serial_ports
+from umirobot_edu.arms.board import FIRMWARE_RATE_HZ
+from umirobot_edu.arms.firmware_model import OUR_FIRMWARE, OUR_FIRMWARE_OLD_STATUS, FirmwareModel
+from umirobot_edu.arms.ports import find_unos, list_serial_ports
+from umirobot_edu.arms.serial_arm import SerialArm
+from fake_board import ORIGINAL_COMMAND  # the original command shape (docs/robot-facts.md)
 from waiting import wait_until
 
 # pyserial 3.5's rfc2217 client still calls Thread.setDaemon/setName
 pytestmark = pytest.mark.filterwarnings("ignore:set(Daemon|Name)\\(\\) is deprecated:DeprecationWarning")
 
-ORIGINAL_COMMAND = re.compile(rb"(-?[0-9]+) (-?[0-9]+) (-?[0-9]+) (-?[0-9]+) (-?[0-9]+) (-?[0-9]+)\n")
 DEADLINE_S = 15.0
 BOOT_GARBAGE = b"\x00\xf0\xff\xfe\r\n?\x1b junk 6 1 2 UMI\r\n 512 3 UMI\r\n"
 POTS = (0, 100, 512, 1023, 7, 900)
@@ -42,9 +49,10 @@ DIGITAL = (1, 0, 1, 1, 0)
 
 
 class FakeFirmware:
-    """The firmware's behaviour: slewed servo angles, inputs, command parsing."""
+    """The firmware model plus a probe of what the host sent; ``budget`` pauses its status lines."""
 
     def __init__(self, version: str = "22.4"):
+        self.behaviour = {"22.4": OUR_FIRMWARE, "21.4": OUR_FIRMWARE_OLD_STATUS}[version]
         self.version = version
         self.lock = threading.Lock()
         self.commands: list[bytes] = []  # every command line received, raw
@@ -54,43 +62,40 @@ class FakeFirmware:
         self.reset()
 
     def reset(self):
-        self.q = [0] * 6
-        self.target = [0] * 6
-        self._inbox = b""
+        """Power on: servos at 0, nothing received."""
+        with self.lock:
+            self.model = FirmwareModel(self.behaviour, pot_counts=POTS, digital=DIGITAL)
+            self._inbox = b""
+
+    @property
+    def q(self) -> list[int]:
+        return list(self.model.angles)
 
     def pots(self):
         return POTS
 
     def status_line(self) -> bytes:
-        q = " ".join(str(v) for v in self.q)
-        p = " ".join(str(v) for v in self.pots())
-        d = " ".join(str(v) for v in DIGITAL)
-        if self.version == "22.4":
-            return f"6 {q} 6 {p} 5 {d} UMI\r\n".encode()
-        return f"{q} {p} UMI\r\n".encode()
+        return self.model.status_line()
 
     def receive(self, data: bytes):
-        self._inbox += data
-        while b"\n" in self._inbox:
-            line, self._inbox = self._inbox.split(b"\n", 1)
-            line += b"\n"
-            with self.lock:
-                match = ORIGINAL_COMMAND.fullmatch(line)
-                if match:
-                    self.commands.append(line)
-                    self.target = [max(-90, min(90, int(v))) for v in match.groups()]
-                else:
-                    self.rejected.append(line)
+        with self.lock:
+            self.model.receive(data)
+            self._inbox += data
+            while b"\n" in self._inbox:
+                line, self._inbox = self._inbox.split(b"\n", 1)
+                line += b"\n"
+                (self.commands if ORIGINAL_COMMAND.fullmatch(line) else self.rejected).append(line)
 
     def loop_once(self) -> bytes | None:
-        """One firmware loop: slew 1 degree toward the target, then the status line."""
+        """One firmware loop (slew, inputs, parse), then its status line; ``None`` when paused."""
         with self.lock:
             if self.budget is not None:
                 if self.budget <= 0:
                     return None
                 self.budget -= 1
-            self.q = [q + max(-1, min(1, t - q)) for q, t in zip(self.q, self.target)]
             self.lines_sent += 1
+            self.model.set_potentiometer_counts(self.pots())
+            self.model.loop()
             return self.status_line()
 
 
@@ -136,9 +141,9 @@ class NoisyFirmware(FakeFirmware):
 
 
 class FakeBoard:
-    """Runs a :class:`FakeFirmware` at ~90 Hz on some transport (in a thread)."""
+    """Runs a :class:`FakeFirmware` at the firmware's rate on some transport (in a thread)."""
 
-    period = 1 / 90
+    period = 1 / FIRMWARE_RATE_HZ
     boot_s = 0.2  # an UNO's bootloader takes ~2 s; the driver must wait, however long
 
     def __init__(self, firmware: FakeFirmware, send_status: bool = True):
@@ -483,7 +488,7 @@ def test_noisy_line_takes_exactly_the_intact_lines(make_board, arms, version):
         return len(accepted)
 
     start = flush_with_marker()
-    commands_before = arm.stats().commands_sent
+    before = arm.stats()
     with board.fw.lock:
         board.fw.noisy = True
         board.fw.budget = 200
@@ -495,7 +500,10 @@ def test_noisy_line_takes_exactly_the_intact_lines(make_board, arms, version):
     assert len(got) > 40  # (the seeded noise is the same on every run)
     if version == "22.4":
         assert board.fw.cut > 5  # the 21.4-looking tails were there, and refused
-    assert arm.stats().commands_sent - commands_before == end - start  # one per accepted line
+    after = arm.stats()
+    # each accepted line answered once, or skipped by the pacing rule (it came too soon after the last write)
+    assert (after.commands_sent - before.commands_sent) + (after.skipped_writes - before.skipped_writes) == end - start
+    assert after.commands_sent - before.commands_sent > 0
     wait_until(lambda: len(board.fw.commands) == arm.stats().commands_sent, "every command to arrive")
     assert set(board.fw.commands) == {b"20 -20 0 0 0 0\n"} and board.fw.rejected == []
 
@@ -531,6 +539,16 @@ def test_connect_dispatches_to_the_serial_driver(make_board, arms):
     arm.read()
 
 
+@pytest.mark.parametrize("make_board", ["pty"], indirect=True)
+def test_a_real_boards_capabilities(make_board, arms):
+    board = make_board()
+    arm = open_arm(board, arms)
+    assert arm.inputs is None and arm.stepping is None  # a kit's knobs are physical; it runs on the wall clock
+    assert arm.description == f"serial arm on {board.port}"
+    with pytest.raises(TypeError, match="Inputs"):
+        SerialArm(board.port, inputs=object())
+
+
 # -- commands ----------------------------------------------------------------------------------
 def test_never_sends_before_a_target(make_board, arms):
     board = make_board()
@@ -564,11 +582,14 @@ def test_one_command_per_status_line_in_original_format(make_board, arms, versio
     with board.fw.lock:
         board.fw.budget = 25  # exactly 25 more status lines
     wait_until(lambda: arm.stats().lines == lines_before + 25, "25 status lines")
-    wait_until(lambda: len(board.fw.commands) >= 25, "25 commands")
-    # the driver counts a command just after writing it: wait for the count, then check it is exact
-    wait_until(lambda: arm.stats().commands_sent >= 25, "the driver to count 25 commands")
-    assert arm.stats().commands_sent == 25
-    assert board.fw.commands == [b"10 -20 30 0 45 -90\n"] * 25
+    # the driver counts a command just after writing it (or a skip, when the line came too soon after
+    # the last write): wait for the 25 decisions, then check them
+    wait_until(lambda: (s := arm.stats()).commands_sent + s.skipped_writes >= 25, "25 answers")
+    stats = arm.stats()
+    # (over the RFC 2217 bridge on a busy machine lines come in bunches: one answer per bunch)
+    assert stats.commands_sent + stats.skipped_writes == 25 and stats.commands_sent >= 1
+    wait_until(lambda: len(board.fw.commands) >= stats.commands_sent, "the commands to arrive")
+    assert board.fw.commands == [b"10 -20 30 0 45 -90\n"] * stats.commands_sent
     assert board.fw.rejected == []
 
     with board.fw.lock:
@@ -737,7 +758,7 @@ def test_find_unos_uses_list_ports_fields(monkeypatch):
         port("/dev/ttyACM1", 0x2A03, 0x0043, "Arduino Uno"),
         port("/dev/ttyACM9", 0x046D, 0xC52B, "a mouse receiver"),
     ]
-    monkeypatch.setattr(serial_arm_module.list_ports, "comports", lambda: list(fake))
+    monkeypatch.setattr(serial.tools.list_ports, "comports", lambda: list(fake))
     assert find_unos() == ["/dev/cu.usbmodem1101", "/dev/ttyACM1", "/dev/ttyUSB0", "COM7"]
     listed = list_serial_ports()
     assert [p.device for p in listed] == sorted(p.device for p in fake)

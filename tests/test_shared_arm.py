@@ -18,7 +18,7 @@ import numpy as np
 import pytest
 
 from umirobot_edu.arms.base import ArmDisconnected, ArmError
-from umirobot_edu.arms.shared import SharedArm, SharedArmHost, _lock_path
+from umirobot_edu.arms.shared import SharedArm, SharedArmHost, lock_path, segment_name
 from umirobot_edu.arms.sim import SimulatedArm
 from waiting import wait_until
 
@@ -66,7 +66,7 @@ def expect(proc, prefix):
 def name():
     name = f"umirobot-test-{uuid.uuid4().hex[:10]}"
     yield name
-    _lock_path(name).unlink(missing_ok=True)
+    lock_path(name).unlink(missing_ok=True)
 
 
 @pytest.fixture
@@ -158,23 +158,49 @@ def test_a_crashed_owner_is_reported_and_can_be_replaced(name, host):
     sim.close()
 
 
-def test_a_share_left_behind_is_replaced(name):
+def test_another_programs_memory_is_never_destroyed(name):
     from multiprocessing import shared_memory
 
-    leftover = shared_memory.SharedMemory(name=name, create=True, size=1024)  # zeros: nobody serves it
+    # zeros where our segment would be: no magic number, so not a share; nobody may touch it
+    foreign = shared_memory.SharedMemory(name=segment_name(name), create=True, size=1024)
     try:
+        foreign.buf[:5] = b"hello"
         with pytest.raises(ArmError, match="not a umirobot-edu shared arm"):
             SharedArm.attach(name)
-        sim = SimulatedArm(realtime=False)
-        with SharedArmHost(sim, name=name):
-            assert SharedArm.attach(name).read().servo_degrees.tolist() == [0] * 6
-        sim.close()
+        with pytest.raises(ArmError, match="not a umirobot-edu shared arm of this version; it is left alone"):
+            SharedArmHost(SimulatedArm(realtime=False), name=name)
+        assert bytes(foreign.buf[:5]) == b"hello"
+        again = shared_memory.SharedMemory(name=segment_name(name))  # still there
+        again.close()
     finally:
-        leftover.close()
-        try:
-            leftover.unlink()
-        except FileNotFoundError:
-            pass
+        foreign.close()
+        foreign.unlink()
+
+
+def test_segment_and_lock_names_include_the_user(name):
+    import getpass
+
+    user = getpass.getuser()
+    assert segment_name("umirobot-arm") == f"umi-{user}-umirobot-arm"
+    assert f"-{user}-" in lock_path(name).name
+    long = segment_name("x" * 100)
+    assert len(long) <= 30 and long != segment_name("y" * 100)
+
+
+class Poke:
+    """The owner's segment opened for writing, as any program of the same user may (for faking damage)."""
+
+    def __init__(self, name):
+        from multiprocessing import shared_memory
+
+        from umirobot_edu.arms.shared_segment import N_SLOTS, open_existing
+
+        self.shm = open_existing(segment_name(name))
+        self.v = np.ndarray((N_SLOTS,), dtype=np.float64, buffer=self.shm.buf)
+
+    def close(self):
+        del self.v
+        self.shm.close()
 
 
 def _read_fails(arm):
@@ -211,11 +237,125 @@ def test_an_owner_frozen_mid_update_is_reported_as_disconnected(name, host):
     host.send_signal(signal.SIGSTOP)  # frozen, as if killed between the two halves of an update
     # wait until it really is stopped, so that no update of its own lands after ours
     wait_until(lambda: Path(f"/proc/{host.pid}/stat").read_text().split(") ")[1][0] == "T", "the owner to stop")
+    poke = Poke(name)
     try:
-        seq = float(arm._v[STATE_SEQ])
-        arm._v[STATE_SEQ] = seq if seq % 2 else seq + 1  # odd: "update in progress" (it may be already)
+        seq = float(poke.v[STATE_SEQ])
+        poke.v[STATE_SEQ] = seq if seq % 2 else seq + 1  # odd: "update in progress" (it may be already)
         with pytest.raises(ArmDisconnected, match="stopped or crashed"):
             arm.read()
     finally:
+        poke.close()
         host.send_signal(signal.SIGCONT)
         arm.close()
+
+
+def test_a_writer_killed_mid_update_does_not_freeze_later_writers(name):
+    from umirobot_edu.arms.shared_writer import W_SEQ, W_TARGET
+
+    sim = SimulatedArm(realtime=False)
+    with SharedArmHost(sim, name=name) as owner:
+        dying = SharedArm.attach(name)
+        dying.set_targets(np.radians([5, 0, 0, 0, 0]))
+        wait_until(lambda: owner.targets_applied == 1, "the first target")
+        # what a writer killed between the two halves of an update leaves: counter odd, target torn
+        dying._outbox._w[W_SEQ] += 1
+        dying._outbox._w[W_TARGET] = [40, 40, 40, 0, 0, 0]
+        dying._writer.release()  # its token is released, as the kernel does for a killed process
+        nxt = SharedArm.attach(name)
+        nxt.set_targets(np.radians([-8, 0, 0, 0, 0]), 0.0)
+        wait_until(lambda: owner.targets_applied == 2, "the next writer's target")
+        assert sim.target_degrees.tolist() == [-8, 0, 0, 0, 0, 0]  # never the torn [40, 40, 40, ...]
+        nxt.set_targets(np.radians([9, 0, 0, 0, 0]), 0.0)  # and the parity stays right afterwards
+        wait_until(lambda: owner.targets_applied == 3, "a later target")
+        assert sim.target_degrees.tolist() == [9, 0, 0, 0, 0, 0]
+        nxt.close()
+        dying._outbox.close()
+        dying.close()
+    sim.close()
+
+
+@pytest.mark.parametrize("field, value", [
+    ("SERVO_DEG", 91.0), ("SERVO_DEG", 1.5), ("Q", float("nan")), ("POTS", 7.0), ("DIGITAL", 2.0),
+    ("STATE_TIME", float("inf")), ("HOST_PID", -3.0), ("HOST_PID", float("nan")), ("HEARTBEAT", float("nan")),
+    ("MAGIC", 1.0), ("LAYOUT", 1.0), ("WRITER_PID", float("nan")), ("ERROR_SEQ", float("inf")),
+])
+def test_garbage_in_any_field_is_an_arm_error(name, field, value):
+    from umirobot_edu.arms import shared
+
+    sim = SimulatedArm(realtime=False)
+    with SharedArmHost(sim, name=name) as owner:
+        owner._stop.set()  # the owner stops rewriting the state: the garbage stays
+        owner._thread.join(DEADLINE_S)
+        arm = SharedArm.attach(name, stale_after_s=DEADLINE_S)
+        arm.read()
+        poke = Poke(name)
+        poke.v[getattr(shared, field)] = value
+        with pytest.raises(ArmError, match="garbage|not a umirobot-edu") as info:
+            arm.read()
+        assert type(info.value) is ArmError  # garbage, not a disconnection
+        poke.v[shared.MAGIC] = shared.MAGIC_NUMBER  # let close() run normally
+        poke.close()
+        arm.close()
+    sim.close()
+
+
+def test_a_readers_stray_write_cannot_move_the_arm(name):
+    sim = SimulatedArm(realtime=False)
+    with SharedArmHost(sim, name=name) as owner:
+        reader = SharedArm.attach(name)
+        before = owner.targets_applied
+        with pytest.raises(ValueError, match="read-only"):
+            reader._v[:] = 45.0  # a stray write through the reader's own mapping
+        if Path("/dev/shm").is_dir():  # Linux: the mapping itself is read-only, not just the NumPy view
+            import ctypes
+            assert reader._shm._mm is not None
+            with pytest.raises(TypeError):
+                ctypes.c_char.from_buffer(reader._shm._mm)  # no writable pointer into it can be made
+        from umirobot_edu.arms.shared import HEARTBEAT
+        beat = float(reader._v[HEARTBEAT])
+        wait_until(lambda: float(reader._v[HEARTBEAT]) > beat, "a few more rounds of the owner")
+        assert owner.targets_applied == before == 0 and sim.target_degrees is None  # nothing was ever sent
+        # the targets are not in the owner's segment at all: even a program of the same user writing
+        # there (no protection against it, as documented) finds no target slot to move the arm with
+        from umirobot_edu.arms import shared_segment
+        assert not hasattr(shared_segment, "TARGET") and not hasattr(shared_segment, "TARGET_SEQ")
+        reader.close()
+    sim.close()
+
+
+KILLED_WRITER = textwrap.dedent("""
+    import sys, numpy as np
+    from umirobot_edu.arms.shared import SharedArm
+    arm = SharedArm.attach(sys.argv[1])
+    k = 0
+    print("WRITING", flush=True)
+    while True:  # as fast as it can: the kill lands at a random point of an update
+        k = (k + 1) % 60
+        arm.set_targets(np.radians([k - 30, 30 - k, 0, 0, 0]), 0.0)
+""")
+
+
+def test_writers_sigkilled_at_random_points_never_freeze_the_next(name):
+    """30 writers, each killed at a random moment of its update loop; each next writer's target lands."""
+    import random
+
+    sim = SimulatedArm(realtime=False)
+    rng = random.Random(16)
+    with SharedArmHost(sim, name=name) as owner:
+        for i in range(30):
+            proc = python("-c", KILLED_WRITER, name)
+            expect(proc, "WRITING")
+            applied = owner.targets_applied
+            wait_until(lambda: owner.targets_applied > applied, "the writer's targets to arrive")
+            import time
+            time.sleep(rng.uniform(0.0, 0.02))
+            proc.send_signal(signal.SIGKILL)
+            proc.wait(DEADLINE_S)
+            # the next writer (this process) takes the token once the kernel released it; its target lands
+            arm = SharedArm.attach(name)
+            goal = [rng.randint(-40, 40), 0, 0, 7, 0, 0]
+            wait_until(lambda: _try_write(arm, goal[:5]), "the writer token to be free")
+            wait_until(lambda: sim.target_degrees.tolist() == goal, f"round {i}: the next writer's target")
+            arm.close()
+        assert owner.error is None
+    sim.close()

@@ -1,4 +1,4 @@
-"""SimulatedArm against the firmware's behaviour on the facts page.
+"""SimulatedArm against the firmware's behaviour in docs/robot-facts.md#firmware-loop-and-line-rate.
 
 The reference here is written independently of the simulator: a plain Python
 loop over integer degrees ("move each servo at most 1 degree toward its
@@ -16,7 +16,8 @@ import numpy as np
 import pytest
 
 from umirobot_edu.arms import connect
-from umirobot_edu.arms.base import FIRMWARE_RATE_HZ, ArmError, ArmState
+from umirobot_edu.arms.base import ArmError, ArmState, Inputs, Stepping
+from umirobot_edu.arms.board import FIRMWARE_RATE_HZ
 from umirobot_edu.arms.sim import SimulatedArm
 from waiting import wait_until
 
@@ -24,7 +25,7 @@ DEADLINE_S = 15.0
 
 
 def reference_slew(position: list[int], target: list[int], loops: int) -> list[int]:
-    """The firmware's update, one loop at a time, from the facts page."""
+    """The firmware's update, one loop at a time, from docs/robot-facts.md#firmware-loop-and-line-rate."""
     pos = list(position)
     tgt = [max(-90, min(90, t)) for t in target]
     for _ in range(loops):
@@ -70,9 +71,9 @@ def test_slews_one_degree_per_loop_toward_the_target(arm):
 
 def test_step_advances_simulated_time_by_n_over_rate(arm):
     assert arm.step(0).time == 0.0
-    assert arm.step(45).time == pytest.approx(0.5)
-    assert arm.step(45).time == pytest.approx(1.0)
-    assert arm.loops == 90
+    assert arm.step(42).time == pytest.approx(0.5)  # 84 loops a second (our firmware)
+    assert arm.step(42).time == pytest.approx(1.0)
+    assert arm.loops == 84
     fast = SimulatedArm(realtime=False, rate_hz=100.0)
     assert fast.step(10).time == pytest.approx(0.1)
     fast.close()
@@ -132,22 +133,47 @@ def test_bad_targets_raise_and_change_nothing(arm, q, gripper, message):
 
 def test_potentiometers_set_from_code_show_after_the_next_loop_quantised(arm):
     volts = [0.0, 1.0, 2.5, 3.3, 4.99, 5.0]
-    arm.set_potentiometers(volts)
+    arm.inputs.set_potentiometers(volts)
     np.testing.assert_allclose(arm.read().potentiometers, 2.5, atol=0.01)  # not sampled yet
     got = arm.step().potentiometers
     counts = [round(v / 5.0 * 1023) for v in volts]  # 10-bit ADC, 5 V reference
     np.testing.assert_allclose(got, [5.0 * c / 1023 for c in counts])
     np.testing.assert_allclose(got, volts, atol=5.0 / 1023 / 2 + 1e-12)
-    arm.set_potentiometer(3, 1.25)
+    arm.inputs.set_potentiometer(3, 1.25)
     assert arm.step().potentiometers[3] == pytest.approx(5.0 * 256 / 1023)
+    arm.set_potentiometer(0, 5.0)  # the arm's own method is the same thing
+    assert arm.step().potentiometers[0] == 5.0
 
 
 def test_digital_inputs_set_from_code(arm):
-    arm.set_digital_inputs([1, 0, 1, 0, 0])
+    arm.inputs.set_digital_inputs([1, 0, 1, 0, 0])
     assert arm.step().digital_inputs.tolist() == [1, 0, 1, 0, 0]
-    arm.set_digital_inputs([True, True, False, True, True])
-    arm.set_digital_input(4, 0)
+    arm.inputs.set_digital_inputs([True, True, False, True, True])
+    arm.inputs.set_digital_input(4, 0)
     assert arm.step().digital_inputs.tolist() == [1, 1, 0, 1, 0]
+    arm.set_digital_inputs([0, 0, 0, 0, 0])
+    arm.set_digital_input(1, 1)
+    assert arm.step().digital_inputs.tolist() == [0, 1, 0, 0, 0]
+
+
+def test_capabilities_of_a_stepped_simulation(arm):
+    assert isinstance(arm.inputs, Inputs) and isinstance(arm.stepping, Stepping)
+    assert arm.stepping.loop_period_s == pytest.approx(1 / FIRMWARE_RATE_HZ)
+    assert arm.round_trip_s() is None
+    assert arm.description == "simulated arm (stepped)"
+    arm.set_targets(np.deg2rad([4, 0, 0, 0, 0]))
+    s = arm.stepping.step(3)  # the same loops as arm.step
+    assert s.servo_degrees.tolist() == [3, 0, 0, 0, 0, 0] and arm.loops == 3
+    assert s.time == pytest.approx(3 * arm.stepping.loop_period_s)
+    slow = SimulatedArm(realtime=False, rate_hz=10.0)
+    assert slow.stepping.loop_period_s == pytest.approx(0.1)
+    slow.close()
+
+
+def test_capabilities_of_a_realtime_simulation():
+    with SimulatedArm(realtime=True) as arm:
+        assert arm.stepping is None and isinstance(arm.inputs, Inputs)
+        assert arm.description == "simulated arm (real time)"
 
 
 @pytest.mark.parametrize(
@@ -155,24 +181,24 @@ def test_digital_inputs_set_from_code(arm):
 )
 def test_bad_potentiometer_voltages_raise(arm, volts):
     with pytest.raises(ValueError, match="potentiometer"):
-        arm.set_potentiometers(volts)
+        arm.inputs.set_potentiometers(volts)
     np.testing.assert_allclose(arm.step().potentiometers, 2.5, atol=0.01)
 
 
 @pytest.mark.parametrize("values", [[1, 1, 1, 1], [1, 1, 1, 1, 2], [1, 1, 0.5, 1, 1], ["a"] * 5])
 def test_bad_digital_inputs_raise(arm, values):
     with pytest.raises(ValueError, match="digital inputs"):
-        arm.set_digital_inputs(values)
+        arm.inputs.set_digital_inputs(values)
     assert arm.step().digital_inputs.tolist() == [1] * 5
 
 
 def test_bad_indices_and_step_counts_raise(arm):
     with pytest.raises(ValueError, match="potentiometer index"):
-        arm.set_potentiometer(6, 1.0)
+        arm.inputs.set_potentiometer(6, 1.0)
     with pytest.raises(ValueError, match="digital input index"):
-        arm.set_digital_input(-1, 0)
+        arm.inputs.set_digital_input(-1, 0)
     with pytest.raises(ValueError, match=r"each be 0 \(pressed\) or 1"):
-        arm.set_digital_input(0, 3)
+        arm.inputs.set_digital_input(0, 3)
     for n in (-1, 1.5, True):
         with pytest.raises(ValueError, match="whole number"):
             arm.step(n)
@@ -189,6 +215,8 @@ def test_closed_arm_raises_arm_error():
         arm.step,
         lambda: arm.set_potentiometers([1.0] * 6),
         lambda: arm.set_digital_inputs([1] * 5),
+        lambda: arm.inputs.set_potentiometer(0, 1.0),
+        lambda: arm.inputs.set_digital_input(0, 1),
     ):
         with pytest.raises(ArmError, match="closed"):
             call()
@@ -231,7 +259,7 @@ def test_realtime_mode_runs_the_firmware_loop_by_itself():
         wait_until(lambda: arm.read().servo_degrees.tolist() == [20, -10, 0, 0, 0, 7], "the slew to the target")
         # every loop moved at most one degree: the slew took at least 20 loops since the command
         assert arm.loops >= 25
-        arm.set_potentiometers([0.5] * 6)
+        arm.inputs.set_potentiometers([0.5] * 6)
         wait_until(lambda: np.allclose(arm.read().potentiometers, 5.0 * 102 / 1023), "the pots")
         assert arm.line_rate_hz > 0 and arm.last_error is None
     finally:
@@ -264,4 +292,28 @@ def test_a_dropped_realtime_arm_is_collected_and_its_thread_ends():
 
 def test_realtime_rate_is_the_firmware_rate_by_default():
     with SimulatedArm(realtime=True) as arm:
-        assert arm.rate_hz == FIRMWARE_RATE_HZ == 90.0
+        assert arm.rate_hz == FIRMWARE_RATE_HZ == 84.0  # our firmware's measured rate
+
+
+# -- firmware="original": a kit with the original firmware (docs/robot-facts.md#original-firmware-quirks) ----
+def test_original_firmware_slews_like_ours_one_loop_later_at_its_own_rate():
+    target = [10, -20, 3, 0, 45, -90]
+    with SimulatedArm(realtime=False, firmware="original") as arm:
+        assert arm.rate_hz == 75.0 and arm.stepping.loop_period_s == pytest.approx(1 / 75)
+        arm.set_targets(np.deg2rad(target[:5]), gripper=np.deg2rad(target[5]))
+        for k in range(1, 100):  # the command travels as a line, parsed after the first loop's slew
+            assert arm.step().servo_degrees.tolist() == reference_slew([0] * 6, target, k - 1)
+        assert arm.read().time == pytest.approx(99 / 75)
+        assert "original" in arm.description
+
+
+def test_original_firmware_in_real_time_reaches_the_target():
+    with connect("sim", firmware="original") as arm:
+        assert arm.rate_hz == 75.0 and arm.stepping is None
+        arm.set_targets(np.deg2rad([30, 0, -30, 0, 0]), gripper=0.0)
+        wait_until(lambda: arm.read().servo_degrees.tolist() == [30, 0, -30, 0, 0, 0], "the target", DEADLINE_S)
+
+
+def test_an_unknown_firmware_is_refused():
+    with pytest.raises(ValueError, match="firmware must be one of"):
+        SimulatedArm(realtime=False, firmware="orignal")

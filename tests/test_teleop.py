@@ -1,24 +1,25 @@
-"""Masters (joint and task space), filtering, and the teleoperation loop for every pairing of arms."""
+"""Masters (joint and task space), filtering, limits, and the teleoperation loop for every pairing of arms."""
 from __future__ import annotations
 
 import math
+import types
 
 import numpy as np
 import pytest
 
 from fake_board import PtyBoard
 from umirobot_edu.arms import connect
-from umirobot_edu.arms.base import ArmError
-from umirobot_edu.teleop.calibration import Calibration, ChannelCalibration
-from umirobot_edu.maths.kinematics import UMIRobot
+from umirobot_edu.arms.base import Arm, ArmError, ArmState, Inputs, Stepping
 from umirobot_edu.arms.sim import SimulatedArm
-from umirobot_edu.teleop.loop import (
-    InputFilter, JointSpaceMaster, Master, TaskSpaceMaster, Teleoperation, TeleoperationError,
-)
+from umirobot_edu.maths.umirobot import UMIRobot
+from umirobot_edu.teleop.calibration import Calibration, ChannelCalibration
+from umirobot_edu.teleop.limits import commandable_gripper, commandable_joints
+from umirobot_edu.teleop.loop import Teleoperation, TeleoperationError
+from umirobot_edu.teleop.masters import InputFilter, JointSpaceMaster, Master, TaskSpaceMaster
 
 HALF_PI = math.pi / 2
 FULL = Calibration(tuple(ChannelCalibration(0.0, 5.0) for _ in range(6)))
-#: the flange at q = 0 (facts page)
+#: the flange at q = 0 (docs/robot-facts.md#dh-table)
 FLANGE_AT_ZERO = np.array([0.16519, 0.0, 0.1058])
 
 
@@ -159,8 +160,6 @@ def test_background_loop_with_two_realtime_simulated_arms():
         assert follower.read().servo_degrees[0] == 45
         assert teleop.running and teleop.rate > 0 and teleop.latency is None
         assert "running" in repr(teleop) and "local follower" in repr(teleop)
-        label = teleop.status_widget(refresh_s=0.01)
-        assert "running" in label.value
     finally:
         teleop.stop()
     assert not teleop.running
@@ -183,6 +182,9 @@ class CountingController:
     def step(self, q, t_d, r_d):
         self.calls += 1
         return self.inner.step(q, t_d, r_d)
+
+    def __getattr__(self, name):  # constraints, keep_above_table (the table guard): the inner controller's
+        return getattr(self.inner, name)
 
 
 def test_task_space_master_moves_the_flange_by_the_knob_offsets():
@@ -291,16 +293,11 @@ def test_remote_follower_shows_round_trip_latency(board):
                 break
             follower_board.wait_lines(1)
         assert teleop.latency is not None and 0 < teleop.latency < 5
-        assert "round trip" in teleop.status()
+        assert "round trip" in teleop.status() and "ms" in teleop.status()
         teleop.stop()
-        # the probe follows the arm across a reconnect; local arms have none
-        from umirobot_edu.arms.remote import round_trip_probe
-
-        probe = round_trip_probe(follower)
-        assert probe.measure() is not None
-        follower.reconnect()
-        assert probe.measure() is not None
-        assert round_trip_probe(master_arm) is None
+        # the loop asked the follower (the Arm capability); a local arm has no round trip
+        assert follower.round_trip_s() is not None
+        assert master_arm.round_trip_s() is None
     finally:
         follower.close()
         master_arm.close()
@@ -335,3 +332,115 @@ def test_gripper_open_and_closed_mean_the_same_to_the_master_and_the_viewer():
     defaults = inspect.signature(TaskSpaceMaster).parameters
     assert defaults["gripper_open"].default == GRIPPER_OPEN_RAD
     assert defaults["gripper_closed"].default == GRIPPER_CLOSED_RAD
+
+
+# -- capabilities, not backends ---------------------------------------------------------------
+class CountingStepping(Stepping):
+    """Simulated time of a :class:`TimedArm`: counts the firmware loops run."""
+
+    def __init__(self, arm, loop_period_s):
+        self.arm, self.loop_period_s, self.loops = arm, loop_period_s, 0
+
+    def step(self, n=1):
+        self.loops += n
+        return self.arm.read()
+
+
+class TimedArm(Arm):
+    """Not a SimulatedArm: an arm that offers only the capabilities (stepping, a round trip)."""
+
+    def __init__(self, loop_period_s=None, round_trip_s=None):
+        super().__init__()
+        self._stepping = None if loop_period_s is None else CountingStepping(self, loop_period_s)
+        self._rtt = round_trip_s
+
+    def _send_degrees(self, degrees):
+        pass
+
+    def read(self):
+        loops = 0 if self._stepping is None else self._stepping.loops
+        period = 0.0 if self._stepping is None else self._stepping.loop_period_s
+        degrees = self.target_degrees if self.target_degrees is not None else [0] * 6
+        return ArmState.from_firmware(degrees, [512] * 6, [1] * 5, time=loops * period)
+
+    @property
+    def stepping(self):
+        return self._stepping
+
+    def round_trip_s(self):
+        return self._rtt
+
+
+def test_the_loop_steps_any_arm_with_the_stepping_capability():
+    # 50 Hz teleoperation: 0.02 s per step, 2 loops of 0.01 s, 5 loops of 0.004 s
+    master_arm, follower = TimedArm(loop_period_s=0.01), TimedArm(loop_period_s=0.004)
+    teleop = Teleoperation(master_arm, follower, JointSpaceMaster(FULL), rate_hz=50, record=True)
+    teleop.run_steps(50)  # 1 s
+    assert master_arm.stepping.loops == 100
+    assert follower.stepping.loops == 250  # none lost to rounding
+    # a stepped follower stamps the recording with its own (simulated) clock
+    assert teleop.recorder.recording().time[-1] == pytest.approx(250 * 0.004)
+    Teleoperation(TimedArm(), TimedArm(), JointSpaceMaster(FULL)).run_steps(3)  # wall-clock arms: only read
+
+
+def test_the_loop_shows_the_round_trip_the_follower_reports():
+    follower = TimedArm(round_trip_s=0.0425)
+    teleop = Teleoperation(TimedArm(), follower, JointSpaceMaster(FULL), rate_hz=100, probe_interval_s=0.01)
+    assert teleop.latency is None
+    teleop.start()
+    try:
+        for _ in range(3000):
+            if teleop.latency is not None:
+                break
+            teleop._stop.wait(0.01)
+    finally:
+        teleop.stop()
+    assert teleop.latency == 0.0425
+    assert "round trip 42.5 ms" in teleop.status()
+
+
+# -- limits -------------------------------------------------------------------------------------
+def test_commandable_joints_keep_the_rounded_degrees_inside_the_limits():
+    q_min, q_max = np.array([-1.5, -HALF_PI, -0.3]), np.array([1.5, HALF_PI, 0.3])
+    # 1.5 rad = 85.94 deg rounds to 86 deg, beyond the limit: pulled back to 85 deg
+    out = commandable_joints([2.0, 2.0, 0.2], q_min, q_max)
+    assert np.rint(np.degrees(out)).tolist() == [85, 90, round(math.degrees(0.2))]
+    assert out[2] == 0.2  # well inside: untouched
+    out = commandable_joints([-1.499, -9.0, -0.29999], q_min, q_max)
+    assert np.rint(np.degrees(out)).tolist() == [-85, -90, -17]  # -0.3 rad = -17.19 deg rounds inside
+    # +/- pi/2 bounds a model with wider limits too (the servos' range)
+    assert commandable_joints([3.0], [-3.0], [3.0]).tolist() == [HALF_PI]
+    assert commandable_gripper(7.0) == HALF_PI and commandable_gripper(-0.5) == -0.5
+    with pytest.raises(ValueError, match="finite"):
+        commandable_gripper(float("nan"))
+
+
+def test_the_follower_never_gets_a_whole_degree_beyond_a_models_limits():
+    robot = types.SimpleNamespace(n=5, q_min=np.full(5, -1.5), q_max=np.full(5, 1.5))  # not whole degrees
+    follower = SpyArm()
+    master_arm = SimulatedArm(realtime=False)
+    master_arm.set_potentiometers([5.0, 0.0, 5.0, 0.0, 5.0, 5.0])  # every knob at an end
+    teleop = Teleoperation(master_arm, follower, JointSpaceMaster(FULL, deadband=0.0), robot=robot)
+    teleop.run_steps(5)
+    limit_deg = math.floor(math.degrees(1.5))
+    for q, _ in follower.sent:
+        assert np.all(np.abs(np.rint(np.degrees(q))) <= limit_deg)
+    assert follower.target_degrees[:5].tolist() == [85, -85, 85, -85, 85]
+
+
+def test_task_space_master_integrates_at_the_controllers_own_sampling_time():
+    from umirobot_edu.control.qp import QPController
+
+    robot = UMIRobot()
+    ctrl = CountingController(QPController(robot, sampling_time=0.016))
+    master = TaskSpaceMaster(FULL, robot=robot, controller=ctrl, deadband=0.0, gripper_button=None)
+    master_arm, follower = SimulatedArm(realtime=False), SimulatedArm(realtime=False)
+    master_arm.set_potentiometers([3.75, 2.5, 2.5, 2.5, 2.5, 2.5])
+    Teleoperation(master_arm, follower, master, rate_hz=50).run_steps(100)  # 2 s
+    assert abs(ctrl.calls - 2.0 / 0.016) <= 1
+    assert robot.within_limits(master.q_d)
+
+
+def test_inputs_capability_is_what_a_simulated_board_offers():
+    assert isinstance(SimulatedArm(realtime=False).inputs, Inputs)
+    assert TimedArm().inputs is None  # like a real kit

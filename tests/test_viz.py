@@ -27,10 +27,13 @@ import pytest
 import umsgpack
 
 from umirobot_edu import UMIRobot
-from umirobot_edu.viz import viewer as viz
-from umirobot_edu.viz import scene
+from umirobot_edu.viz import drawing, notebook, scene
 from umirobot_edu.arms.base import ArmError, ArmState
-from umirobot_edu.viz.viewer import ROOT, Recording, Viewer, ViewerError, detect_mode
+from umirobot_edu.viz.animation import Recording
+from umirobot_edu.viz.drawing import ROOT
+from umirobot_edu.viz.notebook import detect_mode
+from umirobot_edu.viz.sink import CommandLog, CommandSink, ViewerError
+from umirobot_edu.viz.viewer import Viewer
 
 DEADLINE_S = 15.0
 REPO = Path(__file__).resolve().parent.parent
@@ -127,8 +130,8 @@ def test_server_serves_the_viewer_page_and_three_js(viewer):
 def test_servers_get_distinct_free_ports():
     with Viewer(new_server=True) as a, Viewer(new_server=True) as b:
         assert a.server_pid != b.server_pid
-        assert a._server.port != b._server.port
-        assert a._server.zmq_url != b._server.zmq_url
+        assert a.sink.port != b.sink.port
+        assert a.sink.zmq_url != b.sink.zmq_url
 
 
 def test_successive_viewers_reuse_the_shared_server():
@@ -173,7 +176,7 @@ def test_a_dead_server_gives_an_error_not_a_hang(fresh):
 
 def test_capture_image_is_refused_instead_of_blocking(viewer):
     with pytest.raises(ViewerError, match="capture_image"):
-        viewer._server.request([b"capture_image", b"", b""])
+        viewer.sink.request([b"capture_image", b"", b""])
 
 
 CHILD = textwrap.dedent("""
@@ -234,9 +237,9 @@ def test_show_draws_every_frame_at_its_forward_kinematics(viewer):
     np.testing.assert_allclose(tf[f"{ROOT}/arm/f5"], robot.fkine(q).as_matrix(), atol=1e-12)
     for i in range(1, 5):  # frame i is the flange of the first i joints
         sub = UMIRobot().dh
-        partial = viz.scene.transform()
+        partial = scene.transform()
         for j in range(i):
-            from umirobot_edu.maths.kinematics import dh_transform
+            from umirobot_edu.maths.dh import dh_transform
 
             partial = partial @ dh_transform(sub.theta[j] + q[j], sub.d[j], sub.a[j], sub.alpha[j])
         np.testing.assert_allclose(tf[f"{ROOT}/arm/f{i}"], partial, atol=1e-12)
@@ -246,8 +249,8 @@ def test_show_draws_every_frame_at_its_forward_kinematics(viewer):
 
 def test_a_whole_arm_update_is_one_request(viewer, monkeypatch):
     calls = []
-    real = viewer._server.request
-    monkeypatch.setattr(viewer._server, "request", lambda frames: calls.append(frames) or real(frames))
+    real = viewer.sink.request
+    monkeypatch.setattr(viewer.sink, "request", lambda frames: calls.append(frames) or real(frames))
     viewer.show([0.1, 0.2, 0.3, 0.4, 0.5], gripper=0.0)
     assert len(calls) == 1 and calls[0][0] == b"batch"
     paths = {calls[0][i].decode() for i in range(2, len(calls[0]), 3)}
@@ -294,7 +297,7 @@ def test_parts_have_the_real_servo_sizes(viewer):
 
 
 def test_the_drawn_arm_reaches_the_flange(viewer):
-    # at q = 0 the wrist servo's shaft sits on the flange (0.16519, 0, 0.1058), as in the facts page
+    # at q = 0 the wrist servo's shaft sits on the flange (0.16519, 0, 0.1058), as in docs/robot-facts.md#dh-table
     model = viewer.model
     horn = next(p for p in model.parts if p.name == "j5_boss")
     world = model.home[horn.frame] @ horn.offset
@@ -437,6 +440,109 @@ def test_bad_stl_input_is_refused(fresh, tmp_path):
         fresh.attach_gripper_stl(binary_stl(TETRA), transform=np.eye(3))
 
 
+# -- a gripper in parts, and grasping ---------------------------------------------------------------
+FINGER = np.array([[[0, 0, 0], [0.04, 0, 0], [0, 0.004, 0]],          # a thin wedge along +x from its hinge
+                   [[0, 0, 0], [0, 0.004, 0], [0, 0, 0.01]],
+                   [[0, 0, 0], [0, 0, 0.01], [0.04, 0, 0]],
+                   [[0.04, 0, 0], [0, 0, 0.01], [0, 0.004, 0]]], dtype=float)
+
+
+def rot_z(angle):
+    c, s = math.cos(angle), math.sin(angle)
+    return np.array([[c, -s, 0], [s, c, 0], [0, 0, 1.0]])
+
+
+def test_gripper_parts_turn_about_their_hinges_with_servo_6():
+    from umirobot_edu.viz.gripper import GripperPart
+
+    log = CommandLog()
+    v = Viewer(sink=log)
+    hinge_l, hinge_r = np.array([0.0, 0.01, 0.0]), np.array([0.0, -0.01, 0.0])
+    parts = [GripperPart(binary_stl(TETRA), color=0x888888),                                     # the palm
+             GripperPart(binary_stl(FINGER), transform=scene.transform(p=hinge_l), hinge_axis=(0, 0, 1),
+                         hinge_point=hinge_l, turn_per_rad=0.2, drawn_at_rad=math.pi / 2),
+             GripperPart(binary_stl(FINGER), transform=scene.transform(p=hinge_r), hinge_axis=(0, 0, 2),
+                         hinge_point=hinge_r, turn_per_rad=-0.2, drawn_at_rad=math.pi / 2)]
+    palm, left, right = v.attach_gripper(parts)
+    vis = visibility(log.commands)
+    assert vis[f"{ROOT}/arm/f5/finger_l"] is False and vis[f"{ROOT}/arm/f5/palm"] is False
+    for g in (math.pi / 2, 0.0, -math.pi / 2):
+        v.show(np.zeros(5), gripper=g)
+        tf = transforms(log.commands)
+        for path, hinge, sign in ((left, hinge_l, 1), (right, hinge_r, -1)):
+            angle = sign * 0.2 * (g - math.pi / 2)   # closing turns the fingers towards each other
+            tip = tf[path] @ [0.04, 0, 0, 1]
+            np.testing.assert_allclose(tip[:3], hinge + rot_z(angle) @ [0.04, 0, 0], atol=1e-12)
+            np.testing.assert_allclose((tf[path] @ [0, 0, 0, 1])[:3], hinge, atol=1e-12)  # the hinge stays
+        np.testing.assert_allclose(tf[palm], np.eye(4))                                     # fixed part
+    # closed, the tips have come closer together than drawn (open)
+    tf = transforms(log.commands)
+    assert (tf[left] @ [0.04, 0, 0, 1])[1] < 0.01 and (tf[right] @ [0.04, 0, 0, 1])[1] > -0.01
+    # an animation moves the parts too
+    v.play(np.zeros((3, 5)), gripper=[math.pi / 2, 0.0, -math.pi / 2])
+    tracks = log.commands[-1]["animations"]
+    assert any(a["path"].endswith(left.rsplit("/", 1)[1]) for a in tracks)
+    with pytest.raises(ValueError, match="hinge_axis"):
+        GripperPart(binary_stl(FINGER), hinge_axis=(0, 0, 0))
+    with pytest.raises(TypeError, match="GripperPart"):
+        v.attach_gripper([binary_stl(FINGER)])
+
+
+def _grasp_scene():
+    from umirobot_edu.maths.description import GRASP_POINT_IN_FLANGE_M, TABLE_TOP_Z_M
+
+    log = CommandLog()
+    v = Viewer(sink=log)
+    robot = v.robot
+    q_pick, q_place = np.radians([20, 0, -20, 0, -60]), np.radians([-25, 5, -25, 0, -60])  # above the table
+
+    def grasp_point(q):
+        F = robot.frames(q)[5]
+        return F[:3, :3] @ np.array(GRASP_POINT_IN_FLANGE_M) + F[:3, 3]
+
+    r = 0.0125
+    v.add_cherry_tomato(grasp_point(q_pick) - [0, 0, r], radius=r, name="tomato")
+    far = grasp_point(q_pick) + [0.0, 0.0, 0.02 - r]          # 2 cm above the tomato's centre: out of reach
+    v.add_cherry_tomato(far, radius=r, name="high")
+    v.remove("high")
+    below = grasp_point(q_place) - [0, 0, r]
+    v.add_box((below[0], below[1], TABLE_TOP_Z_M), size=(0.06, 0.06, 0.005), name="plate")
+    return v, log, q_pick, q_place, grasp_point, r, TABLE_TOP_Z_M
+
+
+def test_grasp_closing_on_an_object_carries_it_and_opening_puts_it_on_what_is_below():
+    v, log, q_pick, q_place, grasp_point, r, table = _grasp_scene()
+    v.show(q_pick, gripper=1.3)
+    assert v.held is None                               # open: nothing held
+    v.show(q_pick, gripper=-0.5)                        # close with the tomato between the fingers
+    assert v.held == "tomato" and v.grasp_events[-1].kind == "grasp"
+    v.show(q_place, gripper=-0.5)                       # carried rigidly with the flange
+    centre = (v.object_pose("tomato") @ [0, 0, r, 1])[:3]
+    np.testing.assert_allclose(centre, grasp_point(q_place), atol=1e-12)
+    assert transforms(log.commands)[f"{ROOT}/scene/tomato"] == pytest.approx(v.object_pose("tomato"))
+    v.show(q_place, gripper=1.3)                        # open over the plate: it rests on the plate's top
+    assert v.held is None
+    event = v.grasp_events[-1]
+    assert event.kind == "release" and event.on == "plate"
+    pos = v.object_position("tomato")
+    np.testing.assert_allclose(pos[:2], grasp_point(q_place)[:2], atol=1e-12)
+    assert pos[2] == pytest.approx(table + 0.005, abs=1e-12)
+    np.testing.assert_allclose(v.object_pose("tomato")[:3, 2], [0, 0, 1], atol=1e-12)   # upright
+    # opening again over empty table: nothing happens; closing away from any object holds nothing
+    v.show(q_pick, gripper=-0.5)
+    assert v.held is None and len(v.grasp_events) == 2
+
+
+def test_grasp_an_object_released_over_nothing_lands_on_the_table_top():
+    v, log, q_pick, q_place, grasp_point, r, table = _grasp_scene()
+    v.remove("plate")
+    v.show(q_pick, gripper=1.3)
+    v.show(q_pick, gripper=-1.0)
+    v.show(q_place, gripper=-1.0)
+    v.show(q_place, gripper=0.5)
+    assert v.grasp_events[-1].on is None and v.object_position("tomato")[2] == pytest.approx(table)
+
+
 # -- following an arm ----------------------------------------------------------------------------------
 class FakeArm:
     """Just ``read()``: what follow() needs."""
@@ -545,9 +651,9 @@ def test_mode_detection(monkeypatch):
     monkeypatch.delitem(sys.modules, "google.colab", raising=False)
     assert detect_mode() == "local"
     monkeypatch.setenv("JUPYTERHUB_SERVICE_PREFIX", "/user/ada/")
-    monkeypatch.setattr(viz.importlib.util, "find_spec", lambda name: object() if name == "jupyter_server_proxy" else None)
+    monkeypatch.setattr(notebook.importlib.util, "find_spec", lambda name: object() if name == "jupyter_server_proxy" else None)
     assert detect_mode() == "proxy"
-    monkeypatch.setattr(viz.importlib.util, "find_spec", lambda name: None)
+    monkeypatch.setattr(notebook.importlib.util, "find_spec", lambda name: None)
     assert detect_mode() == "static"
     monkeypatch.delenv("JUPYTERHUB_SERVICE_PREFIX")
     monkeypatch.setenv("COLAB_RELEASE_TAG", "release-colab")
@@ -559,7 +665,7 @@ def test_mode_detection(monkeypatch):
 
 
 def test_local_display_is_a_live_iframe_and_tells_the_mode_once(viewer):
-    viewer._told_mode = False
+    viewer._notebook.told_mode = False
     first = viewer._repr_html_()
     assert f'src="{viewer.web_url}"' in first and "live (local server" in first
     assert "live" not in viewer._repr_html_().split("</iframe>")[1]
@@ -568,7 +674,7 @@ def test_local_display_is_a_live_iframe_and_tells_the_mode_once(viewer):
 def test_proxy_url_goes_through_the_hub(monkeypatch):
     monkeypatch.setenv("JUPYTERHUB_SERVICE_PREFIX", "/user/ada/")
     with Viewer(new_server=True, mode="proxy") as v:
-        assert v.url == f"/user/ada/proxy/{v._server.port}/viewer/"
+        assert v.url == f"/user/ada/proxy/{v.sink.port}/viewer/"
         assert 'src="/user/ada/proxy/' in v._repr_html_()
 
 
@@ -605,7 +711,7 @@ def test_a_private_server_stops_when_its_viewer_is_collected():
 
 
 def test_only_five_joint_arms_are_drawn():
-    from umirobot_edu.maths.kinematics import DHTable, SerialManipulator
+    from umirobot_edu.maths.dh import DHTable, SerialManipulator
 
     three = SerialManipulator(DHTable(theta=(0, 0, 0), d=(0.1, 0, 0), a=(0, 0.1, 0.1), alpha=(1.5, 0, 0),
                                       q_min=(-1,) * 3, q_max=(1,) * 3))
@@ -619,3 +725,83 @@ def test_the_paper_table_is_drawn_too():
         v.show(q)
         tf = transforms(scene_commands(v.static_html()))
         np.testing.assert_allclose(tf[f"{ROOT}/arm/f5"], UMIRobot.paper().fkine(q).as_matrix(), atol=1e-12)
+
+
+# -- the command sink ------------------------------------------------------------------------------
+def test_commands_are_meshcats_own_with_its_wire_format():
+    # the reference is meshcat's documented format: matrices column-major, paths "/a/b"
+    T = np.arange(16, dtype=float).reshape(4, 4)
+    lowered = drawing.set_transform(f"{ROOT}/arm/f1", T).lower()
+    assert lowered == {"type": "set_transform", "path": f"{ROOT}/arm/f1", "matrix": T.T.ravel().tolist()}
+    assert drawing.set_property("/Axes", "visible", False).lower() == {
+        "type": "set_property", "path": "/Axes", "property": "visible", "value": False}
+    assert drawing.delete(ROOT).lower() == {"type": "delete", "path": ROOT}
+    obj = drawing.set_object("/x/y", drawing.mesh(drawing.g.Box([1, 2, 3]), 0x123456)).lower()
+    assert obj["type"] == "set_object" and obj["path"] == "/x/y"
+    assert obj["object"]["geometries"][0]["type"] == "BoxGeometry"
+    assert obj["object"]["materials"][0]["color"] == 0x123456
+
+
+def test_a_viewer_draws_into_any_sink_without_a_server():
+    robot = UMIRobot()
+    log = CommandLog()
+    q = np.array([0.3, -0.2, 0.5, 0.1, -0.4])
+    with Viewer(sink=log) as v:
+        start = len(log.commands)
+        v.show(q, gripper=0.1)
+        assert log.sends == 2  # the set-up, then one send per frame
+        frame = log.commands[start:]
+        np.testing.assert_allclose(transforms(frame)[f"{ROOT}/arm/f5"], robot.fkine(q).as_matrix(), atol=1e-12)
+        assert {c["path"] for c in frame} == {f"{ROOT}/arm/f{i}" for i in range(1, 6)} | {
+            f"{ROOT}/arm/f5/finger_l", f"{ROOT}/arm/f5/finger_r"}
+        v.add_table()
+        assert f"{ROOT}/scene/table/top" in objects(log.commands)
+        for attr in ("web_url", "url"):
+            with pytest.raises(ViewerError, match="no live page"):
+                getattr(v, attr)
+        with pytest.raises(ViewerError, match="no copy of the scene"):
+            v.static_html()
+        assert "sink=CommandLog" in repr(v)
+    assert log.closed
+    with pytest.raises(ViewerError, match="closed"):
+        log.send([drawing.delete(ROOT)])
+
+
+def test_the_sink_argument_is_checked():
+    with pytest.raises(TypeError, match="CommandSink"):
+        Viewer(sink=[])
+    with pytest.raises(ValueError, match="not both"):
+        Viewer(sink=CommandLog(), new_server=True)
+    with pytest.raises(ValueError, match="max_commands"):
+        CommandLog(max_commands=0)
+
+
+def test_a_minimal_sink_needs_only_send_and_close():
+    class Counting(CommandSink):
+        def __init__(self):
+            self.batches = []
+
+        def send(self, commands):
+            self.batches.append([c.lower()["type"] for c in commands])
+
+        def close(self):
+            self.batches.append("closed")
+
+    sink = Counting()
+    v = Viewer(sink=sink)
+    v.show(np.zeros(5))
+    v.close()
+    assert sink.batches[-2] == ["set_transform"] * 7 and sink.batches[-1] == "closed"
+
+
+def test_save_html_writes_in_one_step_and_refuses_a_directory(viewer, tmp_path, monkeypatch):
+    from umirobot_edu.viz import export
+
+    calls = []
+    real = export.write_atomic
+    monkeypatch.setattr(export, "write_atomic", lambda p, data: calls.append(p) or real(p, data))
+    out = viewer.save_html(tmp_path / "sub" / "arm.html")
+    assert calls == [out] and "<!DOCTYPE html>" in out.read_text(encoding="utf-8")
+    assert not [p for p in out.parent.iterdir() if p.name != "arm.html"]  # no temporary file left
+    with pytest.raises(IsADirectoryError, match="directory"):
+        viewer.save_html(tmp_path)

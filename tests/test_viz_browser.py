@@ -20,7 +20,8 @@ import pytest
 
 from conftest import require_tool
 from umirobot_edu import UMIRobot
-from umirobot_edu.viz.viewer import ROOT, Viewer, _set_property
+from umirobot_edu.viz.drawing import ROOT, set_property
+from umirobot_edu.viz.viewer import Viewer
 
 CHROMIUM_ARGS = [
     "--no-sandbox", "--disable-gpu", "--enable-unsafe-swiftshader", "--disable-quic", "--no-first-run",
@@ -76,7 +77,7 @@ def _wait_for_flange(page, q, timeout_ms: float = 20000) -> None:
 
 
 def _set_arm_visible(page, viewer: Viewer, visible: bool) -> None:
-    viewer._server.send([_set_property(f"{ROOT}/arm", "visible", visible)])
+    viewer.sink.send([set_property(f"{ROOT}/arm", "visible", visible)])
     page.wait_for_function("([path, v]) => viewer.scene_tree.find(path).object.visible === v",
                            arg=[ARM_NODE, visible], timeout=20000)
     _settle(page)
@@ -147,7 +148,7 @@ def test_static_page_renders_offline(browser):
         viewer.add_table()
         viewer.show(Q2, gripper=0.0)
         with_arm = viewer.static_html()
-        viewer._server.send([_set_property(f"{ROOT}/arm", "visible", False)])
+        viewer.sink.send([set_property(f"{ROOT}/arm", "visible", False)])
         without_arm = viewer.static_html()
 
     shots = []
@@ -260,10 +261,10 @@ def _start_prefix_proxy(upstream_port: int, prefix: str):
 def test_proxy_mode_page_works_behind_a_path_prefix(browser, monkeypatch):
     monkeypatch.setenv("JUPYTERHUB_SERVICE_PREFIX", "/user/ada/")
     with Viewer(new_server=True, mode="proxy") as viewer:
-        port, stop = _start_prefix_proxy(viewer._server.port, "/user/ada/")
+        port, stop = _start_prefix_proxy(viewer.sink.port, "/user/ada/")
         page = browser.new_page(viewport=VIEWPORT)
         try:
-            assert viewer.url == f"/user/ada/proxy/{viewer._server.port}/viewer/"
+            assert viewer.url == f"/user/ada/proxy/{viewer.sink.port}/viewer/"
             page.goto(f"http://127.0.0.1:{port}{viewer.url}")
             page.wait_for_function("viewer.connection && viewer.connection.readyState === 1", timeout=20000)
             assert viewer.n_browsers() == 1

@@ -13,11 +13,10 @@ import numpy as np
 import pytest
 
 from umirobot_edu import UMIRobot
-from umirobot_edu.arms.base import ArmError
+from umirobot_edu.arms.base import Arm, ArmError, ArmState, Inputs
 from umirobot_edu.arms.sim import SimulatedArm
 from umirobot_edu.ui.panel import ControlPanel, EmergencyStopActive
 from waiting import wait_until
-
 
 
 class RecordingViewer:
@@ -163,7 +162,8 @@ def test_simulated_input_widgets_drive_the_arm(panel, arm):
 
 def test_status_line_reports_connection_rate_and_errors(panel, arm):
     text = panel.status_text
-    assert "connected: simulated arm (stepped)" in text and "90.0 lines/s" in text and "last error: none" in text
+    assert f"connected: {arm.description}" in text and "simulated arm (stepped)" in text
+    assert f"{arm.line_rate_hz:.1f} lines/s" in text and "last error: none" in text
     assert "connected" in panel.status.value
     panel.disconnect()
     assert panel.status_text.startswith("not connected") and arm.closed
@@ -215,8 +215,8 @@ def test_viewer_follows_the_panels_arm(arm):
 class StraightLineController:
     """A stand-in controller: u = gain * pinv(Jt) (t_d - t), to test the panel's plumbing."""
 
-    def __init__(self, robot):
-        self.robot = robot
+    def __init__(self, robot, sampling_time=0.008):
+        self.robot, self.sampling_time = robot, sampling_time
         self.calls = 0
 
     def step(self, q, t_d, r_d):
@@ -272,44 +272,61 @@ def test_jog_with_the_qp_controller_moves_along_the_axis(arm, axis, direction):
         p.close()
 
 
-class RecordingBoard:
-    """Stands in for the emulated UNO (``connect("emulated").board``): records the inputs set."""
+class RecordingInputs(Inputs):
+    """An ``arm.inputs`` that records what is set (as the emulated UNO's would take it)."""
 
     def __init__(self):
         self.calls = []
 
-    def set_potentiometer_volts(self, index, volts):
+    def set_potentiometer(self, index, volts):
         self.calls.append(("pot", index, volts))
 
     def set_digital_input(self, index, value):
         self.calls.append(("din", index, value))
 
 
-def test_emulated_board_inputs_get_the_master_device_widgets():
-    from umirobot_edu.ui.panel import SimulatedInputs, input_source
+class InputsOnlyArm(Arm):
+    """Not a SimulatedArm: reads like an arm and offers the inputs capability, nothing else."""
 
-    class SerialLike:
-        """Not a SimulatedArm: reads like an arm, inputs on .board."""
+    def __init__(self, inputs=None):
+        super().__init__()
+        self._inputs = inputs
 
-        def __init__(self):
-            self.board = RecordingBoard()
-            self._sim = SimulatedArm(realtime=False)
+    def _send_degrees(self, degrees):
+        pass
 
-        def read(self):
-            return self._sim.read()
+    def read(self):
+        return ArmState.from_firmware([0] * 6, [512] * 6, [1] * 5, time=0.0)
 
-    arm = SerialLike()
-    setter_pot, setter_din = input_source(arm)
-    assert setter_pot == arm.board.set_potentiometer_volts and setter_din == arm.board.set_digital_input
-    assert input_source(object()) is None
+    @property
+    def inputs(self):
+        return self._inputs
+
+
+def test_any_arm_with_settable_inputs_gets_the_master_device_widgets():
+    from umirobot_edu.ui import SimulatedInputs
+
+    arm = InputsOnlyArm(RecordingInputs())
     inputs = SimulatedInputs(arm)
     inputs.set_potentiometer(4, 3.3)
     inputs.press(2)
     inputs.press(2, False)
-    assert arm.board.calls == [("pot", 4, 3.3), ("din", 2, 0), ("din", 2, 1)]
+    assert arm.inputs.calls == [("pot", 4, 3.3), ("din", 2, 0), ("din", 2, 1)]
+    with pytest.raises(TypeError, match="no simulated inputs"):
+        SimulatedInputs(InputsOnlyArm(None))  # a real kit: its knobs are turned by hand
     with pytest.raises(TypeError, match="no simulated inputs"):
         SimulatedInputs(object())
-    arm._sim.close()
+    panel = ControlPanel(arm, refresh_hz=0)
+    try:
+        assert panel.sim_inputs is not None and panel.sim_inputs.inputs is arm.inputs
+    finally:
+        panel.close()
+    panel = ControlPanel(InputsOnlyArm(None), refresh_hz=0)
+    try:
+        assert panel.sim_inputs is None and panel._sim_box.children == ()
+        assert "connected: InputsOnlyArm" in panel.status_text  # Arm.description
+    finally:
+        panel.close()
 
 
 def test_input_widget_errors_are_shown_not_lost(panel, arm):
@@ -356,3 +373,79 @@ def test_calibration_tab_follows_the_connection(tmp_path):
         assert panel.calibration is not first and panel.calibration.arm is panel.arm
     finally:
         panel.close()
+
+
+def test_the_emulated_uno_is_offered_only_where_it_can_run():
+    from umirobot_edu.arms.emulator import missing_requirements
+    from umirobot_edu.ui.connection import available_targets
+
+    targets = [value for _, value in available_targets()]
+    assert targets[0] == "sim"
+    assert ("emulated" in targets) == (missing_requirements() is None)
+
+
+class ConstantController:
+    """u = constant: shows the integration step the jog takes."""
+
+    def __init__(self, u, sampling_time):
+        self.u, self.sampling_time, self.calls = np.asarray(u, dtype=float), sampling_time, 0
+
+    def step(self, q, t_d, r_d):
+        self.calls += 1
+        return self.u
+
+
+def test_jog_integrates_at_the_controllers_own_sampling_time():
+    from umirobot_edu.ui.jog import jog_configuration
+
+    robot = UMIRobot()
+    for T in (0.008, 0.02):
+        ctrl = ConstantController([0.0, 0.0, 0.0, 0.0, np.radians(10.0) / T], T)  # 10 degrees per step
+        q = jog_configuration(robot, ctrl, np.zeros(5), "x", +1, 0.01, max_iterations=3)
+        assert ctrl.calls == 3 and np.allclose(np.degrees(q), [0, 0, 0, 0, 30])
+
+
+def test_jog_never_sends_a_command_outside_the_limits(arm):
+    import types
+
+    from umirobot_edu.ui.jog import jog_configuration
+
+    # a controller that pushes every joint hard toward its upper limit
+    ctrl = ConstantController(np.full(5, 50.0), 0.008)
+    robot = UMIRobot()
+    q = jog_configuration(robot, ctrl, np.zeros(5), "z", +1, 0.05)
+    assert np.all(q <= robot.q_max) and np.all(q >= robot.q_min)
+    # a model whose limits are not whole degrees: 1.5 rad = 85.94 deg must not round up to 86
+    tight = types.SimpleNamespace(q_min=np.full(5, -1.5), q_max=np.full(5, 1.5), fkine=robot.fkine)
+    q = jog_configuration(tight, ctrl, np.zeros(5), "z", +1, 0.05)
+    assert np.rint(np.degrees(q)).tolist() == [85] * 5
+    p = ControlPanel(arm, refresh_hz=0)
+    try:
+        p._controller = ctrl
+        sent = p.jog("z", +1, step_m=0.05)
+        assert np.all(np.abs(sent) <= np.pi / 2) and np.all(np.abs(arm.target_degrees) <= 90)
+        assert arm.target_degrees[:5].tolist() == [90] * 5
+    finally:
+        p.close()
+
+
+def test_teleoperation_status_line_refreshes_while_the_loop_runs():
+    from umirobot_edu.teleop.calibration import Calibration, ChannelCalibration
+    from umirobot_edu.teleop.loop import Teleoperation
+    from umirobot_edu.teleop.masters import JointSpaceMaster
+    from umirobot_edu.ui import teleoperation_status
+
+    full = Calibration(tuple(ChannelCalibration(0.0, 5.0) for _ in range(6)))
+    master_arm, follower = SimulatedArm(), SimulatedArm()
+    teleop = Teleoperation(master_arm, follower, JointSpaceMaster(full), rate_hz=50)
+    with pytest.raises(TypeError, match="Teleoperation"):
+        teleoperation_status(object())
+    try:
+        teleop.start()
+        label = teleoperation_status(teleop, refresh_s=0.01)
+        assert "running" in label.value
+    finally:
+        teleop.stop()
+    wait_until(lambda: "stopped" in label.value, "the status line to show the stopped loop")
+    master_arm.close()
+    follower.close()

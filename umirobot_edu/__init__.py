@@ -24,7 +24,7 @@ import importlib.abc
 import sys
 
 from .arms import Arm, ArmDisconnected, ArmError, ArmState, connect
-from .maths.kinematics import DHTable, Pose, SerialManipulator, UMIRobot
+from .maths import DHTable, Pose, SerialManipulator, UMIRobot
 
 __version__ = "0.1.0"
 
@@ -44,7 +44,7 @@ __all__ = [
 
 #: the flat modules of version 0.1 and where they live now
 MOVED = {
-    "quaternion": "maths.quaternion", "kinematics": "maths.kinematics", "kinematics_codegen": "maths.codegen",
+    "quaternion": "maths.quaternion", "kinematics": "maths.umirobot", "kinematics_codegen": "maths.codegen",
     "_kinematics_generated": "maths._generated", "control_cvxpy": "control.qp_cvxpy",
     "arm": "arms", "sim": "arms.sim", "serial_arm": "arms.serial_arm", "protocol": "arms.protocol",
     "emulator": "arms.emulator", "firmware": "arms.firmware", "shared_arm": "arms.shared",

@@ -19,7 +19,11 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "share": ("umirobot_edu.arms.remote", "serve an arm to one remote client over RFC 2217"),
     "assign": ("umirobot_edu.course.grading.commands", "write the student version of an assignment"),
     "grade": ("umirobot_edu.course.grading.commands", "grade submissions of an assignment"),
-    "quiz": ("umirobot_edu.course.quiz.format", "check, grade or export the weekly quizzes"),
+    "gradebook": ("umirobot_edu.course.grading.gradebook", "rebuild a batch's gradebook and exports from its results"),
+    "release": ("umirobot_edu.course.release", "write the student edition (the repository students clone)"),
+    "quiz": ("umirobot_edu.course.quiz.cli", "check, grade or export the weekly quizzes"),
+    "hub": ("umirobot_edu.course.hub.cli", "run the course's JupyterHub on this machine (--demo)"),
+    "collect": ("umirobot_edu.course.hub.collect", "collect an assignment's submissions from the hub (--hub URL)"),
 }
 
 

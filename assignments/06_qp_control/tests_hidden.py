@@ -29,6 +29,17 @@ def _check_limits(u, q, q_min, q_max, call):
                       f"{q_max[i] - q[i]:.6g}")
 
 
+def _expect_optimal_or_better(student, ref, q, td, rd, call):
+    """The student's u at a valid state, required to cost no more than the optimum (so that a u of zeros
+    or an identity cannot earn the limit tests; an unconstrained u costs less and fails the rows); returns it."""
+    u = as_array(student.qp_control(q, td, rd), call, (5,))
+    terms = ref.task_errors_and_jacobians(q, td, rd)
+    mine, best = _cost(u, *terms), _cost(as_array(ref.qp_control(q, td, rd), "reference", (5,)), *terms)
+    expect(mine <= best + 1e-6 * max(1.0, best),
+           f"{call}: the cost of your u = {fmt(u)} is {mine:.9g}, the optimum is {best:.9g}")
+    return u
+
+
 def test_qp_is_optimal(student, ref, rng):
     for _ in range(4):
         q, q_goal = rng.uniform(-1.3, 1.3, size=5), _goal(rng)
@@ -49,7 +60,8 @@ def test_qp_respects_limits_near_them(student, ref, rng):
         q[rng.integers(0, 5, size=2)] = rng.choice([-LIMIT, LIMIT], size=2) * (1 - 1e-4)
         td, rd, _, _ = ref.pose_and_jacobians(-q)  # a goal on the far side pushes toward the limits
         call = f"qp_control({fmt(q)}, ...)"
-        _check_limits(as_array(student.qp_control(q, td, rd), call, (5,)), q, q_min, q_max, call)
+        # at least as good as the optimum (an unconstrained u is better, and breaks a row), then the rows
+        _check_limits(_expect_optimal_or_better(student, ref, q, td, rd, call), q, q_min, q_max, call)
 
 
 def test_qp_custom_limits_and_weights(student, ref, rng):
@@ -71,6 +83,7 @@ def test_closed_loop_never_crosses_limits(student, ref, rng):
     # an unreachable goal far outside the workspace: the joints run into their limits
     q = rng.uniform(-0.5, 0.5, size=5)
     td, rd = np.array([0.6, 0.4, -0.3]), np.array([0.0, 1.0, 0.0, 0.0])
+    _expect_optimal_or_better(student, ref, q, td, rd, f"qp_control({fmt(q)}, ...) at step 0")  # no u = 0
     for step in range(40):
         u = as_array(student.qp_control(q, td, rd), f"qp_control({fmt(q)}, ...) at step {step}", (5,))
         q = q + 0.05 * u
@@ -93,4 +106,6 @@ def test_closed_loop_converges(student, ref, rng):
 
 def test_rejects_q_outside_limits(student, ref, rng):
     td, rd, _, _ = ref.pose_and_jacobians(np.zeros(5))
+    q = rng.uniform(-1.0, 1.0, size=5)
+    _expect_optimal_or_better(student, ref, q, td, rd, f"qp_control({fmt(q)}, ...) inside the limits")  # first a value
     student.raises("ValueError", "qp_control", np.array([2.0, 0, 0, 0, 0]), td, rd)

@@ -2,19 +2,37 @@
 from __future__ import annotations
 
 import ast
+import os
 import re
 from pathlib import Path
 
 import nbformat
+import pytest
 
 from umirobot_edu.course.grading.commands import student_notebook
+from umirobot_edu.course.grading.isolation import isolation_problem
 from umirobot_edu.course.grading.runner import Assignment
 
 ROOT = Path(__file__).resolve().parents[2]
 ASSIGNMENTS = ROOT / "assignments"
 CASES = Path(__file__).resolve().parent
+ATTACKS = CASES / "attacks"
+IN_CI = os.environ.get("CI") == "true"
+#: where the namespace sandbox cannot run (no bwrap) outside CI, the trusted test submissions
+#: are graded without it; in CI grade() then refuses, so those tests fail instead of skipping
+UNSAFE = {} if IN_CI or isolation_problem() is None else {"unsafe_no_sandbox": True}
 #: small per-test limits keep the adversarial cases (timeouts) fast
-FAST = {"test_timeout": 1.5, "cell_timeout": 6.0}
+FAST = {"test_timeout": 1.5, "cell_timeout": 6.0, **UNSAFE}
+
+
+def require_isolation_or_skip() -> None:
+    """Skip (outside CI) or fail (in CI) a test that needs the namespace sandbox."""
+    problem = isolation_problem()
+    if problem is None:
+        return
+    if IN_CI:
+        pytest.fail(f"the grading sandbox must work in CI: {problem}")
+    pytest.skip(f"the grading sandbox cannot run here: {problem}")
 
 
 def parse_case(path: Path) -> dict:
@@ -50,3 +68,16 @@ def build_submission(assignment: Assignment, case: dict, out: Path) -> Path:
 
 def cases_for(name: str) -> list[Path]:
     return sorted((CASES / name).glob("*.py"))
+
+
+def build_attack(assignment: Assignment, path: Path, out: Path, values: dict[str, str]) -> Path:
+    """An attack submission from ``attacks/NAME.py``, its ``{{KEY}}`` placeholders filled in
+    (the real paths and port an attacker could have learned)."""
+    case = parse_case(path)
+    for key, value in values.items():
+        case["cells"] = [c.replace("{{%s}}" % key, str(value)) for c in case["cells"]]
+    return build_submission(assignment, case, out)
+
+
+def attacks() -> list[Path]:
+    return sorted(ATTACKS.glob("*.py"))

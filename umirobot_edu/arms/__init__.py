@@ -22,7 +22,9 @@ def connect(target: str = "sim", **options) -> Arm:
         (``loop://``, ``socket://host:port``, ``rfc2217://host:port``) for the
         real arm's serial driver.
     **options
-        Passed to the backend's constructor.
+        Passed to the backend's constructor; ``token=...`` for an ``rfc2217://``
+        share is the token ``umirobot-edu share`` printed (same as ``?token=...``
+        in the URL).
     """
     if not isinstance(target, str) or not target:
         raise ValueError(f"connect() needs a target string such as 'sim' or '/dev/ttyACM0', got {target!r}")
@@ -34,6 +36,14 @@ def connect(target: str = "sim", **options) -> Arm:
         from .emulator import connect_emulated
 
         return connect_emulated(**options)
+    if "token" in options:
+        from .share_token import with_token
+
+        token = options.pop("token")
+        if not target.startswith("rfc2217://"):
+            raise ValueError(f"token= is for an 'rfc2217://HOST:PORT' share, not {target!r}")
+        if token is not None:
+            target = with_token(target, token)
     from .serial_arm import SerialArm
 
     return SerialArm(target, **options)

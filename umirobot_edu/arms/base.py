@@ -15,26 +15,26 @@ Units are the same everywhere:
 """
 from __future__ import annotations
 
-import math
+import numbers
 import threading
 from abc import ABC, abstractmethod
 from dataclasses import dataclass, field
 
 import numpy as np
 
-N_JOINTS = 5
-N_SERVOS = 6  # five joints plus the gripper
-N_POTENTIOMETERS = 6
-N_DIGITAL_INPUTS = 5
-SERVO_LIMIT_DEG = 90
-ADC_MAX_COUNTS = 1023
-ADC_REFERENCE_V = 5.0
-#: Servo 6's convention here (the viewer draws it so): a larger angle opens the fingers wider.
-#: A kit whose gripper linkage is mirrored inverts the gripper channel instead.
-GRIPPER_OPEN_RAD = math.radians(75.0)
-GRIPPER_CLOSED_RAD = math.radians(-75.0)
-#: The firmware loop: ~10 ms delay plus work, about 90 status lines a second.
-FIRMWARE_RATE_HZ = 90.0
+from .board import (
+    ADC_MAX_COUNTS,
+    ADC_REFERENCE_V,
+    JOINT_LIMIT_RAD,
+    N_DIGITAL_INPUTS,
+    N_JOINTS,
+    N_POTENTIOMETERS,
+    N_SERVOS,
+    SERVO_LIMIT_DEG,
+)
+# Re-exported for the layers above that still import them from here (teleop, ui, lectures);
+# their one definition is arms/board.py, where new code imports them from.
+from .board import FIRMWARE_RATE_HZ, GRIPPER_CLOSED_RAD, GRIPPER_OPEN_RAD  # noqa: F401
 
 
 class ArmError(RuntimeError):
@@ -101,7 +101,7 @@ def volts_to_counts(volts) -> np.ndarray:
     return np.clip(np.rint(v / ADC_REFERENCE_V * ADC_MAX_COUNTS), 0, ADC_MAX_COUNTS).astype(int)
 
 
-def targets_to_degrees(q, gripper: float, limit_rad: float = math.pi / 2) -> np.ndarray:
+def targets_to_degrees(q, gripper: float, limit_rad: float = JOINT_LIMIT_RAD) -> np.ndarray:
     """Check joint targets (radians) and turn them into six integer servo degrees.
 
     ``deg_i = round(180/pi * q_i)``; index 5 is the gripper.
@@ -109,9 +109,12 @@ def targets_to_degrees(q, gripper: float, limit_rad: float = math.pi / 2) -> np.
     Raises
     ------
     ValueError
-        If ``q`` is not five finite numbers, or a target lies outside
-        ``[-limit_rad, limit_rad]`` (the arm never receives such a command).
+        If ``q`` is not five finite real numbers (a string such as ``'1'``
+        or a bool such as ``True`` is refused, not converted), or a target
+        lies outside ``[-limit_rad, limit_rad]`` (the arm never receives such a command).
     """
+    _check_real(q, "joint targets q")
+    _check_real(gripper, "the gripper target")
     arr = np.asarray(q, dtype=float)
     if arr.shape != (N_JOINTS,):
         raise ValueError(
@@ -132,6 +135,20 @@ def targets_to_degrees(q, gripper: float, limit_rad: float = math.pi / 2) -> np.
         )
     deg = np.rint(np.rad2deg(full)).astype(int)
     return np.clip(deg, -SERVO_LIMIT_DEG, SERVO_LIMIT_DEG)
+
+
+def _check_real(value, what: str) -> None:
+    """Refuse anything but real numbers (arrays of them included) before NumPy converts it silently."""
+    if isinstance(value, np.ndarray):
+        if value.dtype.kind not in "iuf":
+            raise ValueError(f"{what} must be real numbers (radians), got an array of dtype {value.dtype}")
+        return
+    if isinstance(value, (list, tuple)):
+        for item in value:
+            _check_real(item, what)
+        return
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, numbers.Real):
+        raise ValueError(f"{what} must be real numbers (radians), got {value!r} ({type(value).__name__})")
 
 
 class Inputs(ABC):
@@ -165,7 +182,7 @@ class Inputs(ABC):
         if d.shape != (N_DIGITAL_INPUTS,):
             raise ValueError(f"expected {N_DIGITAL_INPUTS} digital inputs, got shape {d.shape}")
         for i, x in enumerate(d):
-            self.set_digital_input(i, int(x))
+            self.set_digital_input(i, x.item())  # no int(): 0.5 must be refused, not truncated
 
 
 class Stepping(ABC):

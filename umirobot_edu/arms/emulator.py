@@ -41,7 +41,8 @@ from pathlib import Path
 import numpy as np
 
 from . import firmware
-from .base import ADC_MAX_COUNTS, ADC_REFERENCE_V, N_DIGITAL_INPUTS, N_POTENTIOMETERS, N_SERVOS
+from .base import Inputs
+from .board import ADC_MAX_COUNTS, ADC_REFERENCE_V, N_DIGITAL_INPUTS, N_POTENTIOMETERS, N_SERVOS
 
 HARNESS_SOURCE = firmware.FIRMWARE_DIR / "emulator" / "umirobot_sim.c"
 HARNESS_DIR = firmware.BUILD_DIR / "emulator"
@@ -55,6 +56,21 @@ def _simavr_prefix() -> Path | None:
     for prefix in SIMAVR_PREFIXES:
         if (prefix / "include" / "simavr" / "sim_avr.h").is_file():
             return prefix
+    return None
+
+
+def missing_requirements() -> str | None:
+    """What this computer lacks to run the emulated UNO (a message saying what to install), or ``None``.
+
+    Checks what :class:`EmulatedBoard` needs: a C compiler and simavr's
+    headers for the harness, the AVR toolchain for the firmware.
+    """
+    if not (shutil.which("cc") or shutil.which("gcc") or shutil.which("clang")):
+        return "no C compiler (cc) on PATH; install one: sudo apt-get install -y gcc"
+    if _simavr_prefix() is None:
+        return f"simavr is not installed; {SIMAVR_HINT}"
+    if shutil.which("avr-gcc") is None or shutil.which("avr-g++") is None:
+        return f"the AVR compiler is not installed; {firmware.APT_HINT}"
     return None
 
 
@@ -232,10 +248,10 @@ class EmulatedBoard:
 
     # -- outputs ---------------------------------------------------------------
     def pulse_widths_us(self) -> np.ndarray:
-        """The latest pulse width on each servo pin (3, 5, 6, 9, 10, 11), microseconds, (6,).
+        """The latest pulse width on each servo pin (``board.SERVO_PINS``), microseconds, (6,).
 
         NaN for a pin that has not pulsed yet. The firmware maps command c
-        degrees to ``544 + 1856 * (c + 90) / 180`` us.
+        degrees to ``544 + 1856 * (c + 90) / 180`` us (``board.pulse_width_us``).
         """
         w = self._array("pulses")
         return np.where(w < 0, np.nan, w)
@@ -313,19 +329,43 @@ class EmulatedBoard:
         return f"EmulatedBoard({self.elf.name}, {state})"
 
 
+class EmulatedInputs(Inputs):
+    """``arm.inputs`` of an emulated UNO: turns its potentiometers and sets its digital pins.
+
+    Parameters
+    ----------
+    board : EmulatedBoard
+        The board whose ADC and pins are set.
+    """
+
+    def __init__(self, board: EmulatedBoard) -> None:
+        self.board = board
+
+    def set_potentiometer(self, index: int, volts: float) -> None:
+        """Set potentiometer ``index`` (0..5, A0..A5) to ``volts`` (0..5 V); see
+        :meth:`EmulatedBoard.set_potentiometer_volts`."""
+        self.board.set_potentiometer_volts(index, volts)
+
+    def set_digital_input(self, index: int, value: int) -> None:
+        """Set digital input ``index`` (0..4) to 1 (open) or 0 (pressed)."""
+        self.board.set_digital_input(index, value)
+
+
 def connect_emulated(elf: str | Path | None = None, *, speed: float = 1.0, **options):
     """Start an :class:`EmulatedBoard` and return the serial driver on its pty.
 
     ``connect("emulated")`` lands here. The board stops when the arm is closed.
     ``options`` go to :class:`umirobot_edu.arms.serial_arm.SerialArm` (``timeout``,
-    ``reset_wait``, ...). The board is reachable as ``arm.board`` (to turn
-    its potentiometers or read its servo pulses).
+    ``reset_wait``, ...). ``arm.inputs`` sets the board's potentiometers and
+    digital inputs (an :class:`EmulatedInputs`); the board itself is
+    ``arm.board`` (to read its servo pulses).
     """
     from .serial_arm import SerialArm
 
     board = EmulatedBoard(elf, speed=speed)
     try:
-        arm = SerialArm(board.port, on_close=board.close, **options)
+        arm = SerialArm(board.port, on_close=board.close, inputs=EmulatedInputs(board), name="emulated UNO",
+                        **options)
     except BaseException:
         board.close()
         raise

@@ -40,6 +40,7 @@ F_CPU = 16_000_000
 #: ATmega328P: 32 KiB flash of which the UNO's Optiboot bootloader keeps 0.5 KiB.
 FLASH_LIMIT_BYTES = 32 * 1024 - 512
 RAM_LIMIT_BYTES = 2 * 1024
+#: Optiboot's upload speed: the bootloader's, not the sketch's ``board.BAUDRATE`` (both 115200 on an UNO).
 UPLOAD_BAUD = 115200
 
 APT_HINT = "install the AVR toolchain: sudo apt-get install -y gcc-avr avr-libc arduino-core-avr"

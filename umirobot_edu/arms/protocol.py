@@ -2,7 +2,7 @@
 
 The serial driver uses these, and so can tests and lectures, on plain strings.
 
-Board -> host, one status line per firmware loop (about 90 a second), every
+Board -> host, one status line per firmware loop (~84 a second, ``board.FIRMWARE_RATE_HZ``), every
 value followed by one space, CRLF::
 
     22.4.x:  "6 q0 q1 q2 q3 q4 q5 6 p0 p1 p2 p3 p4 p5 5 d0 d1 d2 d3 d4 UMI\\r\\n"
@@ -29,9 +29,9 @@ import numbers
 import re
 from dataclasses import dataclass
 
-from .base import ADC_MAX_COUNTS, N_DIGITAL_INPUTS, N_POTENTIOMETERS, N_SERVOS, SERVO_LIMIT_DEG
+from .board import ADC_MAX_COUNTS, N_DIGITAL_INPUTS, N_POTENTIOMETERS, N_SERVOS, SERVO_LIMIT_DEG
+from .board import BAUDRATE  # noqa: F401  (part of the protocol; defined in board.py)
 
-BAUDRATE = 115200
 VERSION_CURRENT = "22.4"
 VERSION_OLD = "21.4"
 TERMINATOR = "UMI"

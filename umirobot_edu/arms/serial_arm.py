@@ -1,101 +1,53 @@
 """The serial driver: a real UMIRobot (or an emulated UNO) behind the :class:`Arm` interface.
 
-It speaks the original protocol (see :mod:`umirobot_edu.arms.protocol`) the way the
-original host did: a background thread reads status lines, and right after
-each valid one it sends the latest target, one command per status line. No
-command is sent before :meth:`~umirobot_edu.arms.base.Arm.set_targets` gives a
-target, and a command is checked (six integers within +/-90) before it is
-stored, so the board never receives ``None``, NaN or an out-of-range value.
+It speaks the original protocol (see :mod:`umirobot_edu.arms.protocol`): a
+background thread reads status lines and answers them with the latest target,
+at most one command per status line and never two within ~one status period
+(a backlog read after a hiccup gets one answer, not a burst), so even the
+original firmware's 64-byte receive buffer never overflows. Angles that stop
+following the commands are repaired (a pause the original firmware realigns
+in), a board that restarted is never driven back to an old target silently
+(:mod:`umirobot_edu.arms.serial_link`). No command is sent before
+:meth:`~umirobot_edu.arms.base.Arm.set_targets` gives a target, and a command is
+checked (six integers within +/-90) before it is stored.
 
 Any pyserial port or URL works: ``/dev/ttyACM0``, ``COM3``, ``loop://``,
 ``socket://host:port``, ``rfc2217://host:port``.
 
 A pulled cable (an ``OSError``/``SerialException`` in the thread) is recorded
 and raised as :class:`~umirobot_edu.arms.base.ArmDisconnected` by the next call;
-:meth:`SerialArm.reconnect` opens the port again. Nothing the thread meets is
-lost: every exception is stored and re-raised in the caller's thread.
+:meth:`SerialArm.reconnect` (or ``auto_reconnect=True``) finds the same board
+again by its USB identity (:mod:`umirobot_edu.arms.usb_identity`). A device is
+opened exclusively; a port another program holds is refused, naming it.
+Nothing the thread meets is lost: every exception is stored and re-raised in
+the caller's thread.
 """
 from __future__ import annotations
 
-import collections
 import threading
 import time
-from dataclasses import dataclass
+import warnings
 from typing import Callable
 
 import numpy as np
 import serial
-from serial.tools import list_ports
 
-from .base import Arm, ArmDisconnected, ArmError, ArmState
-from .protocol import (
-    BAUDRATE,
-    VERSION_CURRENT,
-    VERSION_OLD,
-    LineSplitter,
-    ProtocolError,
-    Status,
-    decode_status,
-    encode_command,
-)
+from .base import Arm, ArmDisconnected, ArmError, ArmState, Inputs
+from .board import BAUDRATE
+from . import serial_errors as errors
+from .ports import find_unos, list_serial_ports  # noqa: F401  (also here: the panel, older notebooks)
+from .pacing import RESYNC_PAUSE_S
+from .protocol import LineSplitter, ProtocolError, Status, decode_status, encode_command
+from .serial_link import LINK_OK, ArmWarning, LinkSupervisor, Notices, SerialStats
+from .usb_identity import UsbIdentity, find_same_board, identity_of
+from .share_token import split_token, token_line
 
 #: How long one blocking read waits, so the thread notices a close quickly.
 _READ_POLL_S = 0.05
-#: Status-line rate is measured over the lines of this last stretch of time.
-_RATE_WINDOW_S = 2.0
-#: Bytes of a failed start kept for the error message.
-_SHOWN_BYTES = 120
-
-# USB vendor ids of UNOs and their usual clones' USB-serial chips
-_UNO_VENDORS = {
-    0x2341: "Arduino",
-    0x2A03: "Arduino (arduino.org)",
-    0x1A86: "CH340 clone",
-    0x0403: "FTDI clone",
-}
 
 
 class _CallbackError(Exception):
     """Carries an exception of the user's on_status callback out of the reader loop."""
-
-
-@dataclass(frozen=True)
-class SerialStats:
-    """What the control panel's status line shows about a serial arm.
-
-    Attributes
-    ----------
-    port : str
-        The device or URL.
-    connected : bool
-        The reader thread is running and no error has been recorded.
-    version : str or None
-        Status-line format seen, ``"22.4"`` or ``"21.4"``.
-    line_rate_hz : float
-        Valid status lines per second over the last ~2 s,
-        ``(n - 1) / (t_n - t_1)`` over the arrival times ``t_1..t_n`` of
-        those lines (0 with fewer than two).
-    lines : int
-        Valid status lines since the port was (re)opened.
-    garbage_lines : int
-        Lines that were not valid status lines (boot noise, corruption).
-    commands_sent : int
-        Commands written since the port was (re)opened.
-    last_line_age_s : float or None
-        Seconds since the last valid status line.
-    last_error : str or None
-        The recorded failure, if any.
-    """
-
-    port: str
-    connected: bool
-    version: str | None
-    line_rate_hz: float
-    lines: int
-    garbage_lines: int
-    commands_sent: int
-    last_line_age_s: float | None
-    last_error: str | None
 
 
 class SerialArm(Arm):
@@ -122,6 +74,17 @@ class SerialArm(Arm):
         ``time.monotonic()`` arrival), after that line's command is sent:
         record at the full line rate without polling. Keep it short; if it
         raises, reading stops and the error is raised by the next call.
+    inputs : Inputs, optional
+        The board's settable inputs, for a board whose inputs are simulated
+        (the emulated UNO); ``None`` for a real kit (``arm.inputs is None``).
+    name : str
+        What the board is, for :attr:`description` (``"<name> on <port>"``).
+    auto_reconnect : bool
+        After an unplug, look for the same board every half second and
+        reconnect to it by itself (the target is forgotten all the same).
+    resync_pause_s : float
+        How long commands pause to let a desynchronised original firmware
+        realign (default: six ``parseInt`` timeouts and a margin, 7 s).
     """
 
     def __init__(
@@ -132,8 +95,14 @@ class SerialArm(Arm):
         timeout: float = 1.0,
         on_close: Callable[[], None] | None = None,
         on_status: Callable[[Status, float], None] | None = None,
+        inputs: Inputs | None = None,
+        name: str = "serial arm",
+        auto_reconnect: bool = False,
+        resync_pause_s: float = RESYNC_PAUSE_S,
     ) -> None:
         super().__init__()
+        if inputs is not None and not isinstance(inputs, Inputs):
+            raise TypeError(f"inputs must be an umirobot_edu.arms.base.Inputs or None, got {type(inputs).__name__}")
         if not isinstance(port_or_url, str) or not port_or_url:
             raise ValueError(f"SerialArm needs a port name or pyserial URL, got {port_or_url!r}")
         if timeout <= 0 or reset_wait < 0:
@@ -144,11 +113,19 @@ class SerialArm(Arm):
         self.timeout = float(timeout)
         self._on_close = on_close
         self._on_status = on_status
+        self._inputs = inputs
+        self._name = str(name)
         self._cond = threading.Condition()
         self._serial: serial.SerialBase | None = None
         self._thread: threading.Thread | None = None
         self._stop = threading.Event()
         self._command: bytes | None = None  # the latest target, already encoded
+        self._commanded: tuple[int, ...] | None = None  # the same in degrees, for the follow check
+        self._resync_pause_s = float(resync_pause_s)
+        self.auto_reconnect = bool(auto_reconnect)
+        self._reconnecting = threading.Lock()  # one reconnect at a time (the student's or the automatic one)
+        self._identity: UsbIdentity | None = None  # the board's USB identity, for finding it after a replug
+        self._notices = Notices()  # what the student is told once (desync, restart, reconnect)
         try:
             self._open()
         except BaseException:
@@ -159,13 +136,9 @@ class SerialArm(Arm):
     def _reset_counters(self) -> None:
         self._status: Status | None = None
         self._status_time = 0.0
-        self._line_times: collections.deque[float] = collections.deque()
-        self._lines = 0
-        self._seen_current = False  # a 22.4.x line arrived since (re)opening
-        self._garbage = 0
-        self._commands_sent = 0
         self._error: ArmError | None = None
         self._received = bytearray()  # the first bytes, for a failed start's message
+        self._link = LinkSupervisor(self._resync_pause_s)  # counters, pacing, desync repair
 
     def _open(self) -> None:
         with self._cond:
@@ -173,7 +146,7 @@ class SerialArm(Arm):
         try:
             ser = self._open_port()
         except (serial.SerialException, OSError, ValueError) as exc:
-            raise ArmError(f"cannot open the serial port {self.port!r}: {exc}{_port_hint()}") from exc
+            raise errors.open_failed(self.port, exc) from exc
         try:
             ser.reset_input_buffer()  # stale bytes from before the reset
         except (serial.SerialException, OSError):
@@ -195,26 +168,43 @@ class SerialArm(Arm):
             self._shutdown()
             if error is not None:
                 raise error
-            shown = repr(received[:_SHOWN_BYTES]) + ("..." if len(received) > _SHOWN_BYTES else "")
-            raise ArmError(
-                f"no UMIRobot status line from {self.port!r} within {self.reset_wait + self.timeout:.1f} s "
-                f"(received {len(received)} bytes: {shown}). Is the UMIRobot firmware flashed, "
-                f"and is this the arm's port (baud {self.baudrate})?{_port_hint()}"
-            )
+            raise errors.no_first_line(self.port, self.reset_wait + self.timeout, received, self.baudrate)
 
     def _open_port(self) -> serial.SerialBase:
-        ser = serial.serial_for_url(self.port, baudrate=self.baudrate, timeout=_READ_POLL_S, do_not_open=True)
+        url, token = split_token(self.port)  # pyserial refuses the share's ?token=: it is ours to send
+        device = "://" not in url
+        # exclusive: Linux would let us share the port silently with, say, the Arduino IDE's serial monitor
+        extra = {"exclusive": True} if device else {}
+        ser = serial.serial_for_url(url, baudrate=self.baudrate, timeout=_READ_POLL_S, do_not_open=True, **extra)
         # a board that stops reading must not hang the thread; rfc2217:// has no write timeout
         # (trying one there would cost a second connection to the share, which serves one client)
         if not str(self.port).startswith("rfc2217://"):
             ser.write_timeout = self.timeout
         ser.open()
+        if device:
+            self._identity = identity_of(url) or self._identity
+        if token is not None:
+            ser.write(token_line(token))  # first thing: a share serves only a client with its token
         return ser
 
     @property
     def serial(self) -> serial.SerialBase | None:
         """The open pyserial port (for latency probes and diagnostics), or ``None`` while closed."""
         return self._serial
+
+    def round_trip_s(self) -> float | None:
+        """Median network round trip (s) to an ``rfc2217://`` share, else ``None``.
+
+        The first call starts a ping every second on a connection of its own
+        (:mod:`umirobot_edu.arms.round_trip`) and waits up to 0.5 s for its
+        answer; later calls never block. ``None`` also while no answer came in
+        the last ~7 s (link down, or not an umirobot-edu share).
+        """
+        if self.closed or not str(self.port).startswith("rfc2217://"):
+            return None
+        from .round_trip import probe_for_arm  # no probe machinery for local arms
+
+        return probe_for_arm(self).median_s()
 
     def _shutdown(self) -> None:
         """Stop the reader thread and close the port (no callbacks)."""
@@ -247,27 +237,49 @@ class SerialArm(Arm):
         """Close the port and open it again (after the cable is plugged back in).
 
         The board restarts, and the last target is forgotten: nothing is sent
-        until :meth:`set_targets` is called again, so the arm does not jump
-        to an old command by surprise.
+        until :meth:`set_targets` is called again (from the pose ``read()``
+        reports), so the arm does not jump to an old command by surprise.
+        A USB board is found again by its USB serial number (by vendor,
+        product and USB socket for clones without one), under whatever name
+        it has now.
 
         Parameters
         ----------
         port : str, optional
-            A new device or URL (a replugged board may get another name).
+            The device or URL to use instead (when several boards match).
 
         Raises
         ------
         ArmError
-            If the port cannot be opened or sends no status line.
+            If the board is not plugged in, several boards match, the port
+            cannot be opened or it sends no status line.
         """
         self._check_open()
-        self._shutdown()
-        if port is not None:
-            self.port = port
-        with self._cond:
-            self._command = None
-        self._target_degrees = None  # Arm.target_degrees: nothing is being sent now
-        self._open()
+        with self._reconnecting:
+            self._shutdown()
+            with self._cond:
+                self._command = self._commanded = None
+            self._target_degrees = None  # Arm.target_degrees: nothing is being sent now
+            if port is not None:
+                self.port = port
+            elif self._identity is not None:
+                self.port = find_same_board(self._identity, prefer=self.port)
+            self._open()
+
+    def _auto_reconnect(self) -> None:
+        """Thread body of ``auto_reconnect=True``: try every half second until connected or closed."""
+        while not self.closed:
+            try:
+                self.reconnect()
+            except ArmError:
+                time.sleep(0.5)
+                continue
+            if self.closed:  # closed while reconnecting: leave nothing running
+                self._shutdown()
+                return
+            self._tell("reconnected", f"Reconnected to the arm on {self.port} by itself. Its board restarted, so "
+                       "nothing is sent until you give a new target: start from arm.read().")
+            return
 
     # -- the reader thread -------------------------------------------------------------
     def _reader(self, ser: serial.SerialBase, stop: threading.Event) -> None:
@@ -278,20 +290,14 @@ class SerialArm(Arm):
                 data = ser.read(min(max(1, waiting), 4096))
                 if not data:
                     continue
-                if len(self._received) < _SHOWN_BYTES:
+                if len(self._received) < errors.SHOWN_BYTES:
                     with self._cond:
-                        self._received += data[: _SHOWN_BYTES - len(self._received)]
+                        self._received += data[: errors.SHOWN_BYTES - len(self._received)]
                 for line in splitter.feed(data):
                     self._handle_line(ser, line)
         except (serial.SerialException, OSError) as exc:
             if not stop.is_set():
-                self._fail(
-                    ArmDisconnected(
-                        f"lost the connection to the arm on {self.port!r} ({exc}). "
-                        "Check the USB cable and the power, then call arm.reconnect()."
-                    ),
-                    exc,
-                )
+                self._fail(errors.unplugged(self.port, exc), exc)
         except _CallbackError as exc:
             self._fail(ArmError(f"{exc} (reading {self.port!r} stopped; fix it, then reconnect())"), exc.__cause__)
         except Exception as exc:  # a bug: never let it vanish with the thread
@@ -302,27 +308,25 @@ class SerialArm(Arm):
             status = decode_status(line)
         except ProtocolError:
             with self._cond:
-                self._garbage += 1
+                self._link.garbage()
             return
         now = time.monotonic()
         with self._cond:
-            if status.version == VERSION_OLD and self._seen_current:
-                # a 22.4 board never sends 21.4 lines, but the tail of a 22.4
-                # line cut by noise parses as one: garbage
-                self._garbage += 1
+            if not self._link.accept(status, now):
                 return
-            self._seen_current = self._seen_current or status.version == VERSION_CURRENT
             self._status, self._status_time = status, now
-            self._lines += 1
-            self._line_times.append(now)
-            while self._line_times and now - self._line_times[0] > _RATE_WINDOW_S:
-                self._line_times.popleft()
-            command = self._command
+            # at most one command per line, never a burst, nothing while resynchronising or after a restart
+            write, event = self._link.on_line(status.servo_degrees, now, self._command, self._commanded)
+            if event is not None and event.kind == "restarted":
+                self._command = self._commanded = None
+                self._target_degrees = None
             self._cond.notify_all()
-        if command is not None:  # one command right after each status line
-            ser.write(command)
+        if event is not None and event.kind != "resynced":
+            self._tell(event.kind, event.message)
+        if write is not None:
             with self._cond:
-                self._commands_sent += 1
+                self._link.wrote(time.monotonic())  # the pacing counts from the write itself
+            ser.write(write)
         if self._on_status is not None:
             try:
                 self._on_status(status, now)
@@ -332,23 +336,36 @@ class SerialArm(Arm):
     def _fail(self, error: ArmError, cause: BaseException) -> None:
         error.__cause__ = cause
         with self._cond:
-            if self._error is None:
+            first = self._error is None
+            if first:
                 self._error = error
             self._cond.notify_all()
+        if first and self.auto_reconnect and isinstance(error, ArmDisconnected) and not self.closed:
+            threading.Thread(target=self._auto_reconnect, name=f"SerialArm reconnect {self.port}", daemon=True).start()
+
+    def _tell(self, kind: str, message: str) -> None:
+        """Queue a warning for the student, once per kind, raised in their thread by the next call."""
+        with self._cond:
+            self._notices.tell(kind, message)
 
     # -- the Arm interface ------------------------------------------------------------
-    def _raise_if_failed(self) -> None:
+    def _raise_if_failed(self, stacklevel: int = 3) -> None:
         self._check_open()
         with self._cond:
             error = self._error
+            pending = self._notices.take()
+        for message in pending:  # in the student's thread, where a notebook shows it
+            warnings.warn(message, ArmWarning, stacklevel=stacklevel)
         if error is not None:
             raise error.with_traceback(None)  # raised on every call: keep its traceback short
 
     def _send_degrees(self, degrees: np.ndarray) -> None:
-        self._raise_if_failed()
+        self._raise_if_failed(stacklevel=4)  # warnings point at the student's set_targets()
         command = encode_command(degrees)  # checks: six integers within +/-90
         with self._cond:
             self._command = command
+            self._commanded = tuple(int(d) for d in degrees)
+            self._link.target_set()
 
     def read(self) -> ArmState:
         """The latest status line as an :class:`ArmState`.
@@ -364,17 +381,12 @@ class SerialArm(Arm):
         with self._cond:
             status, when = self._status, self._status_time
         if status is None:
-            raise ArmDisconnected(
-                f"no status line from the arm on {self.port!r} since the last (re)connection failed; "
-                "call arm.reconnect()"
-            )
+            raise errors.never_connected(self.port)
         age = time.monotonic() - when
-        if age > self.timeout:
-            raise ArmDisconnected(
-                f"no status line from the arm on {self.port!r} for {age:.1f} s "
-                f"(timeout {self.timeout} s): the board stopped sending. "
-                "Check the cable and the power, then call arm.reconnect()."
-            )
+        with self._cond:
+            allowed = self._link.silence_allowed_s(self.timeout)  # longer while the firmware realigns
+        if age > allowed:
+            raise errors.silent(self.port, age, self.timeout)
         return ArmState.from_firmware(status.servo_degrees, status.pot_counts, status.digital, when)
 
     def read_status(self) -> Status:
@@ -386,32 +398,38 @@ class SerialArm(Arm):
     def wait_for_lines(self, n: int = 1, timeout: float | None = None) -> bool:
         """Block until ``n`` more status lines arrived; False on timeout or failure."""
         with self._cond:
-            target = self._lines + int(n)
+            target = self._link.lines + int(n)
             return self._cond.wait_for(
-                lambda: self._lines >= target or self._error is not None,
+                lambda: self._link.lines >= target or self._error is not None,
                 timeout=self.timeout if timeout is None else timeout,
             ) and self._error is None
+
+    # -- capabilities -----------------------------------------------------------------------
+    @property
+    def inputs(self) -> Inputs | None:
+        """The emulated board's inputs (``connect("emulated")``); ``None`` on a real kit."""
+        return self._inputs
+
+    @property
+    def description(self) -> str:
+        """``"serial arm on /dev/ttyACM0"``, ``"emulated UNO on /dev/pts/3"``, plus the link's state when not ok."""
+        state = self._link.state
+        note = {LINK_OK: ""}.get(state, f" ({state}: commands paused)")
+        return f"{self._name} on {self.port}{note}"
 
     # -- for the control panel ------------------------------------------------------------
     def stats(self) -> SerialStats:
         """Status-line rate, counters and the last error; never raises."""
         now = time.monotonic()
         with self._cond:
-            times = [t for t in self._line_times if now - t <= _RATE_WINDOW_S]
-            rate = (len(times) - 1) / (times[-1] - times[0]) if len(times) >= 2 and times[-1] > times[0] else 0.0
             thread = self._thread
             return SerialStats(
                 port=self.port,
-                connected=(
-                    not self.closed and self._error is None and thread is not None and thread.is_alive()
-                ),
+                connected=not self.closed and self._error is None and thread is not None and thread.is_alive(),
                 version=None if self._status is None else self._status.version,
-                line_rate_hz=float(rate),
-                lines=self._lines,
-                garbage_lines=self._garbage,
-                commands_sent=self._commands_sent,
                 last_line_age_s=None if self._status is None else now - self._status_time,
                 last_error=None if self._error is None else str(self._error),
+                **self._link.counters(now),
             )
 
     @property
@@ -427,62 +445,3 @@ class SerialArm(Arm):
     def __repr__(self) -> str:
         state = "closed" if self.closed else "open"
         return f"SerialArm({self.port!r}, {state})"
-
-
-# -- finding the arm -------------------------------------------------------------------------
-@dataclass(frozen=True)
-class SerialPortInfo:
-    """One serial port as :func:`serial.tools.list_ports.comports` describes it."""
-
-    device: str
-    description: str
-    vid: int | None
-    pid: int | None
-    manufacturer: str | None
-    serial_number: str | None
-    kind: str  # "Arduino", "CH340 clone", "FTDI clone", ... or "" if not an UNO suspect
-
-    @property
-    def likely_uno(self) -> bool:
-        return bool(self.kind)
-
-
-def list_serial_ports() -> list[SerialPortInfo]:
-    """Every serial port of this computer (Linux, macOS, Windows), sorted by device name."""
-    ports = []
-    for p in list_ports.comports():
-        ports.append(
-            SerialPortInfo(
-                device=p.device,
-                description=p.description,
-                vid=p.vid,
-                pid=p.pid,
-                manufacturer=p.manufacturer,
-                serial_number=p.serial_number,
-                kind=_UNO_VENDORS.get(p.vid, "") if p.vid is not None else "",
-            )
-        )
-    return sorted(ports, key=lambda p: p.device)
-
-
-def find_unos() -> list[str]:
-    """Device names of the ports that look like an Arduino UNO, genuine boards first.
-
-    Genuine Arduino boards (USB vendor 0x2341, 0x2A03) come before the usual
-    clones' USB-serial chips (CH340 0x1A86, FTDI 0x0403).
-    """
-    order = list(_UNO_VENDORS)
-    unos = [p for p in list_serial_ports() if p.likely_uno]
-    unos.sort(key=lambda p: (order.index(p.vid), p.device))
-    return [p.device for p in unos]
-
-
-def _port_hint() -> str:
-    """A hint naming the ports that look like an UNO (for error messages)."""
-    try:
-        unos = find_unos()
-    except Exception:  # listing ports must never hide the real error
-        return ""
-    if unos:
-        return f" Ports that look like an Arduino: {', '.join(unos)}."
-    return " No Arduino-like USB port is visible (umirobot_edu.arms.serial_arm.list_serial_ports() lists all)."

@@ -3,7 +3,7 @@
 Only one process can open a serial port. :class:`SharedArmHost` is that
 process: it owns the arm (a :class:`~umirobot_edu.arms.serial_arm.SerialArm`, the
 emulated board or a simulated arm), publishes every reading in a block of
-``multiprocessing.shared_memory``, and forwards targets written there. Any
+``multiprocessing.shared_memory``, and forwards the one writer's targets. Any
 other program on the same computer (a second notebook, a plotting
 dashboard) calls :meth:`SharedArm.attach`, gets an ordinary
 :class:`~umirobot_edu.arms.base.Arm`, and reads the live state with ``read()``::
@@ -29,136 +29,56 @@ its own code wants to command the arm it attaches like everyone else.
 ``read()`` raises :class:`~umirobot_edu.arms.base.ArmDisconnected` when the owner
 closed the share, stopped updating it (crashed, killed) or lost its arm.
 
-How it works: the state and the target are each written under a sequence
-counter (a "seqlock": odd while a write is in progress, readers retry on a
-change), so a reader never sees half a reading. The owner checks every
-target again (six integer degrees within +/- 90) before the arm gets it.
+How it works: the owner writes the state into its segment, which every
+other process maps read-only; the writer posts its targets in a segment of
+its own (:mod:`umirobot_edu.arms.shared_writer`), created fresh each time it
+takes the token and announced in the token's file. Both are written under a
+sequence counter (a "seqlock": odd while a write is in progress, readers
+retry on a change), so nobody sees half a reading or half a target. The owner
+checks every target again (six integer degrees within +/- 90) before the arm
+gets it.
+
+Robustness: segment names include the user (:func:`segment_name`), so two
+users' shares never meet; they start with a magic number and a layout
+version, checked before use, and a segment that is not a umirobot-edu share
+is never destroyed. A reader's stray write cannot move the arm (its mapping
+is read-only and the targets are not in it). A writer killed at any point of
+an update leaves at most a torn target behind an odd counter in its own
+segment; the owner never takes it and follows the next writer's fresh
+segment, so later writers are never frozen out. Garbage in any field gives
+:class:`~umirobot_edu.arms.base.ArmError`.
+
+**No protection between processes of the same user.** Shared memory and the
+token's file belong to the user who started them: another program of that
+user can open them for writing, take the token or post any target. The
+checks above guard against mistakes and crashes, not against code of your
+own account; other users cannot open them (each user's names differ, and the
+files are the user's).
 """
 from __future__ import annotations
 
 import math
 import os
-import tempfile
 import threading
 import time
 from multiprocessing import shared_memory
-from pathlib import Path
 
 import numpy as np
 
-from .base import N_DIGITAL_INPUTS, N_JOINTS, N_POTENTIOMETERS, N_SERVOS, Arm, ArmDisconnected, ArmError, ArmState
+from umirobot_edu.maths.description import JOINT_LIMIT_RAD
 
-__all__ = ["SharedArmHost", "SharedArm", "DEFAULT_NAME"]
+from .base import N_JOINTS, N_SERVOS, Arm, ArmDisconnected, ArmError, ArmState
+from .shared_segment import (
+    STALE_AFTER_S, MAGIC_NUMBER, LAYOUT_VERSION, SEGMENT_BYTES, ERROR_OFFSET, ERROR_BYTES, MAGIC, LAYOUT,
+    STATE_SEQ, HOST_PID, HOST_ALIVE, HEARTBEAT, WRITER_PID, Q, GRIPPER, POTS, DIGITAL,
+    STATE_TIME, SERVO_DEG, TARGETS_APPLIED, ERROR_SEQ, N_SLOTS, OWNED_HERE, segment_name, lock_path, open_existing,
+    is_umirobot_share, slots, pid_alive, ReadOnlySegment, WriterLock, destroy_own,
+)
+from .shared_writer import TargetInbox, TargetOutbox
+
+__all__ = ["SharedArmHost", "SharedArm", "DEFAULT_NAME", "STALE_AFTER_S", "segment_name", "lock_path"]
 
 DEFAULT_NAME = "umirobot-arm"
-#: A share whose owner has not updated it for this long is considered dead.
-STALE_AFTER_S = 2.0
-_MAGIC = 0x554D4931  # "UMI1"
-_LAYOUT = 1
-_SIZE = 1024
-_ERROR_OFFSET = 512  # bytes: the owner's error message, UTF-8, NUL-padded
-_ERROR_BYTES = 256
-
-# float64 slots
-MAGIC, LAYOUT, STATE_SEQ, HOST_PID, HOST_ALIVE, HEARTBEAT, WRITER_PID, TARGET_SEQ = range(8)
-TARGET = slice(8, 8 + N_SERVOS)
-_s = 8 + N_SERVOS
-Q = slice(_s, _s + N_JOINTS)
-GRIPPER = _s + N_JOINTS
-POTS = slice(GRIPPER + 1, GRIPPER + 1 + N_POTENTIOMETERS)
-DIGITAL = slice(POTS.stop, POTS.stop + N_DIGITAL_INPUTS)
-STATE_TIME = DIGITAL.stop
-SERVO_DEG = slice(STATE_TIME + 1, STATE_TIME + 1 + N_SERVOS)
-TARGETS_APPLIED = SERVO_DEG.stop
-ERROR_SEQ = TARGETS_APPLIED + 1
-_N_SLOTS = ERROR_SEQ + 1
-assert _N_SLOTS * 8 <= _ERROR_OFFSET
-
-_OWNED_HERE: set[str] = set()  # names this process created (no resource-tracker juggling for them)
-
-
-def _open_existing(name: str) -> shared_memory.SharedMemory:
-    """Attach without letting this process's resource tracker delete the block at exit."""
-    try:
-        return shared_memory.SharedMemory(name=name, track=False)  # Python >= 3.13
-    except TypeError:
-        shm = shared_memory.SharedMemory(name=name)
-        if name not in _OWNED_HERE and os.name == "posix":
-            from multiprocessing import resource_tracker
-
-            resource_tracker.unregister(shm._name, "shared_memory")  # noqa: SLF001 - the documented workaround
-        return shm
-
-
-def _slots(shm: shared_memory.SharedMemory) -> np.ndarray:
-    return np.ndarray((_N_SLOTS,), dtype=np.float64, buffer=shm.buf)
-
-
-def _pid_alive(pid: int) -> bool:
-    if pid <= 0:
-        return False
-    if os.name != "posix":
-        return True  # cannot check cheaply; the heartbeat decides
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    except PermissionError:
-        return True
-    return True
-
-
-def _lock_path(name: str) -> Path:
-    safe = "".join(c if c.isalnum() or c in "-_." else "_" for c in name)
-    return Path(tempfile.gettempdir()) / f"umirobot-shared-{safe}.writer.lock"
-
-
-class _WriterLock:
-    """An exclusive, non-blocking OS file lock: released by the kernel if the holder dies."""
-
-    def __init__(self, path: Path) -> None:
-        self.path = path
-        self._fh = None
-
-    def acquire(self) -> bool:
-        fh = open(self.path, "a+b")
-        try:
-            if os.name == "nt":
-                import msvcrt
-
-                fh.seek(0)
-                msvcrt.locking(fh.fileno(), msvcrt.LK_NBLCK, 1)
-            else:
-                import fcntl
-
-                fcntl.flock(fh.fileno(), fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except OSError:
-            fh.close()
-            return False
-        self._fh = fh
-        return True
-
-    def release(self) -> None:
-        fh, self._fh = self._fh, None
-        if fh is None:
-            return
-        try:
-            if os.name == "nt":
-                import msvcrt
-
-                fh.seek(0)
-                msvcrt.locking(fh.fileno(), msvcrt.LK_UNLCK, 1)
-            else:
-                import fcntl
-
-                fcntl.flock(fh.fileno(), fcntl.LOCK_UN)
-        finally:
-            fh.close()
-
-    @property
-    def held(self) -> bool:
-        return self._fh is not None
-
 
 class SharedArmHost:
     """Own an arm and share it: publish its state, forward the writer's targets.
@@ -171,7 +91,7 @@ class SharedArmHost:
         The share's name; other processes attach with it.
     rate_hz : float
         How often the state is published and targets are looked for (the
-        firmware sends ~90 status lines a second).
+        firmware sends ~84 status lines a second, the original ~75).
     close_arm : bool
         Close ``arm`` too when the host is closed.
     """
@@ -182,12 +102,13 @@ class SharedArmHost:
         if not (math.isfinite(rate_hz) and 0 < rate_hz <= 2000):
             raise ValueError(f"rate_hz must be in (0, 2000], got {rate_hz}")
         self.arm, self.name, self.rate_hz, self.close_arm = arm, str(name), float(rate_hz), close_arm
-        self._shm = self._create(self.name)
-        self._v = _slots(self._shm)
+        self.segment = segment_name(self.name)
+        self._shm = self._create(self.name, self.segment)
+        self._v = slots(self._shm)
         self._v[:] = 0.0
-        self._v[MAGIC], self._v[LAYOUT], self._v[HOST_PID] = _MAGIC, _LAYOUT, os.getpid()
+        self._v[MAGIC], self._v[LAYOUT], self._v[HOST_PID] = MAGIC_NUMBER, LAYOUT_VERSION, os.getpid()
         self._v[HEARTBEAT], self._v[HOST_ALIVE] = time.monotonic(), 1.0
-        self._applied_seq = 0.0
+        self._inbox = TargetInbox(self.name, lock_path(self.name))
         self._error_text = ""
         self.error: str | None = None
         self._publish(arm.read())
@@ -196,14 +117,21 @@ class SharedArmHost:
         self._thread.start()
 
     @staticmethod
-    def _create(name: str) -> shared_memory.SharedMemory:
+    def _create(name: str, segment: str) -> shared_memory.SharedMemory:
         try:
-            shm = shared_memory.SharedMemory(name=name, create=True, size=_SIZE)
+            shm = shared_memory.SharedMemory(name=segment, create=True, size=SEGMENT_BYTES)
         except FileExistsError:
-            old = _open_existing(name)
-            v = _slots(old)
-            pid = int(v[HOST_PID]) if old.size >= _N_SLOTS * 8 else 0
-            alive = bool(v[HOST_ALIVE]) and _pid_alive(pid) and time.monotonic() - float(v[HEARTBEAT]) < STALE_AFTER_S
+            old = open_existing(segment)
+            if not is_umirobot_share(old):
+                old.close()
+                raise ArmError(
+                    f"the shared memory {segment!r} (share {name!r}) exists but is not a umirobot-edu shared arm "
+                    "of this version; it is left alone. Choose another name, or remove it if you know whose it is"
+                ) from None
+            v = slots(old)
+            pid = int(v[HOST_PID]) if math.isfinite(v[HOST_PID]) else 0
+            beat = float(v[HEARTBEAT])
+            alive = bool(v[HOST_ALIVE]) and pid_alive(pid) and time.monotonic() - beat < STALE_AFTER_S
             del v
             if alive:
                 old.close()
@@ -212,14 +140,14 @@ class SharedArmHost:
                     f"SharedArm.attach({name!r}) or choose another name"
                 ) from None
             old.close()
-            try:  # left behind by an owner that crashed: replace it
-                stale = shared_memory.SharedMemory(name=name)
+            try:  # our own kind, left behind by an owner that crashed: replace it
+                stale = shared_memory.SharedMemory(name=segment)
                 stale.unlink()
                 stale.close()
             except FileNotFoundError:
                 pass
-            shm = shared_memory.SharedMemory(name=name, create=True, size=_SIZE)
-        _OWNED_HERE.add(name)
+            shm = shared_memory.SharedMemory(name=segment, create=True, size=SEGMENT_BYTES)
+        OWNED_HERE.add(segment)
         return shm
 
     # -- the owner's loop ------------------------------------------------------------
@@ -240,29 +168,16 @@ class SharedArmHost:
         if text == self._error_text:
             return
         self._error_text = text
-        data = text.encode("utf-8")[:_ERROR_BYTES]
-        self._shm.buf[_ERROR_OFFSET:_ERROR_OFFSET + _ERROR_BYTES] = data.ljust(_ERROR_BYTES, b"\0")
+        data = text.encode("utf-8")[:ERROR_BYTES]
+        self._shm.buf[ERROR_OFFSET:ERROR_OFFSET + ERROR_BYTES] = data.ljust(ERROR_BYTES, b"\0")
         self._v[ERROR_SEQ] += 1
-
-    def _take_target(self) -> np.ndarray | None:
-        v = self._v
-        for _ in range(100):
-            s1 = float(v[TARGET_SEQ])
-            if s1 % 2:
-                continue
-            deg = v[TARGET].copy()
-            if float(v[TARGET_SEQ]) == s1:
-                if s1 == self._applied_seq:
-                    return None
-                self._applied_seq = s1
-                return deg
-        return None
 
     def _loop(self) -> None:
         period = 1.0 / self.rate_hz
         while not self._stop.wait(period):
             try:
-                deg = self._take_target()
+                deg = self._inbox.take()
+                self._v[WRITER_PID] = self._inbox.writer_pid
                 if deg is not None:
                     if not (np.all(np.isfinite(deg)) and np.all(deg == np.rint(deg)) and np.all(np.abs(deg) <= 90)):
                         raise ArmError(f"refused a target from the writer that is not six integer degrees "
@@ -285,8 +200,8 @@ class SharedArmHost:
 
     @property
     def writer_pid(self) -> int | None:
-        pid = int(self._v[WRITER_PID])
-        return pid or None
+        """The process whose targets the owner follows, if any."""
+        return self._inbox.writer_pid or None
 
     def close(self) -> None:
         """Stop sharing (readers then get ArmDisconnected); the arm keeps its last target."""
@@ -296,14 +211,10 @@ class SharedArmHost:
         if self._thread is not threading.current_thread():
             self._thread.join(timeout=5.0)
         self._v[HOST_ALIVE] = 0.0
+        self._inbox.close()
         del self._v
         shm, self._shm = self._shm, None
-        shm.close()
-        try:
-            shm.unlink()
-        except FileNotFoundError:
-            pass
-        _OWNED_HERE.discard(self.name)
+        destroy_own(shm, self.segment)
         if self.close_arm:
             self.arm.close()
 
@@ -335,18 +246,20 @@ class SharedArm(Arm):
         super().__init__()
         self.name = str(name)
         self.stale_after_s = float(stale_after_s)
+        self.segment = segment_name(self.name)
         try:
-            self._shm = _open_existing(self.name)
+            self._shm = ReadOnlySegment(self.segment, N_SLOTS)  # a stray write here raises, never moves the arm
         except FileNotFoundError:
             raise ArmError(
                 f"no shared arm named {self.name!r} on this computer; start one in the process that owns the "
                 f"arm with SharedArmHost(connect(...), name={self.name!r})"
             ) from None
-        self._v = _slots(self._shm)
-        if int(self._v[MAGIC]) != _MAGIC or int(self._v[LAYOUT]) != _LAYOUT:
+        if not is_umirobot_share(self._shm):
             self._shm.close()
-            raise ArmError(f"shared memory {self.name!r} is not a umirobot-edu shared arm (or another version)")
-        self._writer = _WriterLock(_lock_path(self.name))
+            raise ArmError(f"shared memory {self.segment!r} is not a umirobot-edu shared arm (or another version)")
+        self._v = self._shm.slots
+        self._writer = WriterLock(lock_path(self.name))
+        self._outbox: TargetOutbox | None = None
 
     @classmethod
     def attach(cls, name: str = DEFAULT_NAME, stale_after_s: float = STALE_AFTER_S) -> "SharedArm":
@@ -354,8 +267,21 @@ class SharedArm(Arm):
         return cls(name, stale_after_s)
 
     # -- reading -------------------------------------------------------------------
+    def _garbage(self, field: str, value) -> ArmError:
+        return ArmError(f"shared arm {self.name!r} holds garbage in {field}: {value!r}; it is not (or no longer) "
+                        "written by a umirobot-edu SharedArmHost of this version")
+
     def _check_host(self) -> None:
         v = self._v
+        if float(v[MAGIC]) != MAGIC_NUMBER or float(v[LAYOUT]) != LAYOUT_VERSION:
+            raise self._garbage("its magic number and version", (float(v[MAGIC]), float(v[LAYOUT])))
+        for slot, field in ((HOST_PID, "the owner's process id"), (HOST_ALIVE, "the owner's alive flag"),
+                            (ERROR_SEQ, "the error counter"), (WRITER_PID, "the writer's process id")):
+            x = float(v[slot])
+            if not (math.isfinite(x) and x >= 0 and x == int(x)):
+                raise self._garbage(field, x)
+        if not math.isfinite(float(v[HEARTBEAT])):
+            raise self._garbage("the heartbeat", float(v[HEARTBEAT]))
         pid = int(v[HOST_PID])
         if not v[HOST_ALIVE]:
             raise ArmDisconnected(f"the owner of shared arm {self.name!r} (process {pid}) closed it")
@@ -366,7 +292,7 @@ class SharedArm(Arm):
                 "it stopped or crashed"
             )
         if int(v[ERROR_SEQ]):
-            text = bytes(self._shm.buf[_ERROR_OFFSET:_ERROR_OFFSET + _ERROR_BYTES]).rstrip(b"\0").decode("utf-8", "replace")
+            text = self._shm.bytes_at(ERROR_OFFSET, ERROR_BYTES).rstrip(b"\0").decode("utf-8", "replace")
             if text:
                 raise ArmDisconnected(f"the owner of shared arm {self.name!r} reports: {text}")
 
@@ -391,6 +317,7 @@ class SharedArm(Arm):
                     continue
                 snap = v.copy()
                 if float(v[STATE_SEQ]) == s1:
+                    self._check_state(snap)
                     return ArmState(
                         q=snap[Q].copy(), gripper=float(snap[GRIPPER]), potentiometers=snap[POTS].copy(),
                         digital_inputs=snap[DIGITAL].astype(int), time=float(snap[STATE_TIME]),
@@ -400,6 +327,22 @@ class SharedArm(Arm):
                 self._check_host()  # raises ArmDisconnected for a dead or stalled owner
                 raise ArmError(f"could not read a consistent state from shared arm {self.name!r}")
             time.sleep(0.001)
+
+    def _check_state(self, snap: np.ndarray) -> None:
+        """Every field of a consistent snapshot within what an arm can report, else ArmError."""
+        deg, digital, pots = snap[SERVO_DEG], snap[DIGITAL], snap[POTS]
+        angles = np.append(snap[Q], snap[GRIPPER])
+        checks = (
+            ("the servo degrees", deg, np.all(np.isfinite(deg)) and np.all(deg == np.rint(deg))
+             and np.all(np.abs(deg) <= 90)),
+            ("the joint angles", angles, np.all(np.isfinite(angles)) and np.all(np.abs(angles) <= JOINT_LIMIT_RAD + 1e-6)),
+            ("the potentiometers", pots, np.all(np.isfinite(pots)) and np.all((pots >= 0) & (pots <= 5.0 + 1e-9))),
+            ("the digital inputs", digital, np.all((digital == 0) | (digital == 1))),
+            ("the time", snap[STATE_TIME], math.isfinite(float(snap[STATE_TIME]))),
+        )
+        for field, values, ok in checks:
+            if not ok:
+                raise self._garbage(field, np.asarray(values).tolist())
 
     # -- writing -------------------------------------------------------------------
     @property
@@ -418,28 +361,33 @@ class SharedArm(Arm):
         if self._writer.held:
             return
         if not self._writer.acquire():
-            pid = int(self._v[WRITER_PID])
-            who = f"process {pid}" if pid else "another process"
+            holder = WriterLock.holder(self._writer.path)
+            who = f"process {holder[0]}" if holder else "another process"
             raise ArmError(
                 f"shared arm {self.name!r} already has a writer ({who}); only one process at a time may send "
                 "targets. Close that SharedArm or call release_writer() there. This one can still read()."
             )
-        self._v[WRITER_PID] = os.getpid()
+        try:  # a fresh segment of our own: whatever a killed writer left behind is not followed again
+            self._outbox = TargetOutbox(self.name, self._writer)
+        except BaseException:
+            self._writer.release()
+            raise
 
     def release_writer(self) -> None:
         """Stop being the writer (the arm keeps the last target); another process may then write."""
         if self._writer.held:
-            if int(self._v[WRITER_PID]) == os.getpid():
-                self._v[WRITER_PID] = 0
-            self._writer.release()
+            try:
+                self._writer.announce(0, "")
+                if self._outbox is not None:
+                    self._outbox.close()
+            finally:
+                self._outbox = None
+                self._writer.release()
 
     def _send_degrees(self, degrees: np.ndarray) -> None:
         self._check_host()
         self.acquire_writer()
-        v = self._v
-        v[TARGET_SEQ] += 1  # odd: writing
-        v[TARGET] = np.asarray(degrees, dtype=float).reshape(N_SERVOS)
-        v[TARGET_SEQ] += 1  # even: the owner may take it
+        self._outbox.post(degrees)
 
     def _close(self) -> None:
         try:

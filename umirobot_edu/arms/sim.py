@@ -1,8 +1,9 @@
-"""A simulated UMIRobot that behaves like the real firmware.
+"""A simulated UMIRobot that behaves like our firmware, or like the original one.
 
-Each firmware loop (~90 per second on the UNO) the board moves every servo at
-most one degree toward its target, reads its inputs and prints one status
-line. :class:`SimulatedArm` runs the same loop on integer degrees:
+Each firmware loop (~84 per second, ``board.FIRMWARE_RATE_HZ``) the board moves
+every servo at most one degree toward its target, reads its inputs and prints
+one status line. :class:`SimulatedArm` runs the one model of that loop,
+:class:`~umirobot_edu.arms.firmware_model.FirmwareModel`, on integer degrees:
 
 .. math::
 
@@ -10,22 +11,34 @@ line. :class:`SimulatedArm` runs the same loop on integer degrees:
     \\qquad c_i \\in \\{-90, \\dots, 90\\}
 
 where :math:`s` are the commanded (slewed) servo angles reported by ``read()``
-and :math:`c` the last target. Servos start at 0 degrees.
+and :math:`c` the last target. Servos start at 0 degrees. A target given by
+:meth:`~umirobot_edu.arms.base.Arm.set_targets` moves the servos from the next
+loop on (on a board, whose command crosses the serial line and is parsed after
+a loop's slew, it can take one loop more).
 
 Two ways to run it:
 
 * ``SimulatedArm(realtime=True)`` (what ``connect("sim")`` gives): a daemon
   thread runs the loop in real time until :meth:`~umirobot_edu.arms.base.Arm.close`.
 * ``SimulatedArm(realtime=False)``: nothing moves until :meth:`SimulatedArm.step`
-  is called; ``step(n)`` runs ``n`` loops and advances the simulated clock by
-  ``n / rate_hz`` seconds. Deterministic: for tests and fast notebooks.
+  (or ``arm.stepping.step``) is called; ``step(n)`` runs ``n`` loops and
+  advances the simulated clock by ``n / rate_hz`` seconds. Deterministic: for
+  tests and fast notebooks.
 
-The potentiometers (volts) and digital inputs are set from code
-(:meth:`SimulatedArm.set_potentiometers`, :meth:`SimulatedArm.set_digital_inputs`)
-or from the control panel's widgets, so master devices and calibration can be
-tried without hardware. Like on the board, a change shows in ``read()`` after
-the next firmware loop (the inputs are sampled once per loop), and voltages
-are quantised to the 10-bit ADC's counts.
+``firmware="original"`` (``connect("sim", firmware="original")``) simulates a kit
+that still runs the original UMIRobot firmware: ~75 loops a second, and every
+target goes to its parser as the bytes of a command line, the latest one right
+after each status line, as the serial driver sends it (its quirks:
+``docs/robot-facts.md#original-firmware-quirks``; the model:
+:data:`~umirobot_edu.arms.firmware_model.ORIGINAL_FIRMWARE`).
+
+The potentiometers (volts) and digital inputs are set from code through
+``arm.inputs`` (the :class:`~umirobot_edu.arms.base.Inputs` capability, e.g.
+``arm.inputs.set_potentiometers(volts)``) or from the control panel's widgets,
+so master devices and calibration can be tried without hardware. Like on the
+board, a change shows in ``read()`` after the next firmware loop (the inputs
+are sampled once per loop), and voltages are quantised to the 10-bit ADC's
+counts.
 """
 from __future__ import annotations
 
@@ -36,18 +49,10 @@ import weakref
 
 import numpy as np
 
-from .base import (
-    ADC_REFERENCE_V,
-    FIRMWARE_RATE_HZ,
-    N_DIGITAL_INPUTS,
-    N_POTENTIOMETERS,
-    N_SERVOS,
-    SERVO_LIMIT_DEG,
-    Arm,
-    ArmError,
-    ArmState,
-    volts_to_counts,
-)
+from .base import Arm, ArmError, ArmState, Inputs, Stepping, volts_to_counts
+from .board import ADC_REFERENCE_V, N_DIGITAL_INPUTS, N_POTENTIOMETERS, N_SERVOS
+from .firmware_model import OUR_FIRMWARE, FirmwareBehaviour, FirmwareModel, firmware_behaviour
+from .protocol import encode_command
 
 #: Pots at mid-travel until told otherwise (what a centred master reads).
 DEFAULT_POT_VOLTS = ADC_REFERENCE_V / 2
@@ -68,12 +73,15 @@ class SimulatedArm(Arm):
         in real time, and ``read().time`` is ``time.monotonic()`` of the
         loop. ``False``: the loop only runs in :meth:`step`, and
         ``read().time`` is the simulated time ``loops / rate_hz`` (starts at 0).
-    rate_hz : float
-        Firmware loops per second (the UNO does ~85-90).
+    rate_hz : float, optional
+        Firmware loops per second; default the firmware's (~84 for ours, ~75 for the original).
     potentiometers : array_like, shape (6,), optional
         Initial potentiometer voltages (0..5 V); default 2.5 V each.
     digital_inputs : array_like, shape (5,), optional
         Initial digital inputs, 1 = open (pull-up), 0 = pressed; default all 1.
+    firmware : str or FirmwareBehaviour
+        ``"ours"`` (default: targets apply directly) or ``"original"`` (targets
+        travel as command lines through the original firmware's parser).
 
     Examples
     --------
@@ -87,32 +95,34 @@ class SimulatedArm(Arm):
     def __init__(
         self,
         realtime: bool = True,
-        rate_hz: float = FIRMWARE_RATE_HZ,
+        rate_hz: float | None = None,
         potentiometers=None,
         digital_inputs=None,
+        firmware: str | FirmwareBehaviour = "ours",
     ) -> None:
         super().__init__()
-        rate_hz = float(rate_hz)
+        behaviour = firmware_behaviour(firmware)
+        rate_hz = float(behaviour.rate_hz if rate_hz is None else rate_hz)
         if not np.isfinite(rate_hz) or rate_hz <= 0:
             raise ValueError(f"rate_hz must be a positive number of firmware loops per second, got {rate_hz}")
         self.realtime = bool(realtime)
         self.rate_hz = rate_hz
         self._cond = threading.Condition(self._lock)
-        # the firmware's variables, integer units as on the board
-        self._servo = np.zeros(N_SERVOS, dtype=int)
-        self._target = np.zeros(N_SERVOS, dtype=int)
-        self._pot_counts = volts_to_counts(np.full(N_POTENTIOMETERS, DEFAULT_POT_VOLTS))
-        self._digital = np.ones(N_DIGITAL_INPUTS, dtype=int)
-        self._loops = 0
+        # the firmware, in integer units as on the board (guarded by self._cond)
+        pots = _check_volts(np.full(N_POTENTIOMETERS, DEFAULT_POT_VOLTS) if potentiometers is None
+                            else potentiometers)
+        digital = np.ones(N_DIGITAL_INPUTS, dtype=int) if digital_inputs is None else _check_digital(digital_inputs)
+        self._firmware = FirmwareModel(behaviour, pot_counts=pots, digital=digital)
+        # ours: a target applies directly; any other firmware parses it as bytes
+        self._as_bytes = behaviour is not OUR_FIRMWARE
+        self._command: bytes | None = None  # the latest target's command line (as_bytes)
         self._sim_time = 0.0
         self._loop_times: collections.deque[float] = collections.deque()
         self._error: str | None = None
         self._thread: threading.Thread | None = None
         self._stop = threading.Event()
-        if potentiometers is not None:
-            self._pot_counts = _check_volts(potentiometers)
-        if digital_inputs is not None:
-            self._digital = _check_digital(digital_inputs)
+        self._inputs = _SimulatedInputs(self)
+        self._stepping = None if self.realtime else _SimulatedStepping(self)
         self._status = self._snapshot(time.monotonic() if self.realtime else 0.0)
         if self.realtime:
             self._thread = threading.Thread(
@@ -125,12 +135,16 @@ class SimulatedArm(Arm):
 
     # -- the firmware loop ---------------------------------------------------------
     def _snapshot(self, when: float) -> ArmState:
-        return ArmState.from_firmware(self._servo, self._pot_counts, self._digital, when)
+        fw = self._firmware
+        return ArmState.from_firmware(fw.angles, fw.pot_counts, fw.digital, when)
 
     def _firmware_loop(self, when: float) -> None:
-        """One loop of the board: slew, sample inputs, publish the status line. Lock held."""
-        self._servo += np.clip(self._target - self._servo, -1, 1)
-        self._loops += 1
+        """One loop period of the board: slew, sample inputs, parse, publish the status line. Lock held."""
+        fw = self._firmware
+        if self._command is not None and not fw.stalled:
+            fw.receive(self._command)  # the latest target, right after the last status line
+        if not fw.loop():
+            return  # the original's parser waits for bytes: no status line
         self._status = self._snapshot(when)
         self._loop_times.append(when)
         while self._loop_times and when - self._loop_times[0] > _RATE_WINDOW_S:
@@ -161,8 +175,8 @@ class SimulatedArm(Arm):
             raise ValueError(f"step(n) needs a whole number of firmware loops n >= 0, got {n!r}")
         with self._cond:
             for _ in range(int(n)):
-                # time from the loop count, so 90 steps are exactly one second
-                self._sim_time = (self._loops + 1) / self.rate_hz
+                # time from the loop periods run, so rate_hz steps are exactly one second
+                self._sim_time = (self._firmware.ticks + 1) / self.rate_hz
                 self._firmware_loop(self._sim_time)
             return self._status
 
@@ -171,8 +185,10 @@ class SimulatedArm(Arm):
         deg = np.asarray(degrees, dtype=int).reshape(N_SERVOS)
         with self._cond:
             self._raise_if_failed()
-            # the firmware clamps every command to its +/-90 degree range
-            self._target = np.clip(deg, -SERVO_LIMIT_DEG, SERVO_LIMIT_DEG)
+            if self._as_bytes:
+                self._command = encode_command(deg)  # sent after each status line, as the driver does
+            else:
+                self._firmware.apply_command(deg)  # clamped to +/-90 degrees, as the firmware does
 
     def read(self) -> ArmState:
         """The latest status line: slewed servo angles, pots, digital inputs, time.
@@ -200,57 +216,47 @@ class SimulatedArm(Arm):
             thread.join(timeout=5.0)
         self._thread = None
 
-    # -- the simulated board's inputs -----------------------------------------------
-    def set_potentiometers(self, volts) -> None:
-        """Set all six potentiometer voltages (0..5 V), seen by ``read()`` after the next loop.
+    # -- capabilities ----------------------------------------------------------------------
+    @property
+    def inputs(self) -> Inputs:
+        """The simulated potentiometers (volts) and digital inputs; seen by ``read()`` after the next loop."""
+        return self._inputs
 
-        Raises
-        ------
-        ValueError
-            If ``volts`` is not six finite numbers within [0, 5] V.
-        """
-        counts = _check_volts(volts)
-        with self._cond:
-            self._check_open()
-            self._pot_counts = counts
+    @property
+    def stepping(self) -> Stepping | None:
+        """Stepping of simulated time when ``realtime=False``, else ``None``."""
+        return self._stepping
+
+    @property
+    def description(self) -> str:
+        mode = "real time" if self.realtime else "stepped"
+        if self._as_bytes:
+            mode += f", {self._firmware.behaviour.name}"
+        return f"simulated arm ({mode})"
+
+    # the inputs' methods, kept on the arm for the notebooks that call them here
+    def set_potentiometers(self, volts) -> None:
+        """Same as ``arm.inputs.set_potentiometers(volts)``."""
+        self._inputs.set_potentiometers(volts)
 
     def set_potentiometer(self, index: int, volts: float) -> None:
-        """Set one potentiometer (index 0..5, i.e. A0..A5) to ``volts`` (0..5 V)."""
-        i = _check_index(index, N_POTENTIOMETERS, "potentiometer")
-        count = _check_volts(np.full(1, volts, dtype=float), n=1)[0]
-        with self._cond:
-            self._check_open()
-            self._pot_counts = self._pot_counts.copy()
-            self._pot_counts[i] = count
+        """Same as ``arm.inputs.set_potentiometer(index, volts)``."""
+        self._inputs.set_potentiometer(index, volts)
 
     def set_digital_inputs(self, values) -> None:
-        """Set the five digital inputs: 1 = open (pull-up), 0 = pressed (closed to ground).
-
-        Raises
-        ------
-        ValueError
-            If ``values`` is not five values, each 0/1 (or False/True).
-        """
-        digital = _check_digital(values)
-        with self._cond:
-            self._check_open()
-            self._digital = digital
+        """Same as ``arm.inputs.set_digital_inputs(values)``."""
+        self._inputs.set_digital_inputs(values)
 
     def set_digital_input(self, index: int, value: int) -> None:
-        """Set one digital input (index 0..4, i.e. pins 2, 4, 7, 8, 12) to 1 (open) or 0 (pressed)."""
-        i = _check_index(index, N_DIGITAL_INPUTS, "digital input")
-        v = _check_digital([value], n=1)[0]
-        with self._cond:
-            self._check_open()
-            self._digital = self._digital.copy()
-            self._digital[i] = v
+        """Same as ``arm.inputs.set_digital_input(index, value)``."""
+        self._inputs.set_digital_input(index, value)
 
     # -- for the control panel and tests -----------------------------------------------
     @property
     def loops(self) -> int:
         """Firmware loops run so far (status lines printed)."""
         with self._cond:
-            return self._loops
+            return self._firmware.loops
 
     @property
     def line_rate_hz(self) -> float:
@@ -274,15 +280,74 @@ class SimulatedArm(Arm):
         ``True`` at once for ``n <= 0``, else ``False`` after ``timeout``.
         """
         with self._cond:
-            goal = self._loops + int(n)
+            goal = self._firmware.loops + int(n)
             return self._cond.wait_for(
-                lambda: self._loops >= goal or self._closed or self._error is not None, timeout=timeout
-            ) and self._loops >= goal
+                lambda: self._firmware.loops >= goal or self._closed or self._error is not None, timeout=timeout
+            ) and self._firmware.loops >= goal
 
     def __repr__(self) -> str:
         mode = "real time" if self.realtime else "stepped"
         state = "closed" if self.closed else "open"
-        return f"SimulatedArm({mode}, {state}, loops={self._loops})"
+        return f"SimulatedArm({mode}, {state}, loops={self._firmware.loops})"
+
+
+class _SimulatedInputs(Inputs):
+    """``SimulatedArm.inputs``: sets the simulated board's pins (checked, quantised to ADC counts)."""
+
+    def __init__(self, arm: SimulatedArm) -> None:
+        self._arm = arm
+
+    def _update(self, change) -> None:
+        arm = self._arm
+        with arm._cond:
+            arm._check_open()
+            change(arm._firmware)
+
+    def set_potentiometers(self, volts) -> None:
+        """Set all six potentiometer voltages (0..5 V).
+
+        Raises
+        ------
+        ValueError
+            If ``volts`` is not six finite numbers within [0, 5] V.
+        """
+        counts = _check_volts(volts)
+        self._update(lambda fw: fw.set_potentiometer_counts(counts))
+
+    def set_potentiometer(self, index: int, volts: float) -> None:
+        """Set one potentiometer (index 0..5, i.e. A0..A5) to ``volts`` (0..5 V)."""
+        i = _check_index(index, N_POTENTIOMETERS, "potentiometer")
+        count = int(_check_volts(np.full(1, volts, dtype=float), n=1)[0])
+        self._update(lambda fw: fw.set_potentiometer_count(i, count))
+
+    def set_digital_inputs(self, values) -> None:
+        """Set the five digital inputs: 1 = open (pull-up), 0 = pressed (closed to ground).
+
+        Raises
+        ------
+        ValueError
+            If ``values`` is not five values, each 0/1 (or False/True).
+        """
+        digital = _check_digital(values)
+        self._update(lambda fw: fw.set_digital_inputs(digital))
+
+    def set_digital_input(self, index: int, value: int) -> None:
+        """Set one digital input (index 0..4, i.e. pins 2, 4, 7, 8, 12) to 1 (open) or 0 (pressed)."""
+        i = _check_index(index, N_DIGITAL_INPUTS, "digital input")
+        v = int(_check_digital([value], n=1)[0])
+        self._update(lambda fw: fw.set_digital_input(i, v))
+
+
+class _SimulatedStepping(Stepping):
+    """``SimulatedArm.stepping`` of a stepped simulation."""
+
+    def __init__(self, arm: SimulatedArm) -> None:
+        self._arm = arm
+        self.loop_period_s = 1.0 / arm.rate_hz
+
+    def step(self, n: int = 1) -> ArmState:
+        """Run ``n`` firmware loops; see :meth:`SimulatedArm.step`."""
+        return self._arm.step(n)
 
 
 def _run_realtime(arm_ref: "weakref.ref[SimulatedArm]", stop: threading.Event, rate_hz: float) -> None:

@@ -1,4 +1,7 @@
-"""The paper's controller QP written in cvxpy, line by line as in the equations.
+"""The controller QP written in cvxpy, line by line as in the equations.
+
+It is the paper's QP with the original code's error Jacobian ``J_e`` (the
+paper prints ``J_r`` in the rotation term; ``docs/robot-facts.md``).
 
 This is the code lecture 12 shows. With the joint velocity ``u`` as the
 decision variable, the controller solves at every sampling instant::
@@ -9,8 +12,10 @@ decision variable, the controller solves at every sampling instant::
     subject to  W u <= w,   W = [-I; I],   w = k [q - q_min; q_max - q]
 
 where ``J_e = H-(r_d) C4 J_r`` is the Jacobian of the switching rotation
-error ``e``, and ``k = 1/T`` by default so that the next target ``q + u T``
-stays inside the joint limits (see :mod:`umirobot_edu.control.qp`).
+error ``e``, and ``k = 1`` 1/s by default, the paper's rows (any ``k <= 1/T``
+keeps the next target ``q + u T`` inside the joint limits; see
+:mod:`umirobot_edu.control.qp`; the readable
+``H, f, W, w`` are :meth:`~umirobot_edu.control.qp.QPController.qp_matrices`).
 
 Everything that changes from one instant to the next (``J_t``, ``t - t_d``,
 ``J_e``, ``e``, ``w``) is a ``cp.Parameter``: the problem is built **once**
@@ -27,6 +32,8 @@ from __future__ import annotations
 
 import cvxpy as cp
 import numpy as np
+
+from .constraints import SolverError
 
 
 def _osqp_polish_key() -> str:
@@ -94,8 +101,6 @@ class CvxpyQP:
 
     def solve(self, J_t, e_t, J_e, e_r, lo, hi, W_x=None, w_x=None) -> np.ndarray:
         """Set the parameters to this instant's values and solve; ``lo <= u <= hi`` are the limit rows."""
-        from .qp import SolverError
-
         n_extra = 0 if W_x is None else W_x.shape[0]
         if self.problem is None or n_extra != self._n_extra:
             self.build(n_extra)

@@ -14,6 +14,11 @@ it. On each run a file is
   still has the hash the course installed),
 * **kept** when the student changed it (its hash differs from the manifest),
   and reported, so a newer course version never overwrites a student's notebook.
+
+JupyterLab runs with the workspace's own user settings (``.jupyterlab/user-settings``:
+no "fetch Jupyter news?" pop-up over the course index) and, as root (Docker,
+Colab, WSL), with ``--allow-root``, which the launcher says it passes. The index
+links only to files the workspace holds.
 """
 from __future__ import annotations
 
@@ -43,12 +48,12 @@ LECTURES: list[tuple[int, str, str, str]] = [
     (4, "04_master_interfaces", "Master interfaces and configuration-space control", "potentiometer masters, calibration, deadband, filtering"),
     (5, "05_cad_for_grippers", "CAD for grippers", "gripper constraints, a parametric STL gripper, a torque budget"),
     (6, "06_rotations", "Rotations", "rotation matrices, axis-angle, Euler angles and gimbal lock"),
-    (7, "07_quaternions", "Quaternions", "Hamilton product, conjugate, rotating vectors, double cover, H+/H-, vec4"),
+    (7, "07_quaternions", "Quaternions", "Hamilton product, composition order, rotating vectors, double cover, slerp, H+/H-, vec4"),
     (8, "08_dh_forward_kinematics", "DH convention and forward kinematics", "the UMIRobot's DH table, FK symbolically and numerically, the workspace"),
     (9, "09_differential_kinematics", "Differential kinematics", "translation and rotation Jacobians, singularities, manipulability"),
     (10, "10_task_space_control", "Task-space control without constraints", "pseudo-inverse and damped least squares, and their joint-limit problem"),
     (11, "11_quaternion_errors", "Quaternion errors and orientation control", "the switching error and the double cover, alpha"),
-    (12, "12_constrained_control_qp", "Constrained control as a QP", "the paper's controller in cvxpy, joint limits, quadprog's speed"),
+    (12, "12_constrained_control_qp", "Constrained control as a QP", "the paper's QP (with the working code's error Jacobian) in cvxpy, joint limits, quadprog's speed"),
     (13, "13_teleoperation_challenge", "Task-space teleoperation and the challenge", "the teleoperation loop, latency, recording, judging"),
 ]
 
@@ -101,6 +106,9 @@ def _course_files(root: Path, staging: Path) -> dict[str, Path]:
     for extra in sorted((root / "lectures").glob("*")):
         if extra.is_file() and extra.suffix in {".stl", ".png", ".md", ".csv", ".json"}:
             files[f"lectures/{extra.name}"] = extra
+    # the exercises' catalogues: the lectures do `from lecture_checks import check`
+    for catalogue in sorted((root / "lectures" / "lecture_checks").glob("*.py")):
+        files[f"lectures/lecture_checks/{catalogue.name}"] = catalogue
     # assignments: only the student version (no solutions, no hidden tests)
     assignments = root / "assignments"
     if assignments.is_dir():
@@ -112,9 +120,12 @@ def _course_files(root: Path, staging: Path) -> dict[str, Path]:
             for f in sorted(student.rglob("*")):
                 if f.is_file():
                     files[f"assignments/{src.name}/{f.relative_to(student).as_posix()}"] = f
+        # the student edition (umirobot-edu release) ships each assignment as its student version already
+        for notebook in _edition_assignments(root).values():
+            files[notebook] = root / notebook
     # quizzes: the student version (answers as salted hashes only)
     quizzes = root / "quizzes"
-    if quizzes.is_dir() and any(quizzes.iterdir()):
+    if quizzes.is_dir() and any(quizzes.glob("[0-9][0-9]_*.md")):
         from umirobot_edu.course.quiz.student import write_student_quizzes
 
         out = staging / "quizzes"
@@ -122,37 +133,71 @@ def _course_files(root: Path, staging: Path) -> dict[str, Path]:
         for f in sorted(out.rglob("*")):
             if f.is_file():
                 files[f"quizzes/{f.relative_to(out).as_posix()}"] = f
+    for f in sorted(quizzes.glob("[0-9][0-9]_*.quiz.json")):  # the edition's: student files already
+        files[f"quizzes/{f.name}"] = f
     index = staging / INDEX
-    nbformat.write(course_index(root), index)
+    nbformat.write(course_index(root, files=set(files) | {INDEX}), index)  # links only to what is installed
     files[INDEX] = index
     return files
 
 
-def course_index(root: Path | None = None) -> nbformat.NotebookNode:
-    """The course index notebook: every lecture with its goals, assignment, quiz and links."""
+def _edition_assignments(root: Path) -> dict[int, str]:
+    """Like :func:`_assignment_notebooks`, for the student edition's folders (``assignment.json``, no manifest)."""
+    return _assignment_notebooks(root, descriptions=("assignment.json",))
+
+
+def _assignment_notebooks(root: Path, descriptions=("manifest.json", "assignment.json")) -> dict[int, str]:
+    """Lecture number -> the workspace path of the assignment notebook that follows it."""
+    out: dict[int, str] = {}
+    assignments = root / "assignments"
+    if not assignments.is_dir():
+        return out
+    for a in sorted(assignments.iterdir()):
+        # the instructor's manifest.json, or the edition's public assignment.json when there is none
+        manifest = next((a / d for d in descriptions if (a / d).is_file()), None) if a.is_dir() else None
+        if manifest is not None and ("manifest.json" not in descriptions) and (a / "manifest.json").is_file():
+            continue  # an instructor folder: handled through grading.assign, never copied as it is
+        if a.is_dir() and a.name[:2] in ASSIGNMENT_AFTER_LECTURE and manifest is not None:
+            try:
+                notebook = json.loads(manifest.read_text())["notebook"]
+            except (ValueError, KeyError, TypeError):
+                continue  # a damaged manifest: the assignment is left out of the index, not linked to nothing
+            out[ASSIGNMENT_AFTER_LECTURE[a.name[:2]]] = f"assignments/{a.name}/{notebook}"
+    return out
+
+
+def course_index(root: Path | None = None, files: set[str] | None = None) -> nbformat.NotebookNode:
+    """The course index notebook: every lecture with its goals, assignment, quiz and links.
+
+    Every link points to a file the workspace holds: ``files`` is the set of
+    workspace-relative paths the sync installs (by default the lectures and
+    assignment notebooks found in ``root``). A quiz is taken in the last cell of
+    its lecture (the workspace holds only the quiz's student file, which is data
+    for that widget), so the quiz column links to the lecture.
+    """
     root = root or course_root()
-    quiz_files = {p.name[:2]: p for p in (root / "quizzes").glob("*")} if (root / "quizzes").is_dir() else {}
-    assignments = {}
-    if (root / "assignments").is_dir():
-        for a in sorted((root / "assignments").iterdir()):
-            if a.is_dir() and a.name[:2] in ASSIGNMENT_AFTER_LECTURE:
-                assignments[ASSIGNMENT_AFTER_LECTURE[a.name[:2]]] = a.name
+    quizzes = root / "quizzes"
+    quiz_numbers = {p.name[:2] for p in [*quizzes.glob("[0-9][0-9]_*.md"), *quizzes.glob("[0-9][0-9]_*.quiz.json")]}
+    assignments = _assignment_notebooks(root)
+    if files is None:
+        files = {f"lectures/{nb.name}" for nb in (root / "lectures").glob("*.ipynb")} | set(assignments.values())
     lines = [
         "# Teleoperated robots: the basics of design, fabrication, and control",
         "",
-        "Welcome! Work through the lectures in order; each ends with a short quiz. "
+        "Welcome! Work through the lectures in order; each ends with a short quiz, in its last cell. "
         "Everything runs on the simulated UMIRobot first; one argument switches to your kit.",
         "",
         "| # | Lecture | Goals | Assignment | Quiz |",
         "|---|---|---|---|---|",
     ]
     for number, stem, title, goals in LECTURES:
-        exists = (root / "lectures" / f"{stem}.ipynb").exists()
-        link = f"[{title}](lectures/{stem}.ipynb)" if exists else f"{title} *(coming soon)*"
+        lecture = f"lectures/{stem}.ipynb"
+        exists = lecture in files
+        link = f"[{title}]({lecture})" if exists else f"{title} *(coming soon)*"
         assignment = assignments.get(number)
-        a_link = f"[{assignment}](assignments/{assignment}/)" if assignment else ""
-        q = quiz_files.get(f"{number:02d}")
-        q_link = f"[quiz {number:02d}](quizzes/{q.name})" if q else ""
+        a_link = f"[{Path(assignment).parent.name}]({assignment})" if assignment in files else ""
+        has_quiz = exists and f"{number:02d}" in quiz_numbers
+        q_link = f"[quiz {number:02d}]({lecture}) (the lecture's last cell)" if has_quiz else ""
         lines.append(f"| {number:02d} | {link} | {goals} | {a_link} | {q_link} |")
     lines += [
         "",
@@ -182,6 +227,11 @@ def sync_workspace(workspace: Path, root: Path | None = None) -> SyncReport:
                 "(no course file you changed will be overwritten: existing files are kept)"
             ) from exc
     report = SyncReport()
+    # write_atomic's temporary file is 0600 whatever the source: give each copy the mode of a
+    # file the student made (their umask), editable even when the installed course is read-only
+    umask = os.umask(0o022)
+    os.umask(umask)
+    file_mode = 0o666 & ~umask
     with tempfile.TemporaryDirectory() as staging:
         for rel, src in _course_files(root, Path(staging)).items():
             dst = workspace / rel
@@ -199,23 +249,70 @@ def sync_workspace(workspace: Path, root: Path | None = None) -> SyncReport:
                     continue
                 report.updated.append(rel)
             write_atomic(dst, src.read_bytes())
+            os.chmod(dst, file_mode | (src.stat().st_mode & 0o111 & ~umask))  # scripts stay executable
             manifest[rel] = new_hash
     write_atomic(manifest_path, json.dumps({"files": manifest}, indent=1, sort_keys=True))
+    os.chmod(manifest_path, file_mode)
     return report
+
+
+#: JupyterLab settings the course workspace starts with (a student's later change is kept):
+#: no "fetch Jupyter news?" pop-up and no update check over the course's first page.
+LAB_SETTINGS: dict[str, dict] = {
+    "@jupyterlab/apputils-extension/notification.jupyterlab-settings": {"fetchNews": "false", "checkForUpdates": False},
+}
+#: where the workspace keeps its JupyterLab user settings (JupyterLab's ``--LabApp.user_settings_dir``)
+LAB_SETTINGS_DIR = ".jupyterlab/user-settings"
+
+
+def running_as_root() -> bool:
+    """Whether this process runs as root (Docker, Colab, WSL): JupyterLab then needs ``--allow-root``."""
+    return hasattr(os, "geteuid") and os.geteuid() == 0
+
+
+def lab_settings(workspace: Path) -> Path:
+    """Write the workspace's JupyterLab settings that are missing (:data:`LAB_SETTINGS`); return their folder.
+
+    A settings file that exists is left as it is, so a student who turns the
+    news back on keeps that choice.
+    """
+    folder = Path(workspace) / LAB_SETTINGS_DIR
+    for rel, values in LAB_SETTINGS.items():
+        path = folder / rel
+        if not path.exists():
+            write_atomic(path, json.dumps(values, indent=1))
+    return folder
+
+
+def lab_command(workspace: Path, open_browser: bool = True, extra: list[str] | None = None) -> list[str]:
+    """The JupyterLab command line for ``workspace``, opened at the course index.
+
+    Adds ``--allow-root`` when running as root (JupyterLab refuses to start as
+    root without it) and points JupyterLab's user settings at the workspace's
+    (:func:`lab_settings`).
+    """
+    cmd = [
+        sys.executable, "-m", "jupyter", "lab",
+        f"--ServerApp.root_dir={workspace}",
+        f"--LabApp.default_url=/lab/tree/{INDEX}",
+        f"--LabApp.user_settings_dir={Path(workspace) / LAB_SETTINGS_DIR}",
+    ]
+    if not open_browser:
+        cmd.append("--no-browser")
+    if running_as_root() and "--allow-root" not in (extra or []):
+        cmd.append("--allow-root")
+    return cmd + list(extra or [])
 
 
 def lab(workspace: Path, open_browser: bool = True, extra: list[str] | None = None) -> int:
     """Sync the workspace and run JupyterLab on it, opened at the course index."""
     report = sync_workspace(workspace)
     print(f"Your course workspace: {workspace}\n{report.summary()}")
-    cmd = [
-        sys.executable, "-m", "jupyter", "lab",
-        f"--ServerApp.root_dir={workspace}",
-        f"--LabApp.default_url=/lab/tree/{INDEX}",
-    ]
-    if not open_browser:
-        cmd.append("--no-browser")
-    return subprocess.call(cmd + list(extra or []))
+    lab_settings(workspace)
+    cmd = lab_command(workspace, open_browser, extra)
+    if "--allow-root" in cmd and "--allow-root" not in (extra or []):
+        print("Running as root (a container, Colab or WSL?): starting JupyterLab with --allow-root.")
+    return subprocess.call(cmd)
 
 
 # -- doctor -------------------------------------------------------------------------
@@ -233,12 +330,13 @@ def doctor_checks(start_viewer: bool = True) -> list[tuple[str, bool, str]]:
         except importlib.metadata.PackageNotFoundError:
             checks.append((name, False, f"{name} is missing: run ./course again, or pip install -e . in the course folder"))
     if start_viewer:
-        checks.append(_check_viewer())
-    checks.extend(_check_serial_ports())
+        checks.append(check_viewer())
+    checks.extend(check_serial_ports())
     return checks
 
 
-def _check_viewer() -> tuple[str, bool, str]:
+def check_viewer() -> tuple[str, bool, str]:
+    """Start and close the meshcat viewer in a child process; ``("viewer", ok, message)``."""
     code = "from umirobot_edu.viz.viewer import Viewer\nv = Viewer()\nprint(v.web_url, v.mode)\nv.close()\n"
     try:
         out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
@@ -250,7 +348,8 @@ def _check_viewer() -> tuple[str, bool, str]:
     return ("viewer", True, f"the meshcat viewer starts ({out.stdout.strip().splitlines()[-1] if out.stdout.strip() else 'ok'})")
 
 
-def _check_serial_ports() -> list[tuple[str, bool, str]]:
+def check_serial_ports() -> list[tuple[str, bool, str]]:
+    """One ``("serial", ok, message)`` per serial port: can this user open it, and if not, how to fix it."""
     from serial.tools import list_ports
 
     ports = list(list_ports.comports())

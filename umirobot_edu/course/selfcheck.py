@@ -1,61 +1,278 @@
-"""Self-checks for the exercises in the lectures.
+"""Self-checks that teach: the exercises of the lectures, checked by id.
 
-An exercise leaves ``answer = None`` for the student to replace; ``check``
-then says "not attempted yet" instead of failing, so every lecture runs top
-to bottom as shipped. A wrong answer raises ``AssertionError`` with a message
-that says what was expected and what came back.
+A lecture's exercise cell holds only ``answer = None`` lines and a call such as
+``check("07.1", answer)``; the reference and the likely mistakes live in a
+catalogue (``lectures/lecture_checks/lecture_07.py``), so the expected value is
+not in plain sight.
+
+- ``answer is None`` (or ``...``): "not attempted yet", returns ``False``, so
+  every lecture runs top to bottom as shipped.
+- A correct answer (relative tolerance that fits hand answers, shapes must
+  match, optionally up to sign): "correct", returns ``True``.
+- A wrong answer raises ``AssertionError`` with the hint of the first likely
+  mistake whose value matches the answer, else the exercise's general hint.
+  Before the value is revealed no number in the hint is close to the
+  reference: such numbers are withheld. The value is shown after three wrong
+  tries of that exercise (in this kernel) or with ``reveal=True``.
+
+Exercises that depend on notebook variables receive them as keyword inputs,
+``check("12.2", u_max, q=q_ex, t_d=t_d)``; the catalogue computes the reference
+from them. Give those inputs defaults (the notebook's values) or list them in
+the catalogue's ``EXAMPLE_INPUTS = {"12.2": {...}}`` so the tests can call the
+reference without the notebook.
+
+This module is in the course layer: numpy only, no robot package.
 """
 from __future__ import annotations
 
+import inspect
+import re
+from dataclasses import dataclass
+from typing import Callable, Iterable
+
 import numpy as np
 
-__all__ = ["check"]
+__all__ = ["Mistake", "Exercise", "Checker", "GENERIC_HINT", "TRIES_BEFORE_REVEAL", "withhold_numbers", "check"]
+
+GENERIC_HINT = "not yet: check units, signs and the order of products."
+TRIES_BEFORE_REVEAL = 3
+_WORDS = {1: "one", 2: "two", 3: "three", 4: "four", 5: "five"}
+
+# A number as a reader sees one: not the digits of a name such as q4 or y_3.
+_NUMBER = re.compile(r"(?<![A-Za-z_\d.])[-+]?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?")
+_WITHHELD = "\u2026"   # what replaces a number that would give the answer away
 
 
-def check(name: str, answer, expected, atol: float = 1e-9, up_to_sign: bool = False) -> bool:
-    """Compare a student's ``answer`` with ``expected`` (numbers or arrays).
+@dataclass(frozen=True)
+class Mistake:
+    """A likely mistake, recognised by the value it produces.
 
     Parameters
     ----------
     name : str
-        What the exercise computes, used in the messages.
-    answer, expected : array_like
-        The student's value and the reference.
-    atol : float
-        Absolute tolerance.
-    up_to_sign : bool
-        Accept ``-expected`` too (a quaternion and its negative are the same rotation).
-
-    Returns
-    -------
-    bool
-        True when correct, False when not attempted (``answer is None``).
-
-    Raises
-    ------
-    AssertionError
-        When the answer has the wrong shape or value; the message says why.
+        Short name, e.g. ``"negated"``, ``"degrees for radians"``.
+    value : callable
+        ``value(reference, **inputs)``: what a student making this mistake answers.
+    hint : str
+        Names the mistake; never the reference value (numbers close to it are withheld).
     """
-    if answer is None or answer is Ellipsis:
-        print(f"[ ] {name}: not attempted yet (replace the None with your answer)")
-        return False
+
+    name: str
+    value: Callable[..., object]
+    hint: str
+
+
+@dataclass(frozen=True)
+class Exercise:
+    """One exercise of a lecture: its reference, likely mistakes and tolerances.
+
+    Parameters
+    ----------
+    id : str
+        ``"NN.k"``: the lecture's number and the exercise's (``"**Exercise k**"``);
+        a letter may follow for a part (``"04.2b"``).
+    title : str
+        What it computes, used in every message.
+    reference : callable
+        ``reference(**inputs)`` -> the expected value.
+    mistakes : tuple of Mistake
+        Tried in order; the first whose value matches a wrong answer gives the hint.
+    rtol, atol : float
+        ``np.allclose`` tolerances: relative (fits hand answers) plus an absolute floor.
+    up_to_sign : bool
+        Accept the negative too (a quaternion and its negative are one rotation).
+    hint : str
+        The general hint when no mistake matches (else `GENERIC_HINT`).
+    """
+
+    id: str
+    title: str
+    reference: Callable[..., object]
+    mistakes: tuple[Mistake, ...] = ()
+    rtol: float = 1e-3
+    atol: float = 1e-9
+    up_to_sign: bool = False
+    hint: str = ""
+
+    def __post_init__(self) -> None:
+        if not re.fullmatch(r"\d{2}\.\d+[a-z]?", self.id):
+            raise ValueError(f"exercise id {self.id!r}: expected 'NN.k' (lecture . exercise), e.g. '07.1' or '04.2b'")
+        if self.rtol < 0 or self.atol < 0:
+            raise ValueError(f"exercise {self.id}: tolerances must be >= 0, got rtol={self.rtol}, atol={self.atol}")
+        if not callable(self.reference):
+            raise TypeError(f"exercise {self.id}: reference must be callable, got {type(self.reference).__name__}")
+        for m in self.mistakes:
+            if not isinstance(m, Mistake):
+                raise TypeError(f"exercise {self.id}: mistakes must be Mistake objects, got {type(m).__name__}")
+
+    def expected(self, **inputs) -> np.ndarray:
+        """The reference value for these inputs, as a float array."""
+        try:
+            inspect.signature(self.reference).bind(**inputs)
+        except TypeError as err:
+            wanted = ", ".join(inspect.signature(self.reference).parameters) or "none"
+            given = ", ".join(inputs) or "none"
+            raise TypeError(f"check({self.id!r}): this exercise takes the inputs ({wanted}); got ({given}): {err}") from None
+        return np.asarray(self.reference(**inputs), dtype=float)
+
+    def matches(self, answer: np.ndarray, value: np.ndarray) -> bool:
+        """Whether ``answer`` equals ``value`` within the tolerances (and up to sign if allowed)."""
+        if answer.shape != value.shape or not np.all(np.isfinite(value)):
+            return False
+        if np.allclose(answer, value, rtol=self.rtol, atol=self.atol):
+            return True
+        return self.up_to_sign and np.allclose(answer, -value, rtol=self.rtol, atol=self.atol)
+
+
+def _revealing(x: float, reference: np.ndarray, rtol: float) -> bool:
+    """Whether the number ``x`` would give away an entry of ``reference`` (sign ignored)."""
+    entries = np.abs(reference.ravel())
+    if entries.size > 1:
+        # a hint saying "every entry is 0 or 1" gives nothing of a rotation matrix away
+        entries = entries[(np.abs(entries) > 1e-9) & (np.abs(entries - 1) > 1e-9)]
+    return bool(np.any(np.isclose(abs(x), entries, rtol=max(10 * rtol, 1e-2), atol=1e-12)))
+
+
+def withhold_numbers(text: str, reference, rtol: float = 1e-3) -> str:
+    """``text`` with every number close to an entry of ``reference`` replaced by an ellipsis.
+
+    Close means within ten times ``rtol`` (at least 1 %) in magnitude, sign ignored;
+    zeros and ones of an array reference are not withheld.
+    """
+    ref = np.asarray(reference, dtype=float)
+
+    def replace(m: re.Match) -> str:
+        return _WITHHELD if _revealing(float(m.group()), ref, rtol) else m.group()
+
+    return _NUMBER.sub(replace, text)
+
+
+def _format(value: np.ndarray) -> str:
+    value = np.where(np.abs(value) < 1e-12, 0.0, value)   # no "-0" or "1e-17" for a zero
+    if value.ndim == 0:
+        return f"{float(value):.6g}"
+    return np.array2string(value, separator=", ", formatter={"float_kind": lambda x: f"{x:.6g}"})
+
+
+class Checker:
+    """Checks answers against a set of exercises, counting wrong tries per exercise.
+
+    Parameters
+    ----------
+    exercises : iterable of Exercise
+        Their ids must be unique.
+    """
+
+    def __init__(self, exercises: Iterable[Exercise]) -> None:
+        self.exercises: dict[str, Exercise] = {}
+        for ex in exercises:
+            if not isinstance(ex, Exercise):
+                raise TypeError(f"expected Exercise objects, got {type(ex).__name__}")
+            if ex.id in self.exercises:
+                raise ValueError(f"exercise id {ex.id!r} is defined twice")
+            self.exercises[ex.id] = ex
+        self.wrong_tries: dict[str, int] = {}
+
+    def exercise(self, exercise_id: str) -> Exercise:
+        """The exercise with this id; a clear error naming the known ids otherwise."""
+        try:
+            return self.exercises[exercise_id]
+        except KeyError:
+            lecture = str(exercise_id)[:2]
+            known = sorted(i for i in self.exercises if i.startswith(lecture)) or sorted(self.exercises)
+            raise ValueError(f"no exercise {exercise_id!r}; expected one of {', '.join(known)}") from None
+
+    def hint(self, exercise_id: str, answer, **inputs) -> str:
+        """The hint for a wrong ``answer``: the first matching mistake's, else the general one.
+
+        Numbers close to the reference are withheld.
+        """
+        ex = self.exercise(exercise_id)
+        return self._hint(ex, ex.expected(**inputs), np.asarray(answer, dtype=float), inputs)
+
+    @staticmethod
+    def _hint(ex: Exercise, expected: np.ndarray, answer: np.ndarray, inputs: dict) -> str:
+        text = ex.hint or GENERIC_HINT
+        for mistake in ex.mistakes:
+            try:
+                value = np.asarray(mistake.value(expected, **inputs), dtype=float)
+            except Exception:  # a catalogue bug must not hide the student's own result
+                continue
+            if ex.matches(answer, value) and not ex.matches(value, expected):
+                text = mistake.hint
+                break
+        return withhold_numbers(text, expected, ex.rtol)
+
+    def check(self, exercise_id: str, answer, *, reveal: bool = False, **inputs) -> bool:
+        """Check a student's ``answer`` to the exercise ``exercise_id``.
+
+        Parameters
+        ----------
+        exercise_id : str
+            ``"NN.k"``, as in the lecture's "**Exercise k**".
+        answer : array_like or None
+            The student's value; ``None`` (or ``...``) means not attempted yet.
+        reveal : bool
+            Show the expected value now (it is shown anyway after three wrong tries).
+        **inputs
+            Notebook variables the reference is computed from.
+
+        Returns
+        -------
+        bool
+            True when correct, False when not attempted.
+
+        Raises
+        ------
+        AssertionError
+            When the answer is wrong; the message names the likely mistake.
+        """
+        ex = self.exercise(exercise_id)
+        expected = ex.expected(**inputs)
+        shown = f" The expected value is {_format(expected)}."
+        if answer is None or answer is Ellipsis:
+            print(f"[ ] {ex.title}: not attempted yet (replace the None with your answer)" + (shown if reveal else ""))
+            return False
+        try:
+            a = np.asarray(answer, dtype=float)
+        except (TypeError, ValueError):
+            raise AssertionError(f"{ex.title}: expected numbers, got {type(answer).__name__} {answer!r}") from None
+        if a.shape != expected.shape:
+            what = "a single number" if expected.ndim == 0 else f"an array of shape {expected.shape}"
+            raise AssertionError(f"{ex.title}: expected {what}, got shape {a.shape}")
+        if not np.all(np.isfinite(a)):
+            raise AssertionError(f"{ex.title}: your answer contains NaN or inf")
+        if ex.matches(a, expected):
+            print(f"[x] {ex.title}: correct")
+            return True
+        tries = self.wrong_tries.get(ex.id, 0) + 1
+        self.wrong_tries[ex.id] = tries
+        message = f"{ex.title}: {self._hint(ex, expected, a, inputs)}"
+        if reveal or tries >= TRIES_BEFORE_REVEAL:
+            message += shown
+        else:
+            left = TRIES_BEFORE_REVEAL - tries
+            message += (f" (wrong tries: {_WORDS.get(tries, str(tries))}; the value is shown after "
+                        f"{_WORDS.get(left, str(left))} more, or with reveal=True)")
+        raise AssertionError(message)
+
+
+_DIRECT_TRIES: dict[str, int] = {}   # wrong tries of `check` below, by title
+
+
+def check(name: str, answer, expected, atol: float = 1e-9, up_to_sign: bool = False) -> bool:
+    """Deprecated direct form ``check(title, answer, expected)`` for lectures not yet given a catalogue.
+
+    It behaves like :meth:`Checker.check` with the general hint only (the value
+    after three wrong tries), but its reference sits in the exercise cell: move
+    the exercise to ``lectures/lecture_checks/lecture_NN.py`` and call
+    ``check("NN.k", answer)`` instead. To be removed once every lecture has one.
+    """
+    value = np.asarray(expected, dtype=float)
+    checker = Checker([Exercise(id="00.0", title=name, reference=lambda: value, rtol=0.0, atol=atol,
+                                up_to_sign=up_to_sign)])
+    checker.wrong_tries["00.0"] = _DIRECT_TRIES.get(name, 0)
     try:
-        a = np.asarray(answer, dtype=float)
-    except (TypeError, ValueError):
-        raise AssertionError(f"{name}: expected numbers, got {answer!r}") from None
-    e = np.asarray(expected, dtype=float)
-    if a.shape != e.shape:
-        raise AssertionError(f"{name}: expected shape {e.shape}, got shape {a.shape}")
-    if not np.all(np.isfinite(a)):
-        raise AssertionError(f"{name}: your answer contains NaN or inf: {a}")
-    ok = np.allclose(a, e, atol=atol, rtol=0)
-    if not ok and up_to_sign:
-        ok = np.allclose(a, -e, atol=atol, rtol=0)
-    if not ok:
-        diff = float(np.max(np.abs(a - e))) if a.size else 0.0
-        raise AssertionError(
-            f"{name}: expected {np.round(e, 6).tolist()}, got {np.round(a, 6).tolist()} "
-            f"(largest difference {diff:.3g}, tolerance {atol:g})"
-        )
-    print(f"[x] {name}: correct")
-    return True
+        return checker.check("00.0", answer)
+    finally:
+        _DIRECT_TRIES[name] = checker.wrong_tries["00.0"]

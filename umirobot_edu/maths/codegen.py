@@ -1,119 +1,46 @@
-"""Symbolic forward kinematics with sympy, and the closed-form code it generates.
+"""The closed-form code generated from the symbolic kinematics, for :class:`~umirobot_edu.maths.umirobot.UMIRobot`.
 
-The lectures use the first half step by step: :func:`symbolic_dh_transform`
-is one DH transform, :func:`symbolic_fkine` multiplies them, and
-:func:`symbolic_pose` gives the translation and rotation quaternion as
-expressions in ``q_0 .. q_4``. Differentiating those expressions gives the
-analytic Jacobians exactly (``sympy.diff``, no finite differences).
-
-The second half turns the expressions into plain Python: common
-subexpressions are eliminated once (``sympy.cse``) and printed as straight-line
-float code, which is several times faster for one configuration than numpy
-(no array allocation per operation). The result is
-``umirobot_edu/maths/_generated.py``, committed, and regenerated with::
+The model of :mod:`umirobot_edu.maths.symbolic` becomes plain Python: common
+subexpressions are eliminated once and printed as straight-line float code,
+several times faster for one configuration than numpy (no array allocation per
+operation). The result is ``umirobot_edu/maths/_generated.py``, committed, and
+regenerated with::
 
     python -m umirobot_edu.maths.codegen
 
 A test checks that the committed file is what this module generates.
+
+What the generated module holds, per named table ``name``:
+
+- ``name_fk_jacobians(q0, ..., q4)``: ``FK_JACOBIANS_SIZE`` floats in the order of the
+  slices ``TRANSLATION`` (t, 3), ``ROTATION`` (r, 4), ``TRANSLATION_JACOBIAN`` and
+  ``ROTATION_JACOBIAN`` (4 x 5 each, row-major: ``JACOBIAN_SHAPE``);
+- ``name_fk(q0, ..., q4)``: the first ``FK_SIZE`` of them (t, r);
+- ``name_fk_batch(q, out)``: t, r of every row of ``q`` (N, 5) into ``out`` (N, ``FK_SIZE``);
+- ``FUNCTIONS``: :meth:`DHTable.fingerprint` -> the three functions.
 """
 from __future__ import annotations
 
+import ast
 import math
 import re
 from pathlib import Path
 
 import sympy as sp
 
-from .kinematics import UMIROBOT_DH, UMIROBOT_PAPER_DH, DHTable, _table_key
+from .dh import DHTable
+from .symbolic import exact, exact_length, symbolic_product
+from .umirobot import UMIROBOT_DH, UMIROBOT_PAPER_DH
 
-__all__ = ["symbolic_dh_transform", "symbolic_fkine", "symbolic_pose", "symbolic_jacobians", "generate_source"]
-
-
-def exact(value: float) -> sp.Expr:
-    """An angle as an exact multiple of pi when it is one (``-pi/2``), else a float."""
-    ratio = sp.nsimplify(value / float(sp.pi), tolerance=1e-12, rational=True)
-    if ratio.q <= 12 and abs(float(ratio) * float(sp.pi) - value) < 1e-12:
-        return ratio * sp.pi
-    return sp.Float(repr(float(value)))
-
-
-def _length(value: float) -> sp.Expr:
-    """A length in metres: exact zero, else the float as written (0.0245)."""
-    return sp.Integer(0) if value == 0 else sp.Float(repr(float(value)))
-
-
-def joint_symbols(n: int = 5) -> tuple[sp.Symbol, ...]:
-    """The joint variables ``q0 .. q{n-1}`` (real)."""
-    return sp.symbols(f"q0:{n}", real=True)
-
-
-def symbolic_dh_transform(theta, d, a, alpha) -> sp.Matrix:
-    """``Rz(theta) Tz(d) Tx(a) Rx(alpha)`` as a sympy 4x4 matrix (standard DH)."""
-    ct, st = sp.cos(theta), sp.sin(theta)
-    ca, sa = sp.cos(alpha), sp.sin(alpha)
-    return sp.Matrix(
-        [
-            [ct, -st * ca, st * sa, a * ct],
-            [st, ct * ca, -ct * sa, a * st],
-            [0, sa, ca, d],
-            [0, 0, 0, 1],
-        ]
-    )
-
-
-def symbolic_fkine(dh: DHTable = UMIROBOT_DH, q=None) -> tuple[list[sp.Matrix], sp.Matrix]:
-    """The joint transforms ``A_i(q_i)`` and their product ``T = A_1 ... A_n``."""
-    q = joint_symbols(dh.n_joints) if q is None else q
-    A = [
-        symbolic_dh_transform(exact(th) + qi, _length(d), _length(a), exact(al))
-        for qi, th, d, a, al in zip(q, dh.theta, dh.d, dh.a, dh.alpha)
-    ]
-    T = sp.eye(4)
-    for Ai in A:
-        T = T * Ai
-    return A, T
-
-
-def _qmul(a, b):
-    aw, ax, ay, az = a
-    bw, bx, by, bz = b
-    return (
-        aw * bw - ax * bx - ay * by - az * bz,
-        aw * bx + ax * bw + ay * bz - az * by,
-        aw * by - ax * bz + ay * bw + az * bx,
-        aw * bz + ax * by - ay * bx + az * bw,
-    )
-
-
-def symbolic_pose(dh: DHTable = UMIROBOT_DH, q=None) -> tuple[list[sp.Expr], list[sp.Expr]]:
-    """Translation ``t`` (3 expressions) and rotation ``r = prod rz(theta_i+q_i) rx(alpha_i)``
-    (4 expressions ``[w, x, y, z]``) of the flange."""
-    q = joint_symbols(dh.n_joints) if q is None else q
-    _, T = symbolic_fkine(dh, q)
-    t = [T[0, 3], T[1, 3], T[2, 3]]
-    r = (sp.Integer(1), sp.Integer(0), sp.Integer(0), sp.Integer(0))
-    for qi, th, al in zip(q, dh.theta, dh.alpha):
-        half = (exact(th) + qi) / 2
-        r = _qmul(r, (sp.cos(half), 0, 0, sp.sin(half)))
-        r = _qmul(r, (sp.cos(exact(al) / 2), sp.sin(exact(al) / 2), 0, 0))
-    return t, list(r)
-
-
-def symbolic_jacobians(dh: DHTable = UMIROBOT_DH, q=None) -> tuple[sp.Matrix, sp.Matrix]:
-    """``J_t = d vec4(t)/dq`` and ``J_r = d vec4(r)/dq`` (4 x n each) by differentiation."""
-    q = joint_symbols(dh.n_joints) if q is None else q
-    t, r = symbolic_pose(dh, q)
-    Jt = sp.Matrix([[0] * len(q)] + [[sp.diff(ti, qj) for qj in q] for ti in t])
-    Jr = sp.Matrix([[sp.diff(ri, qj) for qj in q] for ri in r])
-    return Jt, Jr
+__all__ = ["generate_source", "output_layout", "GENERATED_PATH"]
 
 
 def _half_angle_model(dh: DHTable):
-    """Pose and Jacobians as polynomials in ``c_i = cos(h_i)``, ``s_i = sin(h_i)``,
-    ``h_i = (theta_i + q_i)/2``.
+    """The pose (t, r) as polynomials in ``c_i = cos(h_i)``, ``s_i = sin(h_i)``,
+    ``h_i = (theta_i + q_i)/2``: what the batched code evaluates.
 
     ``cos(theta_i + q_i) = c_i^2 - s_i^2`` and ``sin(theta_i + q_i) = 2 s_i c_i``, so ten
-    sines and cosines feed everything; ``d/dq_i`` is ``-s_i/2 d/dc_i + c_i/2 d/ds_i``.
+    sines and cosines feed everything.
     """
     n = dh.n_joints
     c = sp.symbols(f"c0:{n}", real=True)
@@ -124,19 +51,12 @@ def _half_angle_model(dh: DHTable):
         al = exact(dh.alpha[i])
         ca, sa = sp.cos(al), sp.sin(al)
         ct, st = c[i] ** 2 - s[i] ** 2, 2 * s[i] * c[i]
-        d, a = _length(dh.d[i]), _length(dh.a[i])
+        d, a = exact_length(dh.d[i]), exact_length(dh.a[i])
         A = sp.Matrix([[ct, -st * ca, st * sa, a * ct], [st, ct * ca, -ct * sa, a * st], [0, sa, ca, d], [0, 0, 0, 1]])
         T = T * A
-        r = _qmul(r, (c[i], 0, 0, s[i]))
-        r = _qmul(r, (sp.cos(al / 2), sp.sin(al / 2), 0, 0))
-    t = [T[0, 3], T[1, 3], T[2, 3]]
-
-    def d_dq(expr, i):
-        return -s[i] / 2 * sp.diff(expr, c[i]) + c[i] / 2 * sp.diff(expr, s[i])
-
-    Jt = [[sp.Integer(0)] * n] + [[d_dq(ti, j) for j in range(n)] for ti in t]
-    Jr = [[d_dq(ri, j) for j in range(n)] for ri in r]
-    return c, s, list(t), list(r), Jt, Jr
+        r = symbolic_product(r, (c[i], 0, 0, s[i]))
+        r = symbolic_product(r, (sp.cos(al / 2), sp.sin(al / 2), 0, 0))
+    return c, s, [T[0, 3], T[1, 3], T[2, 3]], list(r)
 
 
 def _straight_line(exprs: list[sp.Expr], printer) -> tuple[list[str], list[str]]:
@@ -169,35 +89,103 @@ class _Program:
         self.lines: list[str] = []
         self._names = sp.numbered_symbols("x")
         self._known: dict[sp.Expr, sp.Symbol] = {}  # expression -> its variable (and -expression)
+        self._shown: dict[sp.Expr, str] = {}
+        self._op_counts: dict[sp.Expr, int] = {}
 
-    def let(self, expr) -> sp.Expr:
+    def let(self, expr, named: bool = False) -> sp.Expr:
+        """A variable for ``expr`` (or ``expr`` itself when it is a number times an atom,
+        unless ``named``: then it is worth computing once for its many users)."""
         # irrational constants (sqrt(2)/2 of a quarter turn) become floats once, here
         expr = sp.sympify(expr).xreplace({sp.sqrt(2): sp.Float(math.sqrt(2.0), 17)})
         expr = sp.factor_terms(expr)  # 0.707*(a - b): one multiplication by the constant
-        if expr.is_Atom or (expr.is_Mul and len(expr.args) == 2 and expr.args[0].is_Number and expr.args[1].is_Atom):
+        if expr.is_Atom or (not named and expr.is_Mul and len(expr.args) == 2 and expr.args[0].is_Number
+                            and expr.args[1].is_Atom):
             return expr
         if expr in self._known:
             return self._known[expr]
         if -expr in self._known:  # e.g. z_2 = -z_1 on the UMIRobot: reuse, negated
             return -self._known[-expr]
+        if expr.could_extract_minus_sign():
+            # keep the variable positive and the sign symbolic: sympy folds it into the
+            # users (a - b instead of a + (-b)), which saves a float negation each time
+            return -self.let(-expr, named)
         name = next(self._names)
         self.lines.append((name, expr))
         self._known[expr] = name
         return name
 
+    def show(self, expr) -> str:
+        if expr not in self._shown:  # source() prints the same expressions many times
+            # x*x is cheaper than x**2 for Python floats
+            self._shown[expr] = re.sub(r"\b(\w+)\*\*2\b", r"\1*\1", self.printer.doprint(expr))
+        return self._shown[expr]
+
+    def _ops(self, expr) -> int:
+        """Float operations of one printed expression (constants are folded by Python)."""
+        if expr not in self._op_counts:
+            tree = ast.parse(self.show(expr), mode="eval")
+            self._op_counts[expr] = sum(
+                isinstance(n, ast.BinOp) or (isinstance(n, ast.UnaryOp) and not isinstance(n.operand, ast.Constant))
+                for n in ast.walk(tree))
+        return self._op_counts[expr]
+
+    def _cost(self, lines, outputs) -> int:
+        return sum(self._ops(e) for _, e in lines) + sum(self._ops(e) for e in outputs)
+
+    @staticmethod
+    def _flip(lines, outputs, name):
+        """The program with variable ``name`` holding minus its value (users adjusted)."""
+        swap = {name: -name}
+        lines = [(n, -e if n == name else e.xreplace(swap)) for n, e in lines]
+        return lines, [sp.sympify(e).xreplace(swap) for e in outputs]
+
     def source(self, outputs: list[sp.Expr]) -> tuple[list[str], str]:
-        """The assignments that the outputs need (dead ones dropped) and the return tuple."""
-        needed = set().union(*(sp.sympify(e).free_symbols for e in outputs))
+        """The assignments that the outputs need (dead ones dropped) and the return tuple.
+
+        Variables that the outputs use negated are flipped (``x = b - a`` instead of
+        ``x = a - b`` and ``-x`` at the end) whenever that makes the program shorter.
+        """
+        outputs = [sp.sympify(e) for e in outputs]
+        needed = set().union(*(e.free_symbols for e in outputs))
         kept = []
         for name, expr in reversed(self.lines):
             if name in needed:
                 kept.append((name, expr))
                 needed |= expr.free_symbols
-        def show(e):
-            # x*x is cheaper than x**2 for Python floats
-            return re.sub(r"\b(\w+)\*\*2\b", r"\1*\1", self.printer.doprint(e))
-        body = [f"    {name} = {show(expr)}" for name, expr in reversed(kept)]
-        return body, "    return (" + ", ".join(show(e) for e in outputs) + ",)"
+        lines = list(reversed(kept))
+        cost = self._cost(lines, outputs)
+        negated = [(-e) for e in outputs if e.could_extract_minus_sign() and (-e).is_Symbol]
+        for name in dict.fromkeys(negated):  # in order, once each
+            flipped = self._flip(lines, outputs, name)
+            flipped_cost = self._cost(*flipped)
+            if flipped_cost < cost:
+                (lines, outputs), cost = flipped, flipped_cost
+        body = [f"    {name} = {self.show(expr)}" for name, expr in lines]
+        return body, "    return (" + ", ".join(self.show(e) for e in outputs) + ",)"
+
+
+def _float_printer():
+    """sympy's Python printer, writing sums with their positive terms first.
+
+    ``x1*x2 - x3*x4`` is three float operations; sympy's own order may give
+    ``-x3*x4 + x1*x2``, four (Python negates ``x3`` first).
+    """
+    from sympy.printing.precedence import precedence
+    from sympy.printing.pycode import PythonCodePrinter  # imported here: only the generator needs it
+
+    class FloatPrinter(PythonCodePrinter):
+        def _print_Add(self, expr, order=None):
+            terms = self._as_ordered_terms(expr, order=order)
+            plus = [t for t in terms if not t.could_extract_minus_sign()]
+            minus = [-t for t in terms if t.could_extract_minus_sign()]
+            if not plus:
+                return super()._print_Add(expr, order)
+            prec = precedence(expr)
+            text = self.parenthesize(plus[0], prec)
+            text += "".join(" + " + self.parenthesize(t, prec) for t in plus[1:])
+            return text + "".join(" - " + self.parenthesize(t, prec + 1) for t in minus)
+
+    return FloatPrinter({"fully_qualified_modules": False})
 
 
 def _scalar_function(dh: DHTable, name: str, jacobians: bool = True) -> str:
@@ -205,16 +193,20 @@ def _scalar_function(dh: DHTable, name: str, jacobians: bool = True) -> str:
 
         p_i, z_i  from  R_i = R_{i-1} Rz(theta_i + q_i) Rx(alpha_i)
         J_t[:, i] = [0; z_{i-1} x (t - p_{i-1})],   J_r[:, i] = 1/2 H-(r) [0; z_{i-1}]
-    """
-    from sympy.printing.pycode import PythonCodePrinter
 
-    prog = _Program(PythonCodePrinter({"fully_qualified_modules": False}))
+    What keeps it short (each float operation costs ~20 ns in Python): the DH
+    constants folded by sympy, common subexpressions named once, signs kept
+    symbolic (``b - a`` rather than ``-(a - b)``), the rx(alpha) factors
+    ``cos(alpha/2)`` applied once at the end, and ``1/2 r`` named once for ``J_r``.
+    """
+    prog = _Program(_float_printer())
     n = dh.n_joints
     c = sp.symbols(f"c0:{n}", real=True)
     s = sp.symbols(f"s0:{n}", real=True)
     R = sp.eye(3)
     p = sp.zeros(3, 1)
     r = [sp.Integer(1), sp.Integer(0), sp.Integer(0), sp.Integer(0)]
+    scale = sp.Integer(1)
     axes, origins = [], []
     for i in range(n):
         axes.append(R[:, 2])
@@ -225,15 +217,24 @@ def _scalar_function(dh: DHTable, name: str, jacobians: bool = True) -> str:
         col0 = [prog.let(ct * R[k, 0] + st * R[k, 1]) for k in range(3)]
         col1 = [prog.let(-st * R[k, 0] + ct * R[k, 1]) for k in range(3)]
         Rz = sp.Matrix([[col0[k], col1[k], R[k, 2]] for k in range(3)])
-        d, a = _length(dh.d[i]), _length(dh.a[i])
+        d, a = exact_length(dh.d[i]), exact_length(dh.a[i])
         p = sp.Matrix([prog.let(p[k] + a * Rz[k, 0] + d * Rz[k, 2]) for k in range(3)])
         al = exact(dh.alpha[i])
         Rx = sp.Matrix([[1, 0, 0], [0, sp.cos(al), -sp.sin(al)], [0, sp.sin(al), sp.cos(al)]])
         R = sp.Matrix(3, 3, [prog.let(e) for e in Rz * Rx])
-        r = [prog.let(e) for e in _qmul(r, (c[i], 0, 0, s[i]))]
-        r = [prog.let(e) for e in _qmul(r, (sp.cos(al / 2), sp.sin(al / 2), 0, 0))]
+        r = [prog.let(e) for e in symbolic_product(r, (c[i], 0, 0, s[i]))]
+        # rx(alpha) = cos(alpha/2) (1 + i tan(alpha/2)): the factor cos(alpha/2) goes into
+        # `scale`, applied once at the end (a quarter turn's 0.707 would cost 4 products per joint)
+        ca, sa = sp.cos(al / 2), sp.sin(al / 2)
+        if ca == 0:
+            r = [prog.let(e) for e in symbolic_product(r, (0, sa, 0, 0))]
+        else:
+            scale *= ca
+            r = [prog.let(e) for e in symbolic_product(r, (1, sp.nsimplify(sa / ca), 0, 0))]
     t = list(p)
-    half_r = [prog.let(e / 2) for e in r]
+    # r itself and 1/2 r (once, not in each of the 20 J_r entries), both scaled
+    half_r = [prog.let(scale / 2 * e, named=True) for e in r]
+    r = [prog.let(scale * e) for e in r]
     Jt = [[sp.Integer(0)] * n, [], [], []]
     Jr = [[], [], [], []]
     for i in range(n):
@@ -242,16 +243,17 @@ def _scalar_function(dh: DHTable, name: str, jacobians: bool = True) -> str:
         cross = (z[1] * dt[2] - z[2] * dt[1], z[2] * dt[0] - z[0] * dt[2], z[0] * dt[1] - z[1] * dt[0])
         for k in range(3):
             Jt[k + 1].append(prog.let(cross[k]))
-        col = _qmul((0, z[0], z[1], z[2]), half_r)  # 1/2 z r
+        col = symbolic_product((0, z[0], z[1], z[2]), half_r)  # 1/2 z r
         for k in range(4):
             Jr[k].append(prog.let(col[k]))
-    lines = [f"def {name}(q0, q1, q2, q3, q4):"]
+    args = ", ".join(f"q{i}" for i in range(n))
+    lines = [f"def {name}({args}):"]
     if jacobians:
         outs = t + r + [e for row in Jt for e in row] + [e for row in Jr for e in row]
-        lines.append('    """t (3), r (4), J_t (20, row-major), J_r (20, row-major): 47 floats."""')
+        lines.append('    """FK_JACOBIANS_SIZE floats: TRANSLATION, ROTATION, TRANSLATION_JACOBIAN, ROTATION_JACOBIAN."""')
     else:  # the same program; unused lines (the Jacobians) are dropped
         outs = t + r
-        lines.append('    """t (3), r (4): 7 floats."""')
+        lines.append('    """FK_SIZE floats: TRANSLATION, ROTATION."""')
     body, ret = prog.source(outs)
     lines += _half_angles(dh, "", "q") + body + [ret]
     return "\n".join(lines)
@@ -260,25 +262,67 @@ def _scalar_function(dh: DHTable, name: str, jacobians: bool = True) -> str:
 def _batch_function(dh: DHTable, name: str) -> str:
     from sympy.printing.numpy import NumPyPrinter
 
-    c, s, t, r, _, _ = _half_angle_model(dh)
+    c, s, t, r = _half_angle_model(dh)
     body, outs = _straight_line(t + r, NumPyPrinter({"fully_qualified_modules": True}))
     lines = [f"def {name}(q, out):"]
-    lines.append('    """Batched pose of q (N, 5) into out (N, 7) = [t, r] per row."""')
-    lines.append("    q0, q1, q2, q3, q4 = q.T")
+    lines.append('    """Batched pose of q (N, N_JOINTS) into out (N, FK_SIZE) = [t, r] per row."""')
+    lines.append("    " + ", ".join(f"q{i}" for i in range(dh.n_joints)) + ("," if dh.n_joints == 1 else "") + " = q.T")
     lines += _half_angles(dh, "numpy.", "q") + body
     for i, o in enumerate(outs):
         lines.append(f"    out[:, {i}] = {o}")
     return "\n".join(lines)
 
 
+def output_layout(n_joints: int) -> dict[str, object]:
+    """Where each result sits in what the generated scalar functions return (a flat tuple).
+
+    Examples
+    --------
+    >>> layout = output_layout(5)
+    >>> layout["FK_JACOBIANS_SIZE"], layout["TRANSLATION_JACOBIAN"], layout["JACOBIAN_SHAPE"]
+    (47, slice(7, 27, None), (4, 5))
+    """
+    jac = 4 * n_joints
+    return {
+        "N_JOINTS": n_joints,
+        "FK_SIZE": 7,
+        "FK_JACOBIANS_SIZE": 7 + 2 * jac,
+        "TRANSLATION": slice(0, 3),
+        "ROTATION": slice(3, 7),
+        "TRANSLATION_JACOBIAN": slice(7, 7 + jac),
+        "ROTATION_JACOBIAN": slice(7 + jac, 7 + 2 * jac),
+        "JACOBIAN_SHAPE": (4, n_joints),
+    }
+
+
 def generate_source(tables: dict[str, DHTable] | None = None) -> str:
-    """The source of ``_kinematics_generated.py`` for the given named tables."""
+    """The source of ``_generated.py`` for the given named tables (default: the UMIRobot's two).
+
+    Raises
+    ------
+    ValueError
+        If the tables differ in their number of joints (the layout constants are shared).
+
+    Examples
+    --------
+    One revolute joint turning a 0.2 m link: ``t = (0.2 cos q, 0.2 sin q, 0)``.
+
+    >>> src = generate_source({"one": DHTable((0,), (0,), (0.2,), (0,), (-1,), (1,))})
+    >>> namespace = {}
+    >>> exec(src, namespace)
+    >>> [round(v, 4) for v in namespace["one_fk"](math.pi / 2)]
+    [0.0, 0.2, 0, 0.7071, 0, 0, 0.7071]
+    """
     tables = tables or {"umirobot": UMIROBOT_DH, "umirobot_paper": UMIROBOT_PAPER_DH}
+    sizes = {dh.n_joints for dh in tables.values()}
+    if len(sizes) != 1:
+        raise ValueError(f"all tables must have the same number of joints, got {sorted(sizes)}")
+    layout = output_layout(sizes.pop())
     parts = [
         '"""Generated by umirobot_edu.maths.codegen: do not edit by hand.',
         "",
-        "Closed-form forward kinematics and Jacobians of the UMIRobot's DH tables,",
-        "with common subexpressions eliminated by sympy.cse.",
+        "Closed-form forward kinematics and Jacobians of the UMIRobot's DH tables:",
+        "straight-line float code (one configuration) and sympy.cse'd numpy code (a batch).",
         '"""',
         "# fmt: off",
         "import math",
@@ -287,24 +331,32 @@ def generate_source(tables: dict[str, DHTable] | None = None) -> str:
         "",
         "import numpy",
         "",
+        "#: The number of joints of every table here.",
+        f"N_JOINTS = {layout['N_JOINTS']!r}",
+        "#: Every *_fk_jacobians function returns FK_JACOBIANS_SIZE floats, in the order of the slices below:",
+        "#: t (3), r (4, [w, x, y, z]), J_t and J_r (JACOBIAN_SHAPE each, row-major).",
+        f"FK_JACOBIANS_SIZE = {layout['FK_JACOBIANS_SIZE']!r}",
+        "#: Every *_fk function returns the first FK_SIZE of them: t, r (and *_fk_batch writes them per row).",
+        f"FK_SIZE = {layout['FK_SIZE']!r}",
+        f"TRANSLATION = {layout['TRANSLATION']!r}",
+        f"ROTATION = {layout['ROTATION']!r}",
+        f"TRANSLATION_JACOBIAN = {layout['TRANSLATION_JACOBIAN']!r}",
+        f"ROTATION_JACOBIAN = {layout['ROTATION_JACOBIAN']!r}",
+        f"JACOBIAN_SHAPE = {layout['JACOBIAN_SHAPE']!r}",
+        "",
+        "",
     ]
     registry = []
     for name, dh in tables.items():
-        parts.append(_scalar_function(dh, f"{name}_fk_jacobians"))
-        parts.append("")
-        parts.append("")
-        parts.append(_scalar_function(dh, f"{name}_fk", jacobians=False))
-        parts.append("")
-        parts.append("")
-        batch = _batch_function(dh, f"{name}_fk_batch")
-        parts.append(batch)
-        parts.append("")
-        parts.append("")
+        for source in (_scalar_function(dh, f"{name}_fk_jacobians"),
+                       _scalar_function(dh, f"{name}_fk", jacobians=False),
+                       _batch_function(dh, f"{name}_fk_batch")):
+            parts += [source, "", ""]
         registry.append(
-            f"    {_table_key(dh)!r}: SimpleNamespace(fk={name}_fk, fk_jacobians={name}_fk_jacobians, "
+            f"    {dh.fingerprint()!r}: SimpleNamespace(fk={name}_fk, fk_jacobians={name}_fk_jacobians, "
             f"fk_batch={name}_fk_batch),"
         )
-    parts.append("#: DH table fingerprint -> generated functions")
+    parts.append("#: DHTable.fingerprint() -> the generated functions of that table")
     parts.append("FUNCTIONS = {")
     parts.extend(registry)
     parts.append("}")

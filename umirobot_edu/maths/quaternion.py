@@ -31,7 +31,7 @@ __all__ = [
     "identity",
 ]
 
-#: ``C4 = diag(1, -1, -1, -1)``: ``vec4(h*) = C4 vec4(h)``.
+#: ``C4 = diag(1, -1, -1, -1)``: ``vec4(h*) = C4 vec4(h)`` (the conjugation matrix).
 C4 = np.diag([1.0, -1.0, -1.0, -1.0])
 
 
@@ -50,7 +50,13 @@ def _as_vec3(v, name: str = "vector") -> np.ndarray:
 
 
 def identity() -> np.ndarray:
-    """The identity rotation ``1 = [1, 0, 0, 0]``."""
+    """The identity rotation ``1 = [1, 0, 0, 0]``.
+
+    Examples
+    --------
+    >>> identity()
+    array([1., 0., 0., 0.])
+    """
     return np.array([1.0, 0.0, 0.0, 0.0])
 
 
@@ -59,6 +65,11 @@ def vec4(h) -> np.ndarray:
 
     For a translation ``t = tx i + ty j + tz k`` (a pure quaternion) this is
     ``[0, tx, ty, tz]``; give either a quaternion (4,) or a 3-vector (3,).
+
+    Examples
+    --------
+    >>> vec4([0.1, 0.2, 0.3]), vec4([1, 2, 3, 4])
+    (array([0. , 0.1, 0.2, 0.3]), array([1., 2., 3., 4.]))
     """
     arr = np.asarray(h, dtype=float)
     if arr.shape[-1:] == (3,):
@@ -67,7 +78,13 @@ def vec4(h) -> np.ndarray:
 
 
 def pure(v) -> np.ndarray:
-    """The pure quaternion of a 3-vector: ``v = 0 + vx i + vy j + vz k``."""
+    """The pure quaternion of a 3-vector: ``v = 0 + vx i + vy j + vz k``.
+
+    Examples
+    --------
+    >>> pure([1, 2, 3])
+    array([0., 1., 2., 3.])
+    """
     v = _as_vec3(v)
     return np.concatenate([np.zeros(v.shape[:-1] + (1,)), v], axis=-1)
 
@@ -80,6 +97,15 @@ def hamilton_product(a, b) -> np.ndarray:
         a b = (a_w b_w - a_v . b_v) + (a_w b_v + b_w a_v + a_v x b_v)
 
     Equivalently ``vec4(a b) = H+(a) vec4(b) = H-(b) vec4(a)``.
+
+    Examples
+    --------
+    ``i j = k``, and a general product:
+
+    >>> hamilton_product([0, 1, 0, 0], [0, 0, 1, 0])
+    array([0., 0., 0., 1.])
+    >>> hamilton_product([1, 2, 3, 4], [5, 6, 7, 8])
+    array([-60.,  12.,  30.,  24.])
     """
     a = _as_quat(a, "a")
     b = _as_quat(b, "b")
@@ -97,20 +123,40 @@ def hamilton_product(a, b) -> np.ndarray:
 
 
 def conjugate(h) -> np.ndarray:
-    """Conjugate ``h* = w - x i - y j - z k``, i.e. ``vec4(h*) = C4 vec4(h)``."""
+    """Conjugate ``h* = w - x i - y j - z k``, i.e. ``vec4(h*) = C4 vec4(h)``.
+
+    Examples
+    --------
+    >>> conjugate([1, 2, 3, 4])
+    array([ 1., -2., -3., -4.])
+    >>> C4 @ [1, 2, 3, 4]
+    array([ 1., -2., -3., -4.])
+    """
     h = _as_quat(h)
     return h * np.array([1.0, -1.0, -1.0, -1.0])
 
 
 def norm(h) -> np.ndarray | float:
-    """Norm ``||h|| = sqrt(h h*) = sqrt(w^2 + x^2 + y^2 + z^2)``."""
+    """Norm ``||h|| = sqrt(h h*) = sqrt(w^2 + x^2 + y^2 + z^2)``.
+
+    Examples
+    --------
+    >>> round(norm([1, 2, 3, 4]), 4), norm([[3, 4, 0, 0], [0, 0, 0, 2]])
+    (5.4772, array([5., 2.]))
+    """
     h = _as_quat(h)
     n = np.sqrt(np.sum(h * h, axis=-1))
     return float(n) if n.ndim == 0 else n
 
 
 def normalize(h) -> np.ndarray:
-    """``h / ||h||``; raises ``ValueError`` for a zero or non-finite quaternion."""
+    """``h / ||h||``; raises ``ValueError`` for a zero or non-finite quaternion.
+
+    Examples
+    --------
+    >>> normalize([1, 1, 1, 1])
+    array([0.5, 0.5, 0.5, 0.5])
+    """
     h = _as_quat(h)
     n = np.sqrt(np.sum(h * h, axis=-1, keepdims=True))
     if not np.all(np.isfinite(h)) or np.any(n < 1e-12):
@@ -125,6 +171,16 @@ def hamilton_plus(h) -> np.ndarray:
                  [x,  w, -z,  y],
                  [y,  z,  w, -x],
                  [z, -y,  x,  w]]
+
+    Examples
+    --------
+    >>> hamilton_plus([1, 2, 3, 4])
+    array([[ 1., -2., -3., -4.],
+           [ 2.,  1., -4.,  3.],
+           [ 3.,  4.,  1., -2.],
+           [ 4., -3.,  2.,  1.]])
+    >>> hamilton_plus([1, 2, 3, 4]) @ [5, 6, 7, 8]  # = vec4((1 + 2i + 3j + 4k)(5 + 6i + 7j + 8k))
+    array([-60.,  12.,  30.,  24.])
     """
     w, x, y, z = _as_quat(h).reshape(4)
     return np.array([[w, -x, -y, -z], [x, w, -z, y], [y, z, w, -x], [z, -y, x, w]])
@@ -137,6 +193,11 @@ def hamilton_minus(h) -> np.ndarray:
                  [x,  w,  z, -y],
                  [y, -z,  w,  x],
                  [z,  y, -x,  w]]
+
+    Examples
+    --------
+    >>> hamilton_minus([5, 6, 7, 8]) @ [1, 2, 3, 4]  # the same product, from the right
+    array([-60.,  12.,  30.,  24.])
     """
     w, x, y, z = _as_quat(h).reshape(4)
     return np.array([[w, -x, -y, -z], [x, w, z, -y], [y, -z, w, x], [z, y, -x, w]])
@@ -145,6 +206,13 @@ def hamilton_minus(h) -> np.ndarray:
 def from_axis_angle(axis, angle) -> np.ndarray:
     """Unit quaternion of a rotation by ``angle`` (rad) about ``axis``:
     ``r = cos(angle/2) + sin(angle/2) n`` with ``n = axis / ||axis||``.
+
+    Examples
+    --------
+    A quarter turn about z (the axis need not be unit length):
+
+    >>> np.round(from_axis_angle([0, 0, 2], np.pi / 2), 4)
+    array([0.7071, 0.    , 0.    , 0.7071])
     """
     axis = _as_vec3(axis, "axis")
     angle = np.asarray(angle, dtype=float)
@@ -160,6 +228,12 @@ def to_axis_angle(r) -> tuple[np.ndarray, float]:
     ``n = r_v / ||r_v||`` (``n = [0, 0, 1]`` for the identity). ``phi`` is in
     ``[0, 2 pi)``; ``r`` and ``-r`` give the same rotation (``phi`` and ``2 pi - phi``
     about opposite axes).
+
+    Examples
+    --------
+    >>> axis, angle = to_axis_angle([0.7071068, 0, 0, 0.7071068])
+    >>> axis, round(angle, 4)
+    (array([0., 0., 1.]), 1.5708)
     """
     r = normalize(_as_quat(r).reshape(4))
     s = float(np.linalg.norm(r[1:]))
@@ -176,6 +250,13 @@ def to_rotation_matrix(r) -> np.ndarray:
              [2(xz-wy),     2(yz+wx),     1-2(x^2+y^2)]]
 
     Batched input (N, 4) gives (N, 3, 3).
+
+    Examples
+    --------
+    >>> np.round(to_rotation_matrix(from_axis_angle([0, 0, 1], np.pi / 2)), 4) + 0.0  # + 0.0: no -0.
+    array([[ 0., -1.,  0.],
+           [ 1.,  0.,  0.],
+           [ 0.,  0.,  1.]])
     """
     r = _as_quat(r)
     w, x, y, z = np.moveaxis(r, -1, 0)
@@ -194,6 +275,11 @@ def from_rotation_matrix(R) -> np.ndarray:
     """Unit quaternion of a rotation matrix (Shepperd's method, numerically stable).
 
     Returns the representative with ``w >= 0``; ``-r`` is the same rotation.
+
+    Examples
+    --------
+    >>> np.round(from_rotation_matrix([[0, -1, 0], [1, 0, 0], [0, 0, 1]]), 4)
+    array([0.7071, 0.    , 0.    , 0.7071])
     """
     R = np.asarray(R, dtype=float)
     if R.shape != (3, 3):
@@ -222,7 +308,15 @@ def from_rotation_matrix(R) -> np.ndarray:
 
 
 def rotate(r, v) -> np.ndarray:
-    """Rotate a 3-vector by a unit quaternion: ``v' = r v r*`` (``v`` as a pure quaternion)."""
+    """Rotate a 3-vector by a unit quaternion: ``v' = r v r*`` (``v`` as a pure quaternion).
+
+    Examples
+    --------
+    A quarter turn about z takes x to y:
+
+    >>> np.round(rotate(from_axis_angle([0, 0, 1], np.pi / 2), [1, 0, 0]), 4) + 0.0
+    array([0., 1., 0.])
+    """
     r = _as_quat(r, "r")
     v = _as_vec3(v, "v")
     return hamilton_product(hamilton_product(r, pure(v)), conjugate(r))[..., 1:]

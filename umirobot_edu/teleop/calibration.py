@@ -1,4 +1,4 @@
-"""Potentiometer calibration for a master device: sweep, map, save, load.
+"""Potentiometer calibration for a master device: the map, and its file.
 
 A master device is six potentiometers read by the UNO (volts, 0..5 V). Each
 knob turns through only part of its travel, so its voltages span some
@@ -18,12 +18,9 @@ clamped instead of commanding a joint beyond its limit. (The original GUI
 computed ``v / (max - min)`` without subtracting the minimum and did not
 clamp; this is the corrected map.)
 
-The sweep is robust to noise and spikes: every channel's samples go through
-a running median (a spike of up to ``(window - 1) / 2`` samples disappears),
-and the span is taken between low and high *percentiles* of the filtered
-samples, not the raw min and max. A channel whose span is smaller than
-``min_span_v`` (a knob not turned, not wired, or a dead potentiometer) is
-refused with an error naming the channel.
+The sweep itself (robust to noise and spikes) is
+:class:`umirobot_edu.teleop.sweep.CalibrationSweep`; the widget that runs it
+from a notebook is :class:`umirobot_edu.ui.CalibrationWidget`.
 
 Channels 0..4 drive joints q0..q4, channel 5 the gripper (the joint-space
 master); the task-space master uses only the fraction ``f`` of each channel.
@@ -35,7 +32,7 @@ is wrong.
 
 Example
 -------
->>> from umirobot_edu.teleop.calibration import CalibrationSweep
+>>> from umirobot_edu.teleop.sweep import CalibrationSweep
 >>> sweep = CalibrationSweep()
 >>> for state in states:              # arm.read() while the knobs are turned
 ...     sweep.add_state(state)
@@ -48,20 +45,20 @@ from __future__ import annotations
 import json
 import math
 import os
-import threading
 import time
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
 
-from umirobot_edu.arms.base import ADC_REFERENCE_V, N_JOINTS, N_POTENTIOMETERS, ArmState
+from umirobot_edu.arms.board import ADC_REFERENCE_V, N_JOINTS, N_POTENTIOMETERS
 from umirobot_edu.course.safe_files import write_bytes_safely
+from umirobot_edu.maths.description import GRIPPER_LIMIT_RAD, JOINT_LIMIT_RAD
 
 __all__ = [
-    "CalibrationError", "ChannelCalibration", "Calibration", "CalibrationSweep",
-    "load_calibration", "running_median", "DEFAULT_FILENAME", "CHANNEL_NAMES",
-]  # CalibrationWidget (ipywidgets) is importable from here too, loaded on first use
+    "CalibrationError", "ChannelCalibration", "Calibration", "load_calibration", "DEFAULT_FILENAME",
+    "CHANNEL_NAMES", "CHANNEL_LIMITS_RAD",
+]
 
 FORMAT = "umirobot-edu potentiometer calibration"
 FORMAT_VERSION = 1
@@ -69,12 +66,9 @@ FORMAT_VERSION = 1
 #: which for course notebooks is the student's workspace).
 DEFAULT_FILENAME = "umirobot-calibration.json"
 CHANNEL_NAMES = ("q0", "q1", "q2", "q3", "q4", "gripper")
-#: Joints and gripper are limited to +/- pi/2 (facts page).
-LIMIT_RAD = math.pi / 2
-DEFAULT_MIN_SPAN_V = 0.5
-DEFAULT_WINDOW = 5
-DEFAULT_PERCENTILE = 1.0
-MIN_SAMPLES = 20
+#: The largest angle each channel may drive, radians: the joints' and the gripper's
+#: servo limits (+/- pi/2, docs/robot-facts.md).
+CHANNEL_LIMITS_RAD = (JOINT_LIMIT_RAD,) * N_JOINTS + (GRIPPER_LIMIT_RAD,)
 _TOL = 1e-9
 
 
@@ -91,15 +85,17 @@ class ChannelCalibration:
     v_min, v_max : float
         The knob's calibrated voltage span (volts), ``v_min < v_max``.
     q_min, q_max : float
-        The joint (or gripper) range it drives, radians, within +/- pi/2.
+        The joint (or gripper) range it drives, radians, within +/- pi/2
+        (``JOINT_LIMIT_RAD``; :class:`Calibration` checks the gripper channel
+        against ``GRIPPER_LIMIT_RAD``).
     inverted : bool
         ``True`` if turning the knob up should move the joint down.
     """
 
     v_min: float
     v_max: float
-    q_min: float = -LIMIT_RAD
-    q_max: float = LIMIT_RAD
+    q_min: float = -JOINT_LIMIT_RAD
+    q_max: float = JOINT_LIMIT_RAD
     inverted: bool = False
 
     def __post_init__(self) -> None:
@@ -122,10 +118,11 @@ class ChannelCalibration:
             )
         if not self.q_min < self.q_max:
             raise CalibrationError(f"need q_min < q_max, got q_min={self.q_min}, q_max={self.q_max} rad")
-        if self.q_min < -LIMIT_RAD - _TOL or self.q_max > LIMIT_RAD + _TOL:
+        limit = max(CHANNEL_LIMITS_RAD)
+        if self.q_min < -limit - _TOL or self.q_max > limit + _TOL:
             raise CalibrationError(
                 f"the range [{self.q_min:.4f}, {self.q_max:.4f}] rad goes beyond the joint limits "
-                f"+/-pi/2 = +/-{LIMIT_RAD:.4f} rad"
+                f"+/-pi/2 = +/-{limit:.4f} rad"
             )
 
     @property
@@ -158,6 +155,12 @@ class Calibration:
                 f"a calibration needs {N_POTENTIOMETERS} ChannelCalibration entries "
                 f"(q0..q4, gripper), got {len(chans)}"
             )
+        for i, (c, limit) in enumerate(zip(chans, CHANNEL_LIMITS_RAD)):
+            if c.q_min < -limit - _TOL or c.q_max > limit + _TOL:
+                raise CalibrationError(
+                    f"channel {i} ({CHANNEL_NAMES[i]}) drives [{c.q_min:.4f}, {c.q_max:.4f}] rad, beyond its "
+                    f"limits +/-{limit:.4f} rad"
+                )
         object.__setattr__(self, "channels", chans)
 
     # -- mapping -------------------------------------------------------------
@@ -174,7 +177,11 @@ class Calibration:
     def fractions(self, volts) -> np.ndarray:
         """Each channel's position within its sweep, (6,) in [0, 1] (inversion applied)."""
         v = self._volts(volts)
-        return np.array([c.fraction(x) for c, x in zip(self.channels, v)], dtype=float)
+        out = []
+        for c, x in zip(self.channels, v.tolist()):  # plain floats: six scalars at 50 Hz
+            f = min(max((x - c.v_min) / c.span_v, 0.0), 1.0)
+            out.append(1.0 - f if c.inverted else f)
+        return np.array(out)
 
     def angles(self, volts) -> np.ndarray:
         """All six mapped angles (radians): ``[q0..q4, gripper]``, each clamped to its range."""
@@ -276,6 +283,10 @@ class Calibration:
         return "\n".join(lines)
 
 
+#: A calibration file is a few kB; anything this large is not one (and is not read into memory).
+MAX_CALIBRATION_BYTES = 1 << 20
+
+
 def load_calibration(path: str | os.PathLike = DEFAULT_FILENAME) -> Calibration:
     """Read and check a calibration written by :meth:`Calibration.save`.
 
@@ -288,11 +299,16 @@ def load_calibration(path: str | os.PathLike = DEFAULT_FILENAME) -> Calibration:
         the file, the channel and the problem.
     """
     p = Path(path)
+    if p.is_dir():
+        raise CalibrationError(f"{p} is a folder; expected a calibration file (JSON) saved by Calibration.save")
     if not p.is_file():
         raise FileNotFoundError(
             f"no calibration file at {p}; run a calibration sweep (CalibrationWidget or "
             "CalibrationSweep) and save it there first"
         )
+    if p.stat().st_size > MAX_CALIBRATION_BYTES:
+        raise CalibrationError(f"{p}: {p.stat().st_size:,} bytes; a calibration is a few kB (at most "
+                               f"{MAX_CALIBRATION_BYTES:,}), so this is not one")
     try:
         text = p.read_text(encoding="utf-8")
     except UnicodeDecodeError as exc:
@@ -301,6 +317,8 @@ def load_calibration(path: str | os.PathLike = DEFAULT_FILENAME) -> Calibration:
         data = json.loads(text)
     except json.JSONDecodeError as exc:
         raise CalibrationError(f"{p}: not valid JSON at line {exc.lineno} column {exc.colno}: {exc.msg}") from None
+    except RecursionError:  # thousands of nested brackets
+        raise CalibrationError(f"{p}: JSON nested too deeply to be a calibration") from None
     return Calibration.from_dict(data, source=str(p))
 
 
@@ -311,158 +329,3 @@ def _channel_index(channel) -> int:
         raise ValueError(f"channel must be 0..5 or one of {CHANNEL_NAMES}, got {channel!r}")
     return int(channel)
 
-
-# -- the sweep ------------------------------------------------------------------------------
-def running_median(x, window: int = DEFAULT_WINDOW) -> np.ndarray:
-    """Centred running median along axis 0 (edges padded by repeating the end samples).
-
-    A spike lasting at most ``(window - 1) // 2`` samples is removed entirely.
-    """
-    arr = np.asarray(x, dtype=float)
-    if window < 1 or window % 2 == 0:
-        raise ValueError(f"window must be a positive odd number of samples, got {window}")
-    if window == 1 or arr.shape[0] == 0:
-        return arr.copy()
-    half = window // 2
-    padded = np.concatenate([np.repeat(arr[:1], half, axis=0), arr, np.repeat(arr[-1:], half, axis=0)])
-    windows = np.lib.stride_tricks.sliding_window_view(padded, window, axis=0)
-    return np.median(windows, axis=-1)
-
-
-class CalibrationSweep:
-    """Collects potentiometer readings while the knobs are turned, then computes a :class:`Calibration`.
-
-    Parameters
-    ----------
-    min_span_v : float
-        Smallest acceptable span per channel, volts (default 0.5 V, a tenth of
-        the ADC range; an untouched knob spans a few hundredths).
-    window : int
-        Running-median window (odd number of samples) against spikes.
-    percentile : float
-        The span is taken from the ``percentile``-th to the ``(100 -
-        percentile)``-th percentile of the filtered samples, so noise at the
-        ends does not stretch it. Hold each knob at each end briefly (at
-        least ``percentile`` % of the sweep's samples).
-    q_ranges : sequence of 6 (q_min, q_max), optional
-        Range each channel drives; default +/- pi/2 for all.
-    inverted : sequence of 6 bool, optional
-        Channels to invert.
-    """
-
-    def __init__(
-        self,
-        min_span_v: float = DEFAULT_MIN_SPAN_V,
-        window: int = DEFAULT_WINDOW,
-        percentile: float = DEFAULT_PERCENTILE,
-        q_ranges=None,
-        inverted=None,
-    ) -> None:
-        if not 0 < float(min_span_v) < ADC_REFERENCE_V:
-            raise ValueError(f"min_span_v must be between 0 and {ADC_REFERENCE_V} V, got {min_span_v}")
-        if not 0 <= float(percentile) < 50:
-            raise ValueError(f"percentile must be in [0, 50), got {percentile}")
-        running_median(np.zeros((1, 1)), window)  # validates the window
-        self.min_span_v = float(min_span_v)
-        self.window = int(window)
-        self.percentile = float(percentile)
-        self.q_ranges = [(-LIMIT_RAD, LIMIT_RAD)] * N_POTENTIOMETERS if q_ranges is None else list(q_ranges)
-        self.inverted = [False] * N_POTENTIOMETERS if inverted is None else [bool(v) for v in inverted]
-        if len(self.q_ranges) != N_POTENTIOMETERS or len(self.inverted) != N_POTENTIOMETERS:
-            raise ValueError("q_ranges and inverted need one entry per channel (6)")
-        self._samples: list[np.ndarray] = []
-        self._last_time: float | None = None
-        self._lock = threading.Lock()
-
-    def add(self, volts) -> None:
-        """Add one reading of the six potentiometers (volts)."""
-        v = np.asarray(volts, dtype=float)
-        if v.shape != (N_POTENTIOMETERS,) or not np.all(np.isfinite(v)):
-            raise ValueError(f"a sample must be six finite voltages, got {np.asarray(volts).tolist()!r}")
-        with self._lock:
-            self._samples.append(v.copy())
-
-    def add_state(self, state: ArmState) -> bool:
-        """Add an arm reading unless it is the same status line as the last one (same time).
-
-        Returns ``True`` if the sample was new.
-        """
-        with self._lock:
-            if self._last_time is not None and state.time == self._last_time:
-                return False
-            self._last_time = state.time
-        self.add(state.potentiometers)
-        return True
-
-    @property
-    def samples(self) -> np.ndarray:
-        """All readings so far, (N, 6) volts."""
-        with self._lock:
-            return np.array(self._samples, dtype=float).reshape(-1, N_POTENTIOMETERS)
-
-    def __len__(self) -> int:
-        with self._lock:
-            return len(self._samples)
-
-    def clear(self) -> None:
-        with self._lock:
-            self._samples.clear()
-            self._last_time = None
-
-    def spans(self) -> tuple[np.ndarray, np.ndarray]:
-        """Robust ``(v_low, v_high)`` per channel so far (the same statistic as :meth:`result`)."""
-        data = self.samples
-        if data.shape[0] == 0:
-            return np.full(N_POTENTIOMETERS, np.nan), np.full(N_POTENTIOMETERS, np.nan)
-        filtered = running_median(data, min(self.window, _largest_odd(data.shape[0])))
-        low = np.percentile(filtered, self.percentile, axis=0)
-        high = np.percentile(filtered, 100.0 - self.percentile, axis=0)
-        return low, high
-
-    def result(self, note: str = "") -> Calibration:
-        """The calibration of every channel.
-
-        Raises
-        ------
-        CalibrationError
-            If there are fewer than 20 samples, or a channel's robust span is
-            below ``min_span_v``; the message lists every such channel, its
-            span and the minimum needed.
-        """
-        n = len(self)
-        if n < MIN_SAMPLES:
-            raise CalibrationError(
-                f"the sweep recorded only {n} readings; at least {MIN_SAMPLES} are needed. "
-                "Sweep for longer (a few seconds), turning every knob from end to end."
-            )
-        low, high = self.spans()
-        problems = [
-            f"channel {i} ({CHANNEL_NAMES[i]}) spans only {high[i] - low[i]:.3f} V "
-            f"({low[i]:.3f}..{high[i]:.3f} V); at least {self.min_span_v:.3f} V is needed"
-            for i in range(N_POTENTIOMETERS)
-            if not high[i] - low[i] >= self.min_span_v
-        ]
-        if problems:
-            raise CalibrationError(
-                "calibration refused: " + "; ".join(problems)
-                + ". Turn each of these knobs from one end to the other during the sweep, "
-                "and check its wiring (5 V, ground, wiper to A0..A5)."
-            )
-        chans = tuple(
-            ChannelCalibration(float(low[i]), float(high[i]), *self.q_ranges[i], inverted=self.inverted[i])
-            for i in range(N_POTENTIOMETERS)
-        )
-        return Calibration(chans, note=note)
-
-
-def _largest_odd(n: int) -> int:
-    return n if n % 2 else max(1, n - 1)
-
-
-def __getattr__(name):
-    # the widget needs ipywidgets; import it only when asked for
-    if name == "CalibrationWidget":
-        from umirobot_edu.ui.calibration_widget import CalibrationWidget
-
-        return CalibrationWidget
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

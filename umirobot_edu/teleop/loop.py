@@ -1,30 +1,28 @@
-"""Teleoperation: potentiometer masters and the loop that drives a follower arm.
+"""Teleoperation: the loop that reads a master device and drives a follower arm.
 
-A *master* turns one reading of the master device (six potentiometers, five
-buttons) into a target ``(q, gripper)`` for the follower:
-
-* :class:`JointSpaceMaster`: knob ``i`` drives joint ``i``, knob 5 the gripper,
-  through the :class:`~umirobot_edu.teleop.calibration.Calibration` map.
-* :class:`TaskSpaceMaster`: knobs 0..2 move the flange's target translation
-  around a home pose, knobs 3..5 rotate its target orientation, a button
-  closes the gripper; the :class:`~umirobot_edu.control.qp.QPController` turns the
-  pose into joint targets at its control period ``T`` (0.008 s).
-
-Both filter every knob the same way (:class:`InputFilter`): a first-order
-low-pass, then a deadband. :class:`Teleoperation` runs ``master arm read ->
-master -> limits -> follower set_targets`` in a background thread, for any
-pairing of arms: two simulated arms; a real board read as master only with a
-simulated follower; a real master with a real (or remote) follower; or one
-board that is both (its own knobs drive its own servos)::
+:class:`Teleoperation` runs ``master arm read -> master -> limits -> follower
+set_targets`` in a background thread (or step by step), for any pairing of
+arms: two simulated arms; a real board read as master only with a simulated
+follower; a real master with a real (or remote) follower; or one board that is
+both (its own knobs drive its own servos)::
 
     teleop = Teleoperation(connect("/dev/ttyACM0"), connect("sim"),
                            master=JointSpaceMaster(load_calibration()))
     teleop.start()
-    teleop            # shows rate, latency, last error (teleop.status_widget(): live)
+    teleop            # shows rate, latency, last error (umirobot_edu.ui.teleoperation_status: live)
     teleop.stop()
 
-The master arm is only ever *read*; only the follower receives targets, and
-never one outside its joint limits.
+The masters (:mod:`umirobot_edu.teleop.masters`) compute the target. The
+master arm is only ever *read*; only the follower receives targets, and never
+one outside its joint limits (:mod:`umirobot_edu.teleop.limits`). The loop is
+written against the :class:`~umirobot_edu.arms.base.Arm` capabilities only:
+``arm.stepping`` (simulated time), ``arm.round_trip_s()`` (a remote follower).
+
+An emergency stop (:class:`~umirobot_edu.teleop.estop.EmergencyStop`, shared
+with the control panel if you like: ``estop=panel.estop``) holds the follower:
+while it is engaged the loop sends the follower's reported pose once and then
+nothing; after the release the master starts again from the reported pose and
+the target comes back to the master's at most :data:`RESUME_RATE_RAD_S` per joint.
 """
 from __future__ import annotations
 
@@ -32,241 +30,27 @@ import collections
 import math
 import threading
 import time
-from abc import ABC, abstractmethod
+import weakref
 
 import numpy as np
 
-from umirobot_edu.maths import quaternion as quat
-from umirobot_edu.arms.base import GRIPPER_CLOSED_RAD, GRIPPER_OPEN_RAD, N_DIGITAL_INPUTS, N_JOINTS, Arm, ArmState
-from .calibration import Calibration
+from umirobot_edu.arms.base import Arm
+from .estop import EmergencyStop
+from .limits import commandable_gripper, commandable_joints
+from .masters import MAX_STEP_S, Master
 
-__all__ = ["InputFilter", "Master", "JointSpaceMaster", "TaskSpaceMaster", "Teleoperation", "TeleoperationError"]
+__all__ = ["Teleoperation", "TeleoperationError", "RESUME_RATE_RAD_S"]
 
-GRIPPER_LIMIT_RAD = math.pi / 2
-DEFAULT_CUTOFF_HZ = 3.0
-DEFAULT_DEADBAND = 0.01
-#: The longest step a master integrates at once (a stalled loop must not lurch).
-MAX_STEP_S = 0.25
+#: After an emergency stop is released the target moves from the held pose to the master's
+#: at most this fast (rad/s, each joint and the gripper), so a knob turned during the stop
+#: does not make the arm lunge; about a third of the firmware's own slew (docs/robot-facts.md).
+RESUME_RATE_RAD_S = 0.5
+
 _RATE_WINDOW_S = 2.0
 
 
 class TeleoperationError(RuntimeError):
     """The loop stopped, or a master produced an unusable target."""
-
-
-class InputFilter:
-    """Low-pass, then deadband, for ``n`` channels (applied to knob positions in [0, 1]).
-
-    .. math::
-
-        y_k = y_{k-1} + a\\,(x_k - y_{k-1}),\\quad a = 1 - e^{-2\\pi f_c\\,\\Delta t}
-        \\qquad\\text{(first-order low-pass, cut-off } f_c\\text{)}
-
-        z_k = \\operatorname{clip}(z_{k-1},\\; y_k - d,\\; y_k + d)
-        \\qquad\\text{(deadband of half-width } d\\text{)}
-
-    The deadband is a "backlash": the output stays still while the filtered
-    input jitters within ``+/- d`` of it, and follows continuously (no jumps)
-    once the input moves further. ``a`` uses the actual ``dt`` so the filter
-    behaves the same at any loop rate. The first sample initialises both.
-    """
-
-    def __init__(self, n: int, cutoff_hz: float | None = DEFAULT_CUTOFF_HZ, deadband: float = DEFAULT_DEADBAND):
-        if cutoff_hz is not None and not (math.isfinite(cutoff_hz) and cutoff_hz > 0):
-            raise ValueError(f"cutoff_hz must be a positive frequency (Hz) or None (no low-pass), got {cutoff_hz}")
-        if not (math.isfinite(deadband) and 0 <= deadband < 0.5):
-            raise ValueError(f"deadband must be in [0, 0.5) (a fraction of the knob's travel), got {deadband}")
-        self.n, self.cutoff_hz, self.deadband = int(n), cutoff_hz, float(deadband)
-        self.reset()
-
-    def reset(self) -> None:
-        self._low: np.ndarray | None = None
-        self._out: np.ndarray | None = None
-
-    def __call__(self, x, dt: float) -> np.ndarray:
-        x = np.asarray(x, dtype=float).reshape(self.n)
-        if self._low is None:
-            self._low, self._out = x.copy(), x.copy()
-            return self._out.copy()
-        if self.cutoff_hz is None:
-            self._low = x.copy()
-        else:
-            a = 1.0 - math.exp(-2.0 * math.pi * self.cutoff_hz * max(0.0, float(dt)))
-            self._low = self._low + a * (x - self._low)
-        self._out = np.clip(self._out, self._low - self.deadband, self._low + self.deadband)
-        return self._out.copy()
-
-
-class Master(ABC):
-    """Maps master-device readings to follower targets; see the subclasses."""
-
-    def __init__(self, calibration: Calibration, cutoff_hz: float | None = DEFAULT_CUTOFF_HZ,
-                 deadband: float = DEFAULT_DEADBAND) -> None:
-        if not isinstance(calibration, Calibration):
-            raise TypeError(
-                f"a master needs a Calibration (from CalibrationSweep.result() or load_calibration()), "
-                f"got {type(calibration).__name__}"
-            )
-        self.calibration = calibration
-        self.filter = InputFilter(len(calibration.channels), cutoff_hz, deadband)
-
-    def reset(self, q=None, gripper: float | None = None) -> None:
-        """Start afresh from the follower's current target (called by :class:`Teleoperation`)."""
-        self.filter.reset()
-
-    def knobs(self, state: ArmState, dt: float) -> np.ndarray:
-        """The filtered knob positions, (6,) in [0, 1]."""
-        return self.filter(self.calibration.fractions(state.potentiometers), dt)
-
-    @abstractmethod
-    def update(self, state: ArmState, dt: float) -> tuple[np.ndarray, float]:
-        """``(q (5,), gripper)`` in radians from one master reading, ``dt`` s after the previous one."""
-
-
-class JointSpaceMaster(Master):
-    """Knob ``i`` -> joint ``i`` (0..4), knob 5 -> gripper.
-
-    ``q_i = q_min,i + z_i (q_max,i - q_min,i)`` with ``z`` the filtered knob
-    position (:class:`InputFilter`) and the ranges of the calibration.
-
-    Parameters
-    ----------
-    calibration : Calibration
-    cutoff_hz : float or None
-        Low-pass cut-off (Hz); ``None`` for none.
-    deadband : float
-        Deadband half-width as a fraction of each knob's travel (0.01 = 1 %,
-        1.8 degrees on a +/- 90 degree joint).
-    """
-
-    def update(self, state: ArmState, dt: float) -> tuple[np.ndarray, float]:
-        z = self.knobs(state, dt)
-        lo = np.array([c.q_min for c in self.calibration.channels])
-        hi = np.array([c.q_max for c in self.calibration.channels])
-        angles = lo + z * (hi - lo)
-        return angles[:N_JOINTS], float(angles[N_JOINTS])
-
-
-class TaskSpaceMaster(Master):
-    """Knobs move a target pose around a home pose; the QP controller follows it.
-
-    With ``s = 2 z - 1`` in [-1, 1] (``z`` the filtered knob positions)::
-
-        t_d = t_home + [s0, s1, s2] * translation_range             (base frame, m)
-        r_d = rz(s5 * rotation_range) ry(s4 * ...) rx(s3 * ...) r_home
-
-    so centred knobs ask for the home pose. Each :meth:`update` runs the
-    controller once per whole control period ``T`` elapsed (the remainder
-    carries over; at most ``MAX_STEP_S`` of backlog), integrating
-    ``q_d <- clip(q_d + u T, q_min, q_max)``: the QP runs at its control
-    period whatever the loop's rate. The gripper is driven separately:
-    by a button (closed while pressed) or fixed.
-
-    Parameters
-    ----------
-    calibration : Calibration
-        Only each channel's voltage span and inversion are used here.
-    robot : SerialManipulator, optional
-        Kinematic model (default ``UMIRobot()``).
-    home_q : array_like (5,), optional
-        Configuration of the home pose (default all zeros: every joint mid-range).
-    translation_range : float or (3,)
-        Largest offset along x, y, z (m); default 0.04.
-    rotation_range : float or (3,)
-        Largest rotation about x, y, z (rad); default 0.5.
-    controller : QPController, optional
-        Default ``QPController(robot)`` (alpha 0.999, lambda 0.01, eta 4, T 0.008 s).
-    gripper_button : int or None
-        Digital input (0..4) that closes the gripper while pressed; ``None``: fixed open.
-    gripper_open, gripper_closed : float
-        Gripper angles (rad); default ``arm.GRIPPER_OPEN_RAD`` / ``GRIPPER_CLOSED_RAD``
-        (a larger angle opens wider, as the viewer draws it).
-    """
-
-    def __init__(self, calibration: Calibration, robot=None, home_q=None, translation_range=0.04,
-                 rotation_range=0.5, controller=None, gripper_button: int | None = 0,
-                 gripper_open: float = GRIPPER_OPEN_RAD, gripper_closed: float = GRIPPER_CLOSED_RAD,
-                 cutoff_hz: float | None = DEFAULT_CUTOFF_HZ, deadband: float = DEFAULT_DEADBAND) -> None:
-        super().__init__(calibration, cutoff_hz, deadband)
-        if robot is None:
-            from umirobot_edu.maths.kinematics import UMIRobot
-
-            robot = UMIRobot()
-        if controller is None:
-            from umirobot_edu.control.qp import QPController
-
-            controller = QPController(robot)
-        self.robot, self.controller = robot, controller
-        self.home_q = np.zeros(robot.n) if home_q is None else np.asarray(home_q, dtype=float).reshape(robot.n)
-        if not robot.within_limits(self.home_q):
-            raise ValueError(f"home_q {self.home_q.tolist()} is outside the joint limits")
-        home = robot.fkine(self.home_q)
-        self.t_home = np.asarray(home.translation, dtype=float).copy()
-        self.r_home = np.asarray(home.rotation, dtype=float).copy()
-        self.translation_range = _positive3(translation_range, "translation_range")
-        self.rotation_range = _positive3(rotation_range, "rotation_range")
-        if gripper_button is not None and not (isinstance(gripper_button, int) and 0 <= gripper_button < N_DIGITAL_INPUTS):
-            raise ValueError(f"gripper_button must be a digital input 0..4 or None, got {gripper_button!r}")
-        for name, g in (("gripper_open", gripper_open), ("gripper_closed", gripper_closed)):
-            if not (math.isfinite(g) and abs(g) <= GRIPPER_LIMIT_RAD):
-                raise ValueError(f"{name} must be within +/- pi/2 rad, got {g}")
-        self.gripper_button = gripper_button
-        self.gripper_open, self.gripper_closed = float(gripper_open), float(gripper_closed)
-        self.q_d = self.home_q.copy()
-        self._pending_s = 0.0
-        #: controller steps run so far
-        self.controller_steps = 0
-        #: the last desired pose, for display and tests
-        self.t_d, self.r_d = self.t_home.copy(), self.r_home.copy()
-
-    def reset(self, q=None, gripper: float | None = None) -> None:
-        super().reset()
-        self._pending_s = 0.0
-        if q is not None:
-            self.q_d = np.clip(np.asarray(q, dtype=float).reshape(self.robot.n), self.robot.q_min, self.robot.q_max)
-
-    def desired_pose(self, z: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """``(t_d, r_d)`` for knob positions ``z`` (6,) in [0, 1] (see the class docstring)."""
-        s = 2.0 * np.asarray(z, dtype=float) - 1.0
-        t_d = self.t_home + s[0:3] * self.translation_range
-        angles = s[3:6] * self.rotation_range
-        rx = quat.from_axis_angle([1.0, 0.0, 0.0], angles[0])
-        ry = quat.from_axis_angle([0.0, 1.0, 0.0], angles[1])
-        rz = quat.from_axis_angle([0.0, 0.0, 1.0], angles[2])
-        r_d = quat.hamilton_product(quat.hamilton_product(quat.hamilton_product(rz, ry), rx), self.r_home)
-        return t_d, np.asarray(r_d, dtype=float)
-
-    def update(self, state: ArmState, dt: float) -> tuple[np.ndarray, float]:
-        z = self.knobs(state, dt)
-        self.t_d, self.r_d = self.desired_pose(z)
-        T = self.controller.sampling_time
-        # whole control periods elapsed; the remainder carries over, so on average
-        # the QP runs exactly once every T seconds whatever the loop's rate
-        self._pending_s = min(self._pending_s + max(0.0, float(dt)), MAX_STEP_S)
-        steps = int(self._pending_s / T + 1e-9)
-        self._pending_s -= steps * T
-        q = self.q_d
-        for _ in range(steps):
-            u = self.controller.step(q, self.t_d, self.r_d)
-            q = np.clip(q + u * T, self.robot.q_min, self.robot.q_max)
-        self.controller_steps += steps
-        self.q_d = q
-        gripper = self.gripper_open
-        if self.gripper_button is not None and int(state.digital_inputs[self.gripper_button]) == 0:
-            gripper = self.gripper_closed
-        return q.copy(), gripper
-
-
-def _positive3(value, name: str) -> np.ndarray:
-    arr = np.broadcast_to(np.asarray(value, dtype=float), (3,)).copy()
-    if not (np.all(np.isfinite(arr)) and np.all(arr >= 0)):
-        raise ValueError(f"{name} must be one or three non-negative numbers, got {value!r}")
-    return arr
-
-
-def _is_stepped(arm: Arm) -> bool:
-    """A simulation that only moves when stepped (``SimulatedArm(realtime=False)``)."""
-    return getattr(arm, "realtime", True) is False and callable(getattr(arm, "step", None))
 
 
 class Teleoperation:
@@ -280,40 +64,55 @@ class Teleoperation:
     follower_arm : Arm
         Receives the targets, always within its limits.
     master : Master
-        :class:`JointSpaceMaster` or :class:`TaskSpaceMaster`.
+        A :class:`~umirobot_edu.teleop.masters.JointSpaceMaster` or
+        :class:`~umirobot_edu.teleop.masters.TaskSpaceMaster`.
     rate_hz : float
-        Loop rate; 50 Hz by default (the firmware takes ~90 commands a second).
+        Loop rate; 50 Hz by default (our firmware takes ~84 commands a second, the original ~75).
     robot : SerialManipulator, optional
         The follower's model, for its joint limits (default ``UMIRobot()``).
     recorder : Recorder, optional
         Gets every step (see :mod:`umirobot_edu.teleop.recording`); ``record=True``
         makes one, available as :attr:`recorder`.
+    probe_interval_s : float
+        How often the background loop asks the follower for its network round
+        trip (``follower_arm.round_trip_s()``).
+    estop : EmergencyStop, optional
+        The emergency stop to obey, e.g. the control panel's (``panel.estop``)
+        or ``EmergencyStop(digital_input=3)`` for a stop button on the master
+        device (watched on every reading); default a new one without a
+        button, :attr:`estop`. While it is engaged the follower holds its reported pose.
 
-    Stepped simulations (``SimulatedArm(realtime=False)``) are advanced by the
-    loop, ``dt * rate`` firmware loops per step, so a whole session can also be
-    run deterministically with :meth:`run_steps`.
+    Arms on simulated time (``arm.stepping`` not ``None``, e.g.
+    ``SimulatedArm(realtime=False)``) are advanced by the loop,
+    ``dt / stepping.loop_period_s`` firmware loops per step (the fraction
+    carries over), so a whole session can also be run deterministically with
+    :meth:`run_steps`.
 
     Attributes
     ----------
     rate : float
         Achieved loop rate (Hz) over the last ~2 s.
     latency : float or None
-        Network round trip (s) to a remote (``rfc2217://``) follower, median of
-        the last few probes; ``None`` for a local follower.
+        Network round trip (s) to a remote (``rfc2217://``) follower, as the
+        follower last reported it (``round_trip_s()``, a median) while the
+        background loop ran; ``None`` for a local follower or before a measurement.
     last_error : str or None
         Why the loop stopped, if it failed; :meth:`stop` re-raises it.
     """
 
     def __init__(self, master_arm: Arm, follower_arm: Arm, master: Master, rate_hz: float = 50.0,
-                 robot=None, recorder=None, record: bool = False, probe_interval_s: float = 1.0) -> None:
+                 robot=None, recorder=None, record: bool = False, probe_interval_s: float = 1.0,
+                 estop: EmergencyStop | None = None) -> None:
         if not isinstance(master, Master):
             raise TypeError(f"master must be a JointSpaceMaster or TaskSpaceMaster, got {type(master).__name__}")
         if not (math.isfinite(rate_hz) and 0 < rate_hz <= 1000):
             raise ValueError(f"rate_hz must be in (0, 1000] Hz, got {rate_hz}")
+        if estop is not None and not isinstance(estop, EmergencyStop):
+            raise TypeError(f"estop must be an EmergencyStop (umirobot_edu.teleop.estop), got {type(estop).__name__}")
         if robot is None:
             robot = getattr(master, "robot", None)
         if robot is None:
-            from umirobot_edu.maths.kinematics import UMIRobot
+            from umirobot_edu.maths.umirobot import UMIRobot
 
             robot = UMIRobot()
         self.master_arm, self.follower_arm, self.master = master_arm, follower_arm, master
@@ -328,32 +127,42 @@ class Teleoperation:
         self.steps = 0
         self._lock = threading.Lock()
         self._times: collections.deque[float] = collections.deque()
-        self._latencies: collections.deque[float] = collections.deque(maxlen=5)
+        self._latency: float | None = None
         self._error: BaseException | None = None
         self._thread: threading.Thread | None = None
         self._probe_thread: threading.Thread | None = None
         self._stop = threading.Event()
         self._started = False
         self._loop_debt: dict[int, float] = {}
+        self._last_error_text: str | None = None
         self.last_target: tuple[np.ndarray, float] | None = None
-        self._probe = None
-        from umirobot_edu.arms.remote import round_trip_probe  # no network import cost for local arms
-
-        self._probe = round_trip_probe(follower_arm)
+        self.estop = EmergencyStop() if estop is None else estop
+        self._send_lock = threading.RLock()  # a hold from another thread never lands between check and send
+        self._holding = False  # the hold command has been sent for the current engagement
+        self._resume_from: tuple[list[float], float] | None = None  # ramping back after a release
+        # a weak reference: a latch shared with the panel must not keep a discarded loop alive
+        self.estop.add_listener(on_engage=_weak_listener(self._on_engage))
 
     # -- one step -------------------------------------------------------------------
     def _advance_stepped(self, dt: float) -> None:
+        """Run the firmware loops of simulated time that ``dt`` covers, on each arm that has them."""
         arms = [self.master_arm] if self.master_arm is self.follower_arm else [self.master_arm, self.follower_arm]
         for arm in arms:
-            if _is_stepped(arm):
-                debt = self._loop_debt.get(id(arm), 0.0) + dt * float(getattr(arm, "rate_hz", 90.0))
-                n = int(debt)
+            stepping = arm.stepping
+            if stepping is not None:
+                debt = self._loop_debt.get(id(arm), 0.0) + dt / stepping.loop_period_s
+                n = int(debt + 1e-9)  # 5 x 1.8 loops is 9 loops, not 8.999999
                 self._loop_debt[id(arm)] = debt - n
                 if n:
-                    arm.step(n)
+                    stepping.step(n)
 
     def safe_target(self, q, gripper: float) -> tuple[np.ndarray, float]:
         """Clip a target into the follower's limits; refuse non-finite values.
+
+        The joints go into the model's ``[q_min, q_max]`` (and +/- pi/2) so
+        that the whole degrees the arm sends stay inside as well
+        (:func:`~umirobot_edu.teleop.limits.commandable_joints`); the gripper
+        into +/- pi/2.
 
         Raises
         ------
@@ -366,12 +175,13 @@ class Teleoperation:
                 f"the master produced an unusable target q={np.asarray(q).tolist()}, gripper={gripper}; "
                 "nothing was sent (the follower holds its last target)"
             )
-        q = np.clip(q, self.robot.q_min, self.robot.q_max)
-        g = float(np.clip(gripper, -GRIPPER_LIMIT_RAD, GRIPPER_LIMIT_RAD))
-        return q, g
+        return commandable_joints(q, self.robot.q_min, self.robot.q_max), commandable_gripper(gripper)
 
     def step(self, dt: float | None = None) -> tuple[np.ndarray, float]:
-        """One iteration; ``dt`` (s) since the previous one (default ``1 / rate_hz``). Returns the target sent."""
+        """One iteration; ``dt`` (s) since the previous one (default ``1 / rate_hz``). Returns the target sent.
+
+        While :attr:`estop` is engaged, returns the held pose (sent once).
+        """
         thread = self._thread
         if thread is not None and thread.is_alive() and thread is not threading.current_thread():
             raise TeleoperationError("the background loop is running; call stop() before stepping by hand")
@@ -382,8 +192,20 @@ class Teleoperation:
             self.master.reset(start.q, start.gripper)
             self._started = True
         reading = self.master_arm.read()
-        q, g = self.safe_target(*self.master.update(reading, dt))
-        self.follower_arm.set_targets(q, g)
+        self.estop.watch(reading)  # outside the send lock: the latch's listeners take that lock
+        with self._send_lock:
+            if self.estop.engaged:
+                q, g = self._send_hold()
+            else:
+                if self._holding:  # released: start again from where the follower is
+                    self._holding = False
+                    start = self.follower_arm.read()
+                    self.master.reset(start.q, start.gripper)
+                    self._resume_from = (start.q.tolist(), float(start.gripper))
+                q, g = self.safe_target(*self.master.update(reading, dt))
+                if self._resume_from is not None:
+                    q, g = self._ramp(q, g, dt)
+                self.follower_arm.set_targets(q, g)
         follower = reading if self.follower_arm is self.master_arm else self.follower_arm.read()
         now = time.monotonic()
         with self._lock:
@@ -394,9 +216,39 @@ class Teleoperation:
                 self._times.popleft()
         if self.recorder is not None:
             # a stepped simulation has its own clock; live arms are stamped by this loop
-            when = follower.time if _is_stepped(self.follower_arm) else now
+            when = follower.time if self.follower_arm.stepping is not None else now
             self.recorder.add(follower, q, g, reading.potentiometers, time=when)
         return q, g
+
+    # -- emergency stop -------------------------------------------------------------------
+    def _send_hold(self) -> tuple[np.ndarray, float]:
+        """Send the follower its reported pose, once per engagement (``_send_lock`` held); the target held."""
+        if not self._holding:
+            s = self.follower_arm.read()
+            # the reported (slewed) angles: the firmware stops slewing toward the old target
+            self.follower_arm.set_targets(s.q, s.gripper)
+            self._holding = True
+            self._resume_from = None
+            with self._lock:
+                self.last_target = (np.array(s.q, dtype=float), float(s.gripper))
+        return self.last_target
+
+    def _on_engage(self, reason: str) -> None:
+        """The latch engaged (in any thread): hold the follower now, not at the next step."""
+        if self.follower_arm.closed:
+            return
+        with self._send_lock:
+            self._send_hold()
+
+    def _ramp(self, q: np.ndarray, gripper: float, dt: float) -> tuple[np.ndarray, float]:
+        """Move from the previous target toward ``(q, gripper)`` at most ``RESUME_RATE_RAD_S``; ends once caught up."""
+        prev_q, prev_g = self._resume_from
+        d = RESUME_RATE_RAD_S * dt
+        out = [min(max(qi, p - d), p + d) for qi, p in zip(q.tolist(), prev_q)]
+        g = min(max(gripper, prev_g - d), prev_g + d)
+        caught_up = g == gripper and out == q.tolist()
+        self._resume_from = None if caught_up else (out, g)
+        return (q, gripper) if caught_up else (np.array(out), g)
 
     def run_steps(self, n: int, dt: float | None = None) -> None:
         """Run ``n`` steps now, in this thread (deterministic with stepped simulations)."""
@@ -412,10 +264,10 @@ class Teleoperation:
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._loop, args=(self._stop,), daemon=True, name="Teleoperation loop")
         self._thread.start()
-        if self._probe is not None:
-            self._probe_thread = threading.Thread(target=self._probe_loop, args=(self._stop,), daemon=True,
-                                                  name="Teleoperation latency probe")
-            self._probe_thread.start()
+        # a thread of its own: asking a remote arm for its round trip may take a round trip
+        self._probe_thread = threading.Thread(target=self._probe_loop, args=(self._stop,), daemon=True,
+                                              name="Teleoperation latency probe")
+        self._probe_thread.start()
         return self
 
     def _loop(self, stop: threading.Event) -> None:
@@ -440,12 +292,12 @@ class Teleoperation:
     def _probe_loop(self, stop: threading.Event) -> None:
         while not stop.wait(self.probe_interval_s):
             try:
-                rtt = self._probe.measure(timeout=2.0)
-            except Exception:  # a bug in the probe must not stop the control loop; it just stops probing
+                rtt = self.follower_arm.round_trip_s()
+            except Exception:  # a failing probe must not stop the control loop; it just stops probing
                 return
             if rtt is not None:
                 with self._lock:
-                    self._latencies.append(rtt)
+                    self._latency = float(rtt)
 
     def stop(self, raise_error: bool = True) -> None:
         """Stop the loop (the follower keeps its last target); re-raise the error that stopped it, if any."""
@@ -477,21 +329,22 @@ class Teleoperation:
     @property
     def latency(self) -> float | None:
         with self._lock:
-            values = sorted(self._latencies)
-        return values[len(values) // 2] if values else None
+            return self._latency
 
     @property
     def last_error(self) -> str | None:
         error = self._error
         if error is not None:
             return _describe(error)
-        return getattr(self, "_last_error_text", None)
+        return self._last_error_text
 
     def status(self) -> str:
         """One line: running or not, rate, latency, last error."""
         state = "running" if self.running else "stopped"
-        lat = "local follower" if self._probe is None else (
-            "latency measuring..." if self.latency is None else f"round trip {1000 * self.latency:.1f} ms")
+        if self.estop.engaged:
+            state += f" (EMERGENCY STOP, follower held: {self.estop.reason})"
+        latency = self.latency
+        lat = "no round trip (local follower)" if latency is None else f"round trip {1000 * latency:.1f} ms"
         err = self.last_error
         return f"teleoperation {state}: {self.rate:.1f} Hz (target {self.rate_hz:g} Hz), {lat}, " + (
             f"last error: {err}" if err else "no error")
@@ -499,33 +352,23 @@ class Teleoperation:
     def __repr__(self) -> str:
         return self.status()
 
-    def status_widget(self, refresh_s: float = 0.5):
-        """An ``ipywidgets.HTML`` line showing :meth:`status`, refreshed while the loop runs.
-
-        Put it last in a notebook cell after :meth:`start`; it stops refreshing
-        (showing the final status and any error) when the loop stops.
-        """
-        import html as _html
-
-        import ipywidgets
-
-        label = ipywidgets.HTML(_html.escape(self.status()))
-
-        def refresh() -> None:
-            while True:
-                time.sleep(refresh_s)
-                label.value = _html.escape(self.status())
-                if not self.running:
-                    return
-
-        threading.Thread(target=refresh, daemon=True, name="Teleoperation status").start()
-        return label
-
     def __enter__(self):
         return self.start()
 
     def __exit__(self, *exc):
         self.stop(raise_error=exc[0] is None)
+
+
+def _weak_listener(method):
+    """A listener that calls ``method`` while its object lives, and does nothing after."""
+    ref = weakref.WeakMethod(method)
+
+    def listener(*args):
+        bound = ref()
+        if bound is not None:
+            bound(*args)
+
+    return listener
 
 
 def _describe(error: BaseException) -> str:

@@ -1,4 +1,4 @@
-"""Recording a teleoperation session, replaying it, and scoring it from data.
+"""Recording a teleoperation session, saving, loading and replaying it.
 
 A :class:`Recording` holds, per sample: the time (s), the follower's joint
 angles ``q`` (5, rad) and gripper (rad), the master's six potentiometers (V),
@@ -12,27 +12,8 @@ them (:class:`~umirobot_edu.teleop.loop.Teleoperation` feeds one with
 Replay: :func:`replay` resamples ``q`` at a fixed frame rate and hands it to
 the viewer's ``play(trajectory, fps)``.
 
-Figures for the judges (:func:`session_figures`), so "smoothest
-teleoperation" can be scored from data as well as by vote:
-
-* **completion time**: from the first to the last sample in which the arm
-  moves (joint speed above ``motion_threshold``), so waiting before the start
-  or after the end does not count;
-* **mean squared jerk** of the flange path over that window. The path
-  ``p(t)`` is ``robot.fkine(q).translation`` on the recorded ``q`` (batched),
-  resampled on a uniform grid of step ``h`` and smoothed by a 0.1 s moving
-  average (the servos' inertia does the same to the firmware's 1-degree
-  steps); the jerk is the third finite
-  difference ``j_k = (p_{k+3} - 3 p_{k+2} + 3 p_{k+1} - p_k) / h^3`` and
-  ``MSJ = mean ||j_k||^2`` (m^2/s^6, smaller is smoother);
-* **dimensionless jerk** ``DJ = (D^5 / L^2) * integral ||j||^2 dt`` with ``D``
-  the duration and ``L`` the path length: independent of speed and size
-  (a minimum-jerk point-to-point motion scores 720);
-* **smallest margin to the joint limits**: ``min_k,i min(q_i - q_min,i,
-  q_max,i - q_i)`` (rad), with the joint and the time where it happened.
-
-The arm's reported ``q`` is the firmware's slewed command in whole degrees;
-jerk figures therefore compare sessions recorded on the same kind of arm.
+The judges' figures of a recording (completion time, jerk, margin to the
+limits) are :func:`umirobot_edu.teleop.figures.session_figures`.
 """
 from __future__ import annotations
 
@@ -43,21 +24,20 @@ import math
 import os
 import threading
 import time as _time
+import zipfile
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
-from umirobot_edu.arms.base import N_JOINTS, N_POTENTIOMETERS, ArmState
+from umirobot_edu.arms.base import ArmState
+from umirobot_edu.arms.board import N_JOINTS, N_POTENTIOMETERS
 from umirobot_edu.course.safe_files import write_bytes_safely
 
-__all__ = ["Recording", "Recorder", "load_recording", "session_figures", "SessionFigures",
-           "mean_squared_jerk", "resample", "replay", "RecordingError"]
+__all__ = ["Recording", "Recorder", "load_recording", "resample", "replay", "RecordingError"]
 
 FORMAT = "umirobot-edu teleoperation recording"
 FORMAT_VERSION = 1
-#: Moving-average window (s) of the flange path before jerk is computed (see session_figures).
-DEFAULT_SMOOTHING_S = 0.1
 _COLUMNS = {  # name -> width per sample
     "time": 1, "q": N_JOINTS, "gripper": 1, "potentiometers": N_POTENTIOMETERS,
     "target_q": N_JOINTS, "target_gripper": 1,
@@ -150,6 +130,36 @@ def _csv_header() -> list[str]:
     return names
 
 
+#: A recording holds at most this many bytes of arrays (hours at 100 Hz); more is not one of ours.
+MAX_RECORDING_BYTES = 1 << 30
+
+
+def _check_npz(p: Path) -> None:
+    """Read every member's ``.npy`` header before numpy allocates anything: absurd shapes are refused."""
+    try:
+        with zipfile.ZipFile(p) as archive:
+            members = archive.infolist()
+            if not members:
+                raise RecordingError(f"{p}: an empty .npz archive (no arrays); expected a saved recording")
+            total = 0
+            for info in members:
+                with archive.open(info) as fh:
+                    version = np.lib.format.read_magic(fh)
+                    shape, _, dtype = (np.lib.format.read_array_header_1_0(fh) if version == (1, 0)
+                                       else np.lib.format.read_array_header_2_0(fh))
+                declared = math.prod(shape) * dtype.itemsize
+                total += declared
+                if declared > info.file_size or total > MAX_RECORDING_BYTES:
+                    raise RecordingError(
+                        f"{p}: array {info.filename!r} claims shape {shape} of {dtype} ({declared:,} bytes), "
+                        f"more than the file holds ({info.file_size:,} bytes) or than a recording may "
+                        f"({MAX_RECORDING_BYTES:,}); the file is damaged or not a recording")
+    except (zipfile.BadZipFile, EOFError, ValueError, OSError) as exc:
+        if isinstance(exc, RecordingError):
+            raise
+        raise RecordingError(f"{p}: not a readable .npz file ({type(exc).__name__}: {exc or 'empty'})") from None
+
+
 def load_recording(path: str | os.PathLike) -> Recording:
     """Read a recording written by :meth:`Recording.save` (``.npz`` or ``.csv``).
 
@@ -162,13 +172,19 @@ def load_recording(path: str | os.PathLike) -> Recording:
         misshapen, non-finite or out of order; the message says which.
     """
     p = Path(path)
+    if p.is_dir():
+        raise RecordingError(f"{p} is a folder; expected a recording file (.npz or .csv) saved by Recording.save")
     if not p.is_file():
         raise FileNotFoundError(f"no recording at {p}")
+    if p.stat().st_size > MAX_RECORDING_BYTES:
+        raise RecordingError(f"{p}: {p.stat().st_size:,} bytes, more than a recording may hold "
+                             f"({MAX_RECORDING_BYTES:,}); not a recording")
     if p.suffix.lower() == ".npz":
+        _check_npz(p)
         try:
             with np.load(p, allow_pickle=False) as data:
                 arrays = {k: data[k] for k in data.files}
-        except (OSError, ValueError) as exc:
+        except (OSError, ValueError, EOFError, zipfile.BadZipFile) as exc:
             raise RecordingError(f"{p}: not a readable .npz file ({exc})") from None
         header = _parse_header(str(arrays.pop("header", "")), p)
         missing = [k for k in _COLUMNS if k not in arrays]
@@ -203,6 +219,8 @@ def _parse_header(text: str, p: Path) -> dict:
         header = json.loads(text)
     except json.JSONDecodeError:
         header = None
+    except RecursionError:  # a header nested thousands of levels deep
+        raise RecordingError(f"{p}: the header is JSON nested too deeply to be a recording's") from None
     if not isinstance(header, dict) or header.get("format") != FORMAT:
         raise RecordingError(f"{p}: not a teleoperation recording (expected format {FORMAT!r})")
     if header.get("version") != FORMAT_VERSION:
@@ -272,124 +290,3 @@ def replay(recording: Recording, viewer, fps: float = 30.0):
     _, q = resample(recording.time, recording.q, fps)
     _, g = resample(recording.time, recording.gripper, fps)
     return viewer.play(q, fps=fps, gripper=g[:, 0])
-
-
-# -- figures for the judges -----------------------------------------------------------------
-def _smooth(values: np.ndarray, n: int) -> np.ndarray:
-    """Centred moving average over ``n`` (odd) samples, 'valid' part only."""
-    if n <= 1 or values.shape[0] < n:
-        return values
-    kernel = np.ones(n) / n
-    return np.column_stack([np.convolve(values[:, i], kernel, mode="valid") for i in range(values.shape[1])])
-
-
-def mean_squared_jerk(t, positions, step: float | None = None, smoothing_s: float = 0.0) -> tuple[float, float, float]:
-    """``(MSJ, integral of ||j||^2 dt, h)`` of a path ``positions`` (N, 3) sampled at times ``t``.
-
-    The path is resampled on a uniform grid of step ``h`` (default: the median
-    sampling interval), optionally smoothed by a centred moving average of
-    ``smoothing_s`` seconds, and differentiated three times by finite
-    differences: ``j_k = (p_{k+3} - 3 p_{k+2} + 3 p_{k+1} - p_k) / h^3``.
-    """
-    grid_p, h = _uniform_path(t, positions, step, smoothing_s)
-    if grid_p.shape[0] < 4:
-        raise RecordingError("the recording is too short to compute a jerk (fewer than 4 grid points)")
-    jerk = np.diff(grid_p, n=3, axis=0) / h**3
-    msj = float(np.mean(np.sum(jerk**2, axis=1)))
-    return msj, msj * (grid_p.shape[0] - 1) * h, h  # integral = mean value x duration
-
-
-def _uniform_path(t, positions, step, smoothing_s) -> tuple[np.ndarray, float]:
-    t = np.asarray(t, dtype=float)
-    p = np.asarray(positions, dtype=float).reshape(t.shape[0], -1)
-    if t.shape[0] < 4 or t[-1] <= t[0]:
-        raise RecordingError("need at least 4 samples spanning some time to compute a jerk")
-    if step is None:
-        diffs = np.diff(t)
-        h = float(np.median(diffs[diffs > 0]))
-    else:
-        h = float(step)
-    if not (math.isfinite(h) and h > 0):
-        raise ValueError(f"step must be a positive time (s), got {step}")
-    _, grid_p = resample(t, p, 1.0 / h)
-    n = int(round(max(0.0, float(smoothing_s)) / h))
-    return _smooth(grid_p, n + 1 - n % 2 if n > 1 else 1), h
-
-
-@dataclass(frozen=True)
-class SessionFigures:
-    """Objective figures of one session (see :func:`session_figures`)."""
-
-    duration_s: float
-    completion_time_s: float
-    path_length_m: float
-    mean_squared_jerk: float
-    dimensionless_jerk: float
-    min_joint_margin_rad: float
-    min_margin_joint: int
-    min_margin_time_s: float
-
-    def table(self) -> str:
-        return "\n".join([
-            f"completion time      {self.completion_time_s:8.2f} s   (recording {self.duration_s:.2f} s)",
-            f"flange path length   {self.path_length_m:8.3f} m",
-            f"mean squared jerk    {self.mean_squared_jerk:8.3g} m^2/s^6  (smaller is smoother)",
-            f"dimensionless jerk   {self.dimensionless_jerk:8.3g}        (minimum-jerk motion: 720)",
-            f"closest to a limit   {self.min_joint_margin_rad:8.3f} rad  (q{self.min_margin_joint} "
-            f"at t = {self.min_margin_time_s:.2f} s)",
-        ])
-
-
-def session_figures(recording: Recording, robot=None, motion_threshold: float = 0.02,
-                    smoothing_s: float = DEFAULT_SMOOTHING_S) -> SessionFigures:
-    """Completion time, smoothness and joint-limit margin of a recorded session.
-
-    Parameters
-    ----------
-    recording : Recording
-    robot : SerialManipulator, optional
-        Kinematic model for the flange path (default ``UMIRobot()``).
-    motion_threshold : float
-        Joint speed (rad/s, largest over the joints) above which the arm counts
-        as moving; defines the completion window.
-    smoothing_s : float
-        Moving-average window (s) applied to the flange path before the path
-        length and the jerk are computed. The firmware reports whole degrees
-        slewed 1 degree per loop, a staircase whose corners would dominate any
-        jerk; the servos' own inertia smooths it the same way. 0 disables it.
-    """
-    if robot is None:
-        from umirobot_edu.maths.kinematics import UMIRobot
-
-        robot = UMIRobot()
-    if len(recording) < 4:
-        raise RecordingError(f"the recording has {len(recording)} samples; at least 4 are needed")
-    t, q = recording.time, recording.q
-    dt = np.diff(t)
-    speed = np.max(np.abs(np.diff(q, axis=0)), axis=1) / np.where(dt > 0, dt, np.inf)
-    moving = np.flatnonzero(speed > motion_threshold)
-    if moving.size:
-        first, last = int(moving[0]), int(moving[-1]) + 1
-    else:
-        first, last = 0, len(recording) - 1
-    window = slice(first, last + 1)
-    completion = float(t[last] - t[first])
-    positions = np.asarray(robot.fkine(q).translation, dtype=float)  # batched (N, 3)
-    if last - first + 1 >= 4 and completion > 0:
-        grid_p, h = _uniform_path(t[window], positions[window], None, smoothing_s)
-        path = float(np.sum(np.linalg.norm(np.diff(grid_p, axis=0), axis=1)))
-        if grid_p.shape[0] >= 4:
-            msj = float(np.mean(np.sum((np.diff(grid_p, n=3, axis=0) / h**3) ** 2, axis=1)))
-        else:
-            msj = 0.0
-        # DJ = (D^5 / L^2) * integral ||j||^2 dt, with the integral = MSJ * D
-        dj = msj * completion**6 / path**2 if path > 0 else 0.0
-    else:
-        path, msj, dj = 0.0, 0.0, 0.0
-    margins = np.minimum(q - robot.q_min, robot.q_max - q)
-    k, i = np.unravel_index(int(np.argmin(margins)), margins.shape)
-    return SessionFigures(
-        duration_s=recording.duration, completion_time_s=completion, path_length_m=path,
-        mean_squared_jerk=msj, dimensionless_jerk=float(dj),
-        min_joint_margin_rad=float(margins[k, i]), min_margin_joint=int(i), min_margin_time_s=float(t[k] - t[0]),
-    )

@@ -4,7 +4,7 @@
 notebook cell, or put it inside another layout (the control panel adds it as
 one of its tabs). It reads ``arm.read()`` in a background thread while the
 student turns the knobs, shows each channel's robust span live, computes the
-calibration with :class:`~umirobot_edu.teleop.calibration.CalibrationSweep` and saves
+calibration with :class:`~umirobot_edu.teleop.sweep.CalibrationSweep` and saves
 it with :meth:`~umirobot_edu.teleop.calibration.Calibration.save` (never over an
 existing file unless "replace" is ticked; the old file is then kept as a
 ``.bak`` copy). Every step is also a method (:meth:`start`, :meth:`sample_once`,
@@ -19,10 +19,10 @@ from pathlib import Path
 import ipywidgets as w
 import numpy as np
 
-from umirobot_edu.arms.base import Arm, N_POTENTIOMETERS
-from umirobot_edu.teleop.calibration import (
-    CHANNEL_NAMES, DEFAULT_FILENAME, DEFAULT_MIN_SPAN_V, Calibration, CalibrationError, CalibrationSweep,
-)
+from umirobot_edu.arms.base import Arm
+from umirobot_edu.arms.board import N_POTENTIOMETERS
+from umirobot_edu.teleop.calibration import CHANNEL_NAMES, DEFAULT_FILENAME, Calibration, CalibrationError
+from umirobot_edu.teleop.sweep import DEFAULT_MIN_SPAN_V, CalibrationSweep
 
 __all__ = ["CalibrationWidget"]
 

@@ -9,8 +9,17 @@ The widget reads the *student* file ``NN_name.quiz.json`` (no answer key:
 right/wrong comes from comparing salted hashes, the explanation opens with
 the correct selection; see :mod:`umirobot_edu.course.quiz.student`). Every "Check"
 is one attempt, saved at once to ``responses/NN_name__STUDENT.json`` (atomic
-write, merged with what is on disk). Your **first** attempt per question is
-the one graded; after that you may try again to see the explanation.
+write, appended to what is on disk) and chained to the attempt before with an
+HMAC under your quiz key, if you installed it (``umirobot-edu quiz install-key
+TOKEN``, see :mod:`umirobot_edu.course.quiz.keys`); without a key answers are
+saved but the instructor cannot verify them. Your **first** attempt per
+question is the one graded; after that you may try again to see the explanation.
+
+On a JupyterHub with the course's ``umirobot-quiz`` service
+(``$JUPYTERHUB_API_TOKEN`` and ``$JUPYTERHUB_SERVICE_PREFIX`` set, see
+:mod:`umirobot_edu.course.hub.client`), every check is also sent to the
+service, which records it under your hub name with its own clock and signs
+it: that copy is the one your instructor grades. The local file stays as your record.
 """
 from __future__ import annotations
 
@@ -20,7 +29,9 @@ from pathlib import Path
 
 import ipywidgets as w
 
+from umirobot_edu.course.hub.client import HubServiceError, on_hub, post_attempt
 from umirobot_edu.course.quiz.export import inline_html, markdown_to_html
+from umirobot_edu.course.quiz.keys import find_key
 from umirobot_edu.course.quiz.student import (STUDENT_SUFFIX, answer_hash, attempt_order, load_student_quiz,
                            new_attempt, read_attempts, response_path, save_responses,
                            student_version, unseal)
@@ -79,11 +90,19 @@ class QuizWidget:
     responses_dir : path, optional
         Where response files go (default ``$UMIROBOT_EDU_RESPONSES_DIR`` or
         ``./responses``; :func:`show_quiz` uses ``responses/`` next to the quiz file).
+    key_dir : path, optional
+        Where installed quiz keys are (default ``$UMIROBOT_EDU_QUIZ_KEYS`` or
+        ``~/.config/umirobot-edu/quiz-keys``).
     """
 
     def __init__(self, quiz: dict, student: str | None = None,
-                 responses_dir: str | Path | None = None):
+                 responses_dir: str | Path | None = None, key_dir: str | Path | None = None):
         self.quiz = quiz
+        self.key_dir = key_dir
+        #: on a hub with the quiz service, attempts go there too (under the hub's user name)
+        self.hub = on_hub()
+        if self.hub and not student:
+            student = os.environ.get("JUPYTERHUB_USER")
         self.responses_dir = Path(responses_dir or os.environ.get(ENV_RESPONSES_DIR) or "responses")
         self._attempts: dict[str, list[dict]] = {}  # per student id typed in
         self._questions = {q["id"]: q for q in quiz["questions"]}
@@ -156,12 +175,25 @@ class QuizWidget:
         if not letters:
             out.value = "<span style='color:#b00'>Pick an answer first.</span>"
             return None
-        attempts = self._load_saved(student)  # a restarted kernel still knows earlier attempts
+        try:
+            attempts = self._load_saved(student)  # a restarted kernel still knows earlier attempts
+        except ValueError as exc:  # an id that cannot name a file (too long)
+            out.value = f"<span style='color:#b00'>{html.escape(str(exc))}</span>"
+            return None
         first = not any(a["question"] == question_id for a in attempts)
         attempts.append(new_attempt(question_id, letters, seq=len(attempts)))
         saved = self._save(student, attempts)
         q = self._questions[question_id]
-        if self.is_correct(question_id, letters):
+        reply = self._send_to_hub(question_id, letters) if self.hub else None
+        if self.hub:
+            saved = reply is not None
+        if reply is not None and reply["correct"]:
+            explanation = reply.get("explanation") or ""
+            note = "" if first else " (your first answer is the one graded)"
+            out.value = (f"<div style='color:#060'><b>Correct.</b>{note}</div>"
+                         + markdown_to_html(explanation))
+            return True
+        if reply is None and self.is_correct(question_id, letters):
             explanation = unseal(q["explanation_sealed"], self.quiz["salt"], question_id, letters)
             note = "" if first else " (your first answer is the one graded)"
             out.value = (f"<div style='color:#060'><b>Correct.</b>{note}</div>"
@@ -172,6 +204,18 @@ class QuizWidget:
                      + (recorded if first else "")
                      + "Try again to see the explanation.</div>")
         return False
+
+    def _send_to_hub(self, question_id: str, letters) -> dict | None:
+        """POST the attempt to the hub's quiz service; its answer, or None (said in the status line)."""
+        try:
+            reply = post_attempt(self.quiz["quiz"], question_id, letters)
+        except HubServiceError as exc:
+            self.status.value = (f"<span style='color:#b00'>Your answer is NOT recorded on the hub: "
+                                 f"{html.escape(str(exc))}. Press Check again in a moment.</span>")
+            return None
+        self.status.value += (f" Recorded on the hub for <b>{html.escape(reply['student'])}</b> at "
+                              f"{html.escape(reply['time'])} (attempt {reply['attempts']}).")
+        return reply
 
     @property
     def attempts(self) -> list[dict]:
@@ -188,14 +232,22 @@ class QuizWidget:
 
     def _save(self, student: str, attempts: list[dict]) -> bool:
         path = response_path(self.responses_dir, self.quiz["quiz"], student)
+        key = find_key(student, self.key_dir)
         try:
-            result = save_responses(path, self.quiz["quiz"], self.quiz["digest"], student, attempts)
-        except OSError as exc:  # keep the attempts in memory; the next check retries
+            result = save_responses(path, self.quiz["quiz"], self.quiz["digest"], student, attempts, key=key)
+        except (OSError, ValueError) as exc:  # keep the attempts in memory; the next check retries
             self.status.value = (f"<span style='color:#b00'>Could not save your answers to "
                                  f"{html.escape(str(path))}: {html.escape(str(exc))}. They are kept "
                                  "in this notebook and saved with your next check.</span>")
             return False
+        # what is on disk is the truth now: its attempts carry their chain (prev, mac)
+        saved = {a["id"] for a in result.records}
+        attempts[:] = result.records + [a for a in attempts if a["id"] not in saved]
         msg = f"Saved {result.attempts} attempt(s) to <code>{html.escape(str(result.path))}</code>."
+        if not result.signed:
+            msg += (" <span style='color:#b00'>No quiz key is installed for this id, so your instructor "
+                    "cannot verify these answers: run the <code>umirobot-edu quiz install-key ...</code> "
+                    "line your instructor sent you.</span>")
         if result.moved_aside:
             msg += (f" An unreadable older file was kept as "
                     f"<code>{html.escape(str(result.moved_aside))}</code>.")
@@ -207,7 +259,7 @@ class QuizWidget:
 
 
 def show_quiz(name: str, student: str | None = None, quizzes_dir: str | Path | None = None,
-              responses_dir: str | Path | None = None) -> QuizWidget:
+              responses_dir: str | Path | None = None, key_dir: str | Path | None = None) -> QuizWidget:
     """Find quiz ``name`` (e.g. ``"02_servo_motors"``) and return its widget.
 
     Responses go to ``responses_dir``, else ``$UMIROBOT_EDU_RESPONSES_DIR``,
@@ -215,4 +267,4 @@ def show_quiz(name: str, student: str | None = None, quizzes_dir: str | Path | N
     """
     path = locate_quiz(name, quizzes_dir)
     where = responses_dir or os.environ.get(ENV_RESPONSES_DIR) or path.parent / "responses"
-    return QuizWidget(_load_any(path), student=student, responses_dir=where)
+    return QuizWidget(_load_any(path), student=student, responses_dir=where, key_dir=key_dir)

@@ -22,31 +22,30 @@ from __future__ import annotations
 import math
 import re
 from dataclasses import dataclass
+from pathlib import Path
 
 import warnings
 
 import numpy as np
 
+from umirobot_edu.maths import description
+
 with warnings.catch_warnings():  # meshcat imports zmq.eventloop.ioloop, deprecated in pyzmq 17+
     warnings.simplefilter("ignore", DeprecationWarning)
     import meshcat.geometry as g
 
-# servo bodies, metres: length (along the mounting tabs), width, height (along the shaft)
-MG996R = dict(L=0.0407, W=0.0197, H=0.0429, shaft_from_end=0.0102, tab_length=0.0545,
-              tab_below_top=0.0105, boss_r=0.0060, horn_r=0.0110, color=0x1C1C1C)
-SG90 = dict(L=0.0222, W=0.0118, H=0.0310, shaft_from_end=0.0059, tab_length=0.0322,
-            tab_below_top=0.0085, boss_r=0.0035, horn_r=0.0070, color=0x2457C9)
+# the robot's facts (servo bodies, table, fingers) live in the maths layer; colours are the drawing's
+MG996R, SG90 = description.MG996R, description.SG90
+BOSS_H, HORN_H = description.SERVO_BOSS_HEIGHT_M, description.SERVO_HORN_THICKNESS_M
+BASE_PLATE_H = description.BASE_PLATE_HEIGHT_M
+TABLE_TOP_Z = description.TABLE_TOP_Z_M
+FINGER_SIZE = description.FINGER_SIZE_M
+GRIPPER_MAX_OPENING = description.GRIPPER_MAX_OPENING_M
+
+SERVO_COLORS = {"MG996R": 0x1C1C1C, "SG90": 0x2457C9}
 PRINTED = 0xF08A24   # the 3D-printed parts
 HORN = 0xF2F2F2
 BASE_PLATE = 0x3A3A3A
-BOSS_H, HORN_H = 0.004, 0.0025
-BASE_PLATE_H = 0.006
-#: the table top in the base frame: under the base servo and the base plate
-TABLE_TOP_Z = -(MG996R["H"] + BASE_PLATE_H)
-
-# gripper: parallel fingers, opening with servo 6 (see finger_opening)
-FINGER_SIZE = (0.045, 0.004, 0.014)
-GRIPPER_MAX_OPENING = 0.060  # m between the fingers' inner faces at +pi/2
 
 
 @dataclass(frozen=True)
@@ -69,13 +68,29 @@ def transform(R=None, p=(0.0, 0.0, 0.0)) -> np.ndarray:
     return T
 
 
+def target_transform(target: np.ndarray) -> np.ndarray:
+    """The 4x4 pose of a ghost target: a 4x4 transform, ``[tx, ty, tz, w, x, y, z]`` or a position (3,)."""
+    if target.shape == (7,):
+        from umirobot_edu.maths.quaternion import to_rotation_matrix
+
+        return transform(to_rotation_matrix(target[3:] / np.linalg.norm(target[3:])), target[:3])
+    if target.shape == (4, 4):
+        return target
+    if target.shape == (3,):
+        return transform(p=target)
+    raise ValueError(
+        "set_target_ghost needs 5 joint angles, a Pose, a 4x4 transform, [tx,ty,tz,w,x,y,z] "
+        f"or a position (3,); got shape {target.shape}"
+    )
+
+
 def frame_from_axes(x_axis, z_axis) -> np.ndarray:
     """The rotation with columns x, y = z cross x, z (x and z orthonormal)."""
     x, z = np.asarray(x_axis, float), np.asarray(z_axis, float)
     return np.column_stack([x, np.cross(z, x), z])
 
 
-def _y_along(axis, ref) -> np.ndarray:
+def y_along(axis, ref) -> np.ndarray:
     """A rotation whose local y is ``axis`` (meshcat cylinders lie along y)."""
     y = np.asarray(axis, float)
     x = np.asarray(ref, float)
@@ -88,7 +103,8 @@ def finger_opening(gripper: float) -> float:
     A linear map: -pi/2 closes the fingers, +pi/2 opens them fully,
     ``w = w_max (g + pi/2) / pi`` clipped to ``[0, w_max]``.
     """
-    return float(np.clip(GRIPPER_MAX_OPENING * (gripper + math.pi / 2) / math.pi, 0.0, GRIPPER_MAX_OPENING))
+    limit = description.GRIPPER_LIMIT_RAD
+    return float(np.clip(GRIPPER_MAX_OPENING * (gripper + limit) / (2 * limit), 0.0, GRIPPER_MAX_OPENING))
 
 
 class ArmModel:
@@ -112,7 +128,7 @@ class ArmModel:
         self._build()
         zE = self.h1 + self.a2
         # fingers: slide along world y at home, in front of the palm
-        x_f = self.d4 + 0.036 + FINGER_SIZE[0] / 2
+        x_f = self.d4 + description.PALM_TO_FINGERS_M + FINGER_SIZE[0] / 2
         inv5 = self._inv_home[5]
         self._finger_base = inv5 @ transform(p=(x_f, 0.0, zE))
         self._finger_dir = inv5[:3, :3] @ np.array([0.0, 1.0, 0.0])
@@ -132,16 +148,17 @@ class ArmModel:
         the far end of the body.
         """
         s, n, ell = np.asarray(shaft_point, float), np.asarray(shaft_dir, float), np.asarray(length_dir, float)
-        R = frame_from_axes(ell, n)  # box axes: L along ell, H along the shaft
-        along = ell * (spec["L"] / 2 - spec["shaft_from_end"])
-        self._add(f"{name}_body", body_frame, g.Box([spec["L"], spec["W"], spec["H"]]), spec["color"],
-                  transform(R, s - n * spec["H"] / 2 + along))
-        self._add(f"{name}_tabs", body_frame, g.Box([spec["tab_length"], spec["W"], 0.0025]), spec["color"],
-                  transform(R, s - n * spec["tab_below_top"] + along))
-        self._add(f"{name}_boss", body_frame, g.Cylinder(BOSS_H, spec["boss_r"]), spec["color"],
-                  transform(_y_along(n, ell), s + n * BOSS_H / 2))
-        self._add(f"{name}_horn", horn_frame, g.Cylinder(HORN_H, spec["horn_r"]), HORN,
-                  transform(_y_along(n, ell), s + n * (BOSS_H + HORN_H / 2)))
+        R = frame_from_axes(ell, n)  # box axes: length along ell, height along the shaft
+        along = ell * (spec.length_m / 2 - spec.shaft_from_end_m)
+        color = SERVO_COLORS[spec.name]
+        self._add(f"{name}_body", body_frame, g.Box([spec.length_m, spec.width_m, spec.height_m]), color,
+                  transform(R, s - n * spec.height_m / 2 + along))
+        self._add(f"{name}_tabs", body_frame, g.Box([spec.tab_length_m, spec.width_m, 0.0025]), color,
+                  transform(R, s - n * spec.tab_below_top_m + along))
+        self._add(f"{name}_boss", body_frame, g.Cylinder(BOSS_H, spec.boss_radius_m), color,
+                  transform(y_along(n, ell), s + n * BOSS_H / 2))
+        self._add(f"{name}_horn", horn_frame, g.Cylinder(HORN_H, spec.horn_radius_m), HORN,
+                  transform(y_along(n, ell), s + n * (BOSS_H + HORN_H / 2)))
 
     # -- the arm, link by link ---------------------------------------------------------
     def _build(self) -> None:
@@ -150,38 +167,38 @@ class ArmModel:
         X, Y, Z = np.eye(3)
         mg, sg = MG996R, SG90
         # frame 0: base plate and the base servo, shaft up at the origin
-        self._box("base_plate", 0, (0.12, 0.09, BASE_PLATE_H), (-0.012, 0, -mg["H"] - BASE_PLATE_H / 2), BASE_PLATE)
+        self._box("base_plate", 0, (0.12, 0.09, BASE_PLATE_H), (-0.012, 0, -mg.height_m - BASE_PLATE_H / 2), BASE_PLATE)
         self._servo("j1", mg, (0, 0, 0), Z, -X, 0, 1)
         # frame 1: turntable and the shoulder servo, shaft along +y
         top = BOSS_H + HORN_H
-        self._add("turntable", 1, g.Cylinder(0.004, 0.032), PRINTED, transform(_y_along(Z, X), (0, 0, top + 0.002)))
-        gap = max(h1 - mg["W"] / 2 - (top + 0.004), 0.001)
-        self._box("shoulder_block", 1, (mg["L"], mg["H"], gap),
-                  (-(mg["L"] / 2 - mg["shaft_from_end"]), 0, top + 0.004 + gap / 2))
-        self._servo("j2", mg, (0, mg["H"] / 2, h1), Y, -X, 1, 2)
+        self._add("turntable", 1, g.Cylinder(0.004, 0.032), PRINTED, transform(y_along(Z, X), (0, 0, top + 0.002)))
+        gap = max(h1 - mg.width_m / 2 - (top + 0.004), 0.001)
+        self._box("shoulder_block", 1, (mg.length_m, mg.height_m, gap),
+                  (-(mg.length_m / 2 - mg.shaft_from_end_m), 0, top + 0.004 + gap / 2))
+        self._servo("j2", mg, (0, mg.height_m / 2, h1), Y, -X, 1, 2)
         # frame 2: the upper arm's side plates and the elbow servo, shaft along -y
         for side in (+1, -1):
             self._box(f"upper_plate_{'l' if side > 0 else 'r'}", 2, (0.024, 0.003, a2 + 0.024),
                       (0, side * 0.0295, h1 + a2 / 2))
-        self._servo("j3", mg, (0, -mg["H"] / 2, zE), -Y, -Z, 2, 3)
+        self._servo("j3", mg, (0, -mg.height_m / 2, zE), -Y, -Z, 2, 3)
         # frame 3: forearm bracket round the elbow, holding the roll servo (shaft +x)
         for side in (+1, -1):
             self._box(f"forearm_plate_{'l' if side > 0 else 'r'}", 3, (0.052, 0.003, 0.024),
                       (0.014, side * 0.0335, zE))
         self._box("forearm_cross", 3, (0.003, 0.070, 0.030), (0.0415, 0, zE))
-        self._servo("j4", mg, (0.043 + mg["H"], 0, zE), X, Z, 3, 4)
+        self._servo("j4", mg, (0.043 + mg.height_m, 0, zE), X, Z, 3, 4)
         # frame 4: the rolling forearm bar and the wrist servo (SG90, shaft -y) at the flange
-        x0 = 0.043 + mg["H"] + top
-        x1 = d4 - (sg["L"] - sg["shaft_from_end"]) - 0.003
+        x0 = 0.043 + mg.height_m + top
+        x1 = d4 - (sg.length_m - sg.shaft_from_end_m) - 0.003
         if x1 > x0:
             self._box("forearm_bar", 4, (x1 - x0, 0.018, 0.014), ((x0 + x1) / 2, 0, zE))
         self._box("wrist_plate", 4, (0.003, 0.034, 0.024), (x1 + 0.0015, 0, zE))
-        self._servo("j5", sg, (d4, -sg["H"] / 2, zE), -Y, -X, 4, 5)
+        self._servo("j5", sg, (d4, -sg.height_m / 2, zE), -Y, -X, 4, 5)
         # frame 5: the gripper: bracket on the wrist horn, palm, gripper servo (SG90)
-        y_b = -(sg["H"] / 2 + top + 0.0015)
+        y_b = -(sg.height_m / 2 + top + 0.0015)
         self._box("gripper_bracket", 5, (0.042, 0.003, 0.016), (d4 + 0.013, y_b, zE))
         self._box("palm", 5, (0.004, 0.050, 0.026), (d4 + 0.034, 0, zE))
-        self._servo("grip", sg, (d4 + 0.022, 0.0, zE + 0.008 + sg["H"]), Z, -X, 5, 5)
+        self._servo("grip", sg, (d4 + 0.022, 0.0, zE + 0.008 + sg.height_m), Z, -X, 5, 5)
 
     # -- per-configuration ----------------------------------------------------------------
     def finger_transforms(self, gripper: float) -> tuple[np.ndarray, np.ndarray]:
@@ -204,6 +221,10 @@ CREAM_COLOR = 0xFFF7EA
 TOMATO_COLOR = 0xD7261B
 STEM_COLOR = 0x2E8B2E
 BOX_COLORS = (0x3B7DD8, 0x4CAF50, 0xE53935, 0xFDD835, 0x8E24AA, 0x00ACC1)
+#: the viewer's default cake slice: length (tip to back), width (of the back), height, metres
+CAKE_SLICE_SIZE = (0.07, 0.05, 0.035)
+#: the viewer's default cherry tomato radius, metres
+TOMATO_RADIUS = 0.0125
 
 
 def as_position(position, z_default: float = TABLE_TOP_Z) -> np.ndarray:
@@ -273,3 +294,33 @@ def stl_bounds(data: bytes) -> tuple[int, np.ndarray, np.ndarray]:
         f"not an STL file ({len(data)} bytes): expected a binary STL (80-byte header, triangle count, "
         "50 bytes per triangle) or an ASCII STL starting with 'solid'"
     )
+
+
+def gripper_stl(path_or_bytes, scale: float = 1.0) -> bytes:
+    """The bytes of a gripper's STL file, checked: an STL, and a few cm across after ``scale``.
+
+    Raises
+    ------
+    FileNotFoundError
+        If a path is given and no file is there.
+    ValueError
+        If it is not an STL, ``scale`` is not a positive number, or the mesh
+        is over 1 m across (drawn in millimetres: pass ``scale=0.001``).
+    """
+    if isinstance(path_or_bytes, (bytes, bytearray, memoryview)):
+        data = bytes(path_or_bytes)
+    else:
+        p = Path(path_or_bytes)
+        if not p.is_file():
+            raise FileNotFoundError(f"no STL file at {str(p)!r}")
+        data = p.read_bytes()
+    _, lo, hi = stl_bounds(data)
+    if not (scale > 0 and math.isfinite(scale)):
+        raise ValueError(f"scale must be a positive number, got {scale}")
+    extent = float(np.max(hi - lo)) * scale
+    if extent > 1.0:
+        raise ValueError(
+            f"the STL mesh is {extent:.1f} m across after scale={scale}; a gripper is a few cm. "
+            "If it was drawn in millimetres pass scale=0.001"
+        )
+    return data

@@ -1,7 +1,8 @@
 """The meshcat server process behind :class:`umirobot_edu.viz.viewer.Viewer`, and the kernel's client for it.
 
-:class:`MeshcatServer` (client side) starts the process and talks to it over
-one zmq REQ socket that never waits forever. The process itself is this
+:class:`MeshcatServer` (client side) is the viewer's default
+:class:`~umirobot_edu.viz.sink.CommandSink`: it starts the process and talks
+to it over one zmq REQ socket that never waits forever. The process itself is this
 module run as ``python -m umirobot_edu.viz.server --parent-pid PID``; it prints two
 lines, ``zmq_url=...`` and ``web_url=...``, then serves until its parent dies
 or it receives SIGTERM. Compared with meshcat's own ``zmqserver`` it
@@ -34,10 +35,12 @@ import threading
 import time
 import warnings
 from pathlib import Path
+from typing import Sequence
 
-import numpy as np
 import umsgpack
 import zmq
+
+from .sink import CommandSink, MeshcatCommand, ViewerError
 
 VIEWER_PAGE = """<!DOCTYPE html>
 <html>
@@ -165,13 +168,8 @@ def _make_bridge(host: str):
 
 
 # == the client side: used by the kernel ==========================================================
-class ViewerError(RuntimeError):
-    """The viewer or its meshcat server cannot do what was asked (closed, stopped, timed out)."""
-
-
-# -- the server process ----------------------------------------------------------------------
-class MeshcatServer:
-    """One meshcat server process (:mod:`umirobot_edu.viz.server`) and a socket to it.
+class MeshcatServer(CommandSink):
+    """One meshcat server process (:mod:`umirobot_edu.viz.server`) and a socket to it: a command sink.
 
     Parameters
     ----------
@@ -291,19 +289,25 @@ class MeshcatServer:
                 raise zmq.Again()
         return self._socket.recv()
 
-    def send(self, commands: list[dict]) -> None:
-        """Send meshcat commands (lowered dicts) as one batch: one round trip."""
+    @staticmethod
+    def _frames(command: MeshcatCommand) -> list[bytes]:
+        # meshcat's own wire format: (type, path, msgpack of the lowered dict)
+        lowered = command.lower()
+        return [lowered["type"].encode(), lowered["path"].encode(), umsgpack.packb(lowered)]
+
+    def send(self, commands: Sequence[MeshcatCommand]) -> None:
+        """Send meshcat commands as one batch: one round trip, one frame in the browser."""
         if not commands:
             return
         frames = [b"batch"]
         for c in commands:
-            frames += [c["type"].encode(), c["path"].encode(), umsgpack.packb(c)]
+            frames += self._frames(c)
         self.request(frames)
 
-    def send_each(self, commands: list[dict]) -> None:
+    def send_each(self, commands: Sequence[MeshcatCommand]) -> None:
         """Send commands one request each, as meshcat-python does (the benchmark's reference)."""
         for c in commands:
-            self.request([c["type"].encode(), c["path"].encode(), umsgpack.packb(c)])
+            self.request(self._frames(c))
 
     def scene_html(self) -> str:
         """The self-contained static page of the current scene (three.js inlined)."""
@@ -331,6 +335,10 @@ class MeshcatServer:
         with contextlib.suppress(Exception):
             atexit.unregister(self.stop)
 
+    def close(self) -> None:
+        """The sink interface's name for :meth:`stop`."""
+        self.stop()
+
 
 _shared_server: MeshcatServer | None = None
 _shared_lock = threading.Lock()
@@ -351,24 +359,6 @@ def forget_shared_server(server: MeshcatServer) -> None:
     with _shared_lock:
         if _shared_server is server:
             _shared_server = None
-
-
-# -- lowered meshcat commands ------------------------------------------------------------------
-def _set_object(path: str, obj) -> dict:
-    return {"type": "set_object", "object": obj.lower(), "path": path}
-
-
-def _set_transform(path: str, T: np.ndarray) -> dict:
-    return {"type": "set_transform", "path": path, "matrix": np.asarray(T, float).T.ravel().tolist()}
-
-
-def _set_property(path: str, key: str, value) -> dict:
-    return {"type": "set_property", "path": path, "property": key, "value": value}
-
-
-def _delete(path: str) -> dict:
-    return {"type": "delete", "path": path}
-
 
 
 # == the server side: runs in the subprocess =====================================================

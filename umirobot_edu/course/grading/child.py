@@ -1,11 +1,15 @@
 """The process that runs one notebook's code for the grader (student or reference).
 
-Started as a fresh interpreter by :mod:`umirobot_edu.course.grading.sandbox`::
+Started as a fresh interpreter by :mod:`umirobot_edu.course.grading.sandbox`
+(inside a bubblewrap sandbox, see :mod:`umirobot_edu.course.grading.isolation`)::
 
-    python -I grading_child.py CMD_FD RESULT_FD LIMITS_JSON
+    python -I child.py CMD_FD RESULT_FD
 
-It limits itself (CPU seconds, address space, file size, no core dumps;
-optionally drops to an unprivileged user), then serves JSON lines on two
+Its arguments are not on that command line, which a sandboxed process can read
+in ``/proc``: the first line on ``CMD_FD`` is ``{"op": "config", "limits":
+{...}}``. It limits itself (CPU seconds, address space, processes, file size,
+open files, no core dumps), drops to an unprivileged uid where it starts as
+root, refuses to run untrusted code as root, then serves JSON lines on the two
 inherited pipe file descriptors:
 
 * ``{"op": "cells", "cells": [[index, source], ...]}`` executes the cells in
@@ -91,21 +95,37 @@ def encode(value, _depth: int = 0):
                     "(return numbers, arrays, tuples or lists)")
 
 
-def decode(data):
-    """Inverse of :func:`encode` (``float('nan')`` and infinities survive as JSON NaN)."""
+#: deepest nesting :func:`decode` accepts (what :func:`encode` writes is at most 21 deep)
+MAX_DEPTH = 64
+
+
+def decode(data, _depth: int = 0):
+    """Inverse of :func:`encode` (``float('nan')`` and infinities survive as JSON NaN).
+
+    Raises ``ValueError`` for data nested deeper than :data:`MAX_DEPTH` or an
+    array that is not numbers: what comes back from a sandbox is untrusted.
+    """
     np = _np()
+    if _depth > MAX_DEPTH:
+        raise ValueError(f"refusing data nested more than {MAX_DEPTH} levels deep")
     if isinstance(data, list):
-        return [decode(v) for v in data]
+        return [decode(v, _depth + 1) for v in data]
     if isinstance(data, dict):
         if "__ndarray__" in data:
             dtype = data.get("dtype", "float64")
             if np["dtype"](dtype).kind not in "biuf":
                 raise ValueError(f"refusing array of dtype {dtype!r}")
             arr = np["array"](data["__ndarray__"], dtype=dtype)
-            return np["reshape"](arr, [int(n) for n in data.get("shape", arr.shape)])
+            shape = data.get("shape", list(arr.shape))
+            if not isinstance(shape, list) or not all(isinstance(n, int) for n in shape):
+                raise ValueError("refusing an array whose shape is not a list of integers")
+            return np["reshape"](arr, shape)
         if "__tuple__" in data:
-            return tuple(decode(v) for v in data["__tuple__"])
-        return {k: decode(v) for k, v in data.items()}
+            items = data["__tuple__"]
+            if not isinstance(items, list):
+                raise ValueError("refusing a tuple that is not a list of items")
+            return tuple(decode(v, _depth + 1) for v in items)
+        return {k: decode(v, _depth + 1) for k, v in data.items()}
     return data
 
 
@@ -134,6 +154,15 @@ def _apply_limits(limits: dict) -> None:
         cap(resource.RLIMIT_FSIZE, int(limits["file_bytes"]))
     if limits.get("nofile"):
         cap(resource.RLIMIT_NOFILE, int(limits["nofile"]))
+    if limits.get("processes"):
+        # counts every task of this uid in the sandbox's user namespace: a fork bomb stops here
+        cap(resource.RLIMIT_NPROC, int(limits["processes"]))
+    drop_to = limits.get("drop_to")
+    if drop_to is not None and os.geteuid() == 0:
+        # root inside the namespace only for bwrap's set-up: become the real 'nobody' now
+        os.setgroups([])
+        os.setgid(int(drop_to))
+        os.setuid(int(drop_to))
     user = limits.get("user")
     if user and os.geteuid() == 0:
         import pwd
@@ -142,6 +171,10 @@ def _apply_limits(limits: dict) -> None:
         os.setgroups([])
         os.setgid(entry.pw_gid)
         os.setuid(entry.pw_uid)
+    if limits.get("untrusted") and _outside_uid() == 0:
+        # never run a student's code as root (root also ignores RLIMIT_NPROC)
+        sys.stderr.write("grading child: refusing to run untrusted code as root\n")
+        os._exit(97)
     if limits.get("nondumpable"):
         # no same-user process may read this one's memory (reference solutions live here)
         try:
@@ -150,6 +183,20 @@ def _apply_limits(limits: dict) -> None:
             ctypes.CDLL(None).prctl(4, 0, 0, 0, 0)  # PR_SET_DUMPABLE = 4
         except Exception:
             pass
+
+
+def _outside_uid() -> int:
+    """This process's uid outside every user namespace, read from ``/proc/self/uid_map``."""
+    uid = os.getuid()
+    try:
+        with open("/proc/self/uid_map") as fh:
+            for line in fh:
+                inside, outside, count = (int(x) for x in line.split())
+                if inside <= uid < inside + count:
+                    return outside + uid - inside
+    except (OSError, ValueError):
+        pass
+    return uid
 
 
 def _forbid_imports(prefixes: list[str]) -> None:
@@ -241,11 +288,16 @@ class _Channel:
             view = view[os.write(self._write_fd, view):]
 
 
-def serve(read_fd: int, write_fd: int, limits: dict) -> None:
+def serve(read_fd: int, write_fd: int) -> None:
+    channel = _Channel(read_fd, write_fd)
+    try:
+        config = channel.receive()
+    except EOFError:
+        return
+    limits = config.get("limits", {}) if config.get("op") == "config" else {}
     _apply_limits(limits)
     _np()  # bind numpy's functions before any notebook code can replace them
     _forbid_imports(limits.get("forbidden_imports") or [])
-    channel = _Channel(read_fd, write_fd)
     namespace: dict = {"__name__": "__main__", "__builtins__": __builtins__}
     while True:
         try:
@@ -290,4 +342,4 @@ def serve(read_fd: int, write_fd: int, limits: dict) -> None:
 
 
 if __name__ == "__main__":
-    serve(int(sys.argv[1]), int(sys.argv[2]), json.loads(sys.argv[3]))
+    serve(int(sys.argv[1]), int(sys.argv[2]))

@@ -12,16 +12,21 @@
   (``setup.sh``, ``run_autograder``, the bundle and this package).
 
 ``umirobot-edu grade assignments/01_servo_maths a.ipynb b.ipynb --out DIR``
-grades each notebook in its own sandboxed process (see
+grades each notebook (or each student folder of an LMS download, see
+:mod:`.roster`) in its own sandboxed process (see
 :mod:`umirobot_edu.course.grading.sandbox`) and writes ``DIR/results/<name>.json``
-(Gradescope's ``results.json`` format) and ``DIR/gradebook.csv``. Existing
-results are never overwritten unless ``--overwrite`` is given.
+(Gradescope's ``results.json`` format), each written atomically
+(``course.safe_files.write_atomic``) and readable only by its owner (0600:
+they hold students' marks). Existing results are never overwritten unless
+``--overwrite`` is given. The gradebook, its Moodle and Canvas exports,
+feedback files and statistics are then rebuilt from *all* of ``DIR/results``
+(:mod:`.gradebook`), so regrading a few submissions keeps the other rows.
 """
 from __future__ import annotations
 
 import argparse
 import ast
-import csv
+import json
 import os
 import re
 import shutil
@@ -31,8 +36,15 @@ from pathlib import Path
 
 import nbformat
 
-from .runner import (Assignment, AssignmentError, Reference, SubmissionResult,
-                             grade_notebook)
+from umirobot_edu.course.safe_files import write_atomic
+
+from .gradebook import rebuild
+from .isolation import IsolationUnavailable, require_isolation
+from .lock import OutputBusy, output_lock
+from .progress import Progress
+from .roster import RosterError, Submission, discover_submissions, load_roster
+from .rows import RECORD_KEY, short_notes
+from .runner import Assignment, AssignmentError, Reference, SubmissionResult, crashed_result, grade_notebook
 
 BEGIN, END = "### BEGIN SOLUTION", "### END SOLUTION"
 STUDENT_TEXT = "your code here"
@@ -142,71 +154,97 @@ def write_bundle(assignment: Assignment, bundle: Path) -> None:
 
 # -- batch grading ----------------------------------------------------------------------
 def grade(src_dir, submissions, out_dir, jobs: int | None = None, overwrite: bool = False,
-          progress=None, **limit_overrides) -> list[SubmissionResult]:
-    """Grade notebooks; write ``results/<name>.json`` per submission and ``gradebook.csv``.
+          progress=None, unsafe_no_sandbox: bool = False, roster=None, bom: bool = False,
+          **limit_overrides) -> list[SubmissionResult]:
+    """Grade notebooks; write ``results/<name>.json`` per submission, then rebuild the gradebook.
 
+    ``submissions`` are notebooks or folders (a student's folder, or an LMS
+    download of one folder per student; see :func:`.roster.discover_submissions`).
+    Each submission runs in the namespace sandbox (``grading.isolation``);
+    where namespaces are unavailable this raises ``IsolationUnavailable``
+    unless ``unsafe_no_sandbox`` (only for submissions you trust). A run holds
+    ``OUT/.grade.lock`` (``OutputBusy`` if another run has it).
+
+    ``progress`` is called with each finished ``SubmissionResult``; if it has
+    a ``started(name)`` method, that is called as each submission starts.
+    ``roster`` (a ``roster.csv`` path) maps submissions to students and is kept
+    as ``OUT/roster.csv``; ``bom`` writes the CSVs as UTF-8 with BOM.
     ``limit_overrides`` may set ``test_timeout``, ``submission_timeout``,
     ``cell_timeout`` (seconds) for this run. Raises ``FileExistsError`` before
-    grading anything if a result or the gradebook would be overwritten and
-    ``overwrite`` is false.
+    grading anything if a result would be overwritten and ``overwrite`` is
+    false (the gradebook is derived: it is always rebuilt).
     """
     assignment = Assignment.load(src_dir)
     tests = assignment.load_test_functions()
-    paths = [Path(p) for p in submissions]
-    names = [p.stem for p in paths]
-    dupes = sorted({n for n in names if names.count(n) > 1})
-    if dupes:
-        raise ValueError(f"two submissions share the name(s) {dupes}; rename them so each result has its own file")
-    for p in paths:
-        if not p.is_file():
-            raise FileNotFoundError(f"no such submission: {p}")
+    found = discover_submissions(submissions, expected=assignment.notebook.name)
+    if roster is not None:
+        load_roster(roster)  # a malformed roster fails before anything runs
     out = Path(out_dir)
-    results_dir, gradebook = out / "results", out / "gradebook.csv"
-    targets = [results_dir / f"{n}.json" for n in names] + [gradebook]
+    if unsafe_no_sandbox:
+        limit_overrides["isolate"] = False
+    else:
+        require_isolation()  # refuse before anything runs, naming the cause and the fix
+    with output_lock(out):  # two runs never write one folder at once
+        return _grade_locked(assignment, tests, found, out, jobs, overwrite, progress, limit_overrides,
+                             roster, bom)
+
+
+def _grade_locked(assignment, tests, found: list[Submission], out: Path, jobs, overwrite, progress,
+                  limit_overrides, roster=None, bom=False) -> list[SubmissionResult]:
+    results_dir = out / "results"
+    targets = [results_dir / f"{s.name}.json" for s in found]
     existing = [t for t in targets if t.exists()]
     if existing and not overwrite:
         raise FileExistsError(f"refusing to overwrite {len(existing)} existing file(s) in {out}, e.g. "
                               f"{existing[0]} (pass --overwrite, or choose another --out)")
     results_dir.mkdir(parents=True, exist_ok=True)
+    os.chmod(results_dir, 0o700)
     reference = Reference(assignment)
+    done: dict[str, SubmissionResult] = {}
     try:
-        def one(item):
-            path, name = item
-            res = grade_notebook(assignment, path, reference, tests=tests, name=name, **limit_overrides)
-            write_json(results_dir / f"{name}.json", res.to_gradescope())
+        def one(sub: Submission):
+            if progress is not None and hasattr(progress, "started"):
+                progress.started(sub.name)
+            try:  # whatever goes wrong costs this submission only: the batch always finishes
+                if sub.problem:
+                    res = crashed_result(assignment, sub.path, sub.name, sub.problem)
+                else:
+                    res = grade_notebook(assignment, sub.path, reference, tests=tests, name=sub.name,
+                                         **limit_overrides)
+            except Exception as exc:
+                res = crashed_result(assignment, sub.path, sub.name, f"the grader failed on this submission: "
+                                     f"{type(exc).__name__}: {exc}")
+            try:
+                write_json(results_dir / f"{sub.name}.json", result_record(assignment, res))
+            except Exception as exc:
+                res.notes.append(f"its results file could not be written: {type(exc).__name__}: {exc}")
+            done[sub.name] = res
             if progress:
                 progress(res)
             return res
 
         workers = max(1, jobs or min(2, os.cpu_count() or 1))
         with ThreadPoolExecutor(max_workers=workers) as pool:
-            results = list(pool.map(one, zip(paths, names)))
+            list(pool.map(one, found))
     finally:
         reference.close()
-    write_gradebook(gradebook, assignment, results)
-    return results
+        # the gradebook is always written, from every result in the folder (other runs' rows kept)
+        rebuild(out, title=assignment.title, bom=bom, roster_path=roster)
+    return [done[s.name] for s in found]
+
+
+def result_record(assignment: Assignment, res: SubmissionResult) -> dict:
+    """``results.json`` of one submission, with our record (file, short notes) in ``extra_data``."""
+    data = res.to_gradescope()
+    outputs = [t.output for t in res.tests]
+    data["extra_data"] = {RECORD_KEY: {"submission": res.name, "file": res.path, "assignment": assignment.title,
+                                       "notes": short_notes(res.notes, outputs, res.path)}}
+    return data
 
 
 def write_json(path: Path, data: dict) -> None:
-    import json
-
-    tmp = path.with_suffix(".json.tmp")
-    tmp.write_text(json.dumps(data, indent=2))
-    tmp.replace(path)
-
-
-def write_gradebook(path: Path, assignment: Assignment, results: list[SubmissionResult]) -> None:
-    """One row per submission: total, percentage and each test's score."""
-    tmp = path.with_suffix(".csv.tmp")
-    with open(tmp, "w", newline="") as fh:
-        writer = csv.writer(fh)
-        writer.writerow(["submission", "file", "score", "max_score", "percent"] + [t.name for t in assignment.tests])
-        for r in results:
-            by_name = {t.name: t.score for t in r.tests}
-            pct = 100.0 * r.score / r.max_score if r.max_score else 0.0
-            writer.writerow([r.name, r.path, f"{r.score:g}", f"{r.max_score:g}", f"{pct:.1f}"] +
-                            [f"{by_name.get(t.name, 0):g}" for t in assignment.tests])
-    tmp.replace(path)
+    """Write one submission's ``results.json`` atomically, readable only by its owner (0600)."""
+    write_atomic(path, json.dumps(data, indent=2))
 
 
 # -- command line -----------------------------------------------------------------------
@@ -217,11 +255,17 @@ def cli(command: str, argv: list[str]) -> int:
         parser.add_argument("--out", required=True, help="directory to write into")
         parser.add_argument("--force", action="store_true", help="replace files from an earlier run")
     else:
-        parser.add_argument("submissions", nargs="+", help="submitted notebooks (.ipynb)")
+        parser.add_argument("submissions", nargs="+",
+                            help="submitted notebooks (.ipynb), student folders, or an LMS download folder")
         parser.add_argument("--out", required=True, help="directory for results/ and gradebook.csv")
         parser.add_argument("--jobs", type=int, default=None, help="submissions graded at once (default 2)")
         parser.add_argument("--overwrite", action="store_true", help="replace results of an earlier run")
         parser.add_argument("--test-timeout", type=float, default=None, help="seconds per test (manifest default)")
+        parser.add_argument("--unsafe-no-sandbox", action="store_true",
+                            help="run submissions without the namespace sandbox (only ones you trust)")
+        parser.add_argument("--roster", default=None,
+                            help="roster.csv mapping files or folders to student ids and emails")
+        parser.add_argument("--bom", action="store_true", help="write the CSVs as UTF-8 with BOM (Excel)")
     args = parser.parse_args(argv)
     try:
         if command == "assign":
@@ -231,13 +275,21 @@ def cli(command: str, argv: list[str]) -> int:
             return 0
         overrides = {"test_timeout": args.test_timeout} if args.test_timeout else {}
 
-        def show(res: SubmissionResult) -> None:
-            print(f"{res.name}: {res.score:g} / {res.max_score:g}  ({res.seconds:.1f} s)", flush=True)
+        total = len(discover_submissions(args.submissions))
+        bar = Progress(total)
+
+        class Show:  # the progress bar, and one line per finished submission
+            started = staticmethod(bar.started)
+
+            def __call__(self, res: SubmissionResult) -> None:
+                bar.finished(res.name, f"{res.name}: {res.score:g} / {res.max_score:g}  ({res.seconds:.1f} s)")
 
         results = grade(args.assignment, args.submissions, args.out, jobs=args.jobs,
-                        overwrite=args.overwrite, progress=show, **overrides)
+                        overwrite=args.overwrite, progress=Show(), unsafe_no_sandbox=args.unsafe_no_sandbox,
+                        roster=args.roster, bom=args.bom, **overrides)
         print(f"graded {len(results)} submission(s); gradebook: {Path(args.out) / 'gradebook.csv'}")
         return 0
-    except (AssignmentError, FileExistsError, FileNotFoundError, ValueError) as exc:
+    except (AssignmentError, FileExistsError, FileNotFoundError, ValueError, IsolationUnavailable,
+            OutputBusy, RosterError) as exc:
         print(f"umirobot-edu {command}: {exc}", file=sys.stderr)
         return 2

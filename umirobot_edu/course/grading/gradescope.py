@@ -25,6 +25,8 @@ if ! command -v python3 >/dev/null || ! python3 -m pip --version >/dev/null 2>&1
     apt-get update
     apt-get install -y python3 python3-pip
 fi
+# the namespace sandbox; where the image forbids namespaces, student code runs as 'nobody'
+command -v bwrap >/dev/null || { apt-get update && apt-get install -y bubblewrap; } || true
 python3 -m pip install --break-system-packages ./package 2>/dev/null || python3 -m pip install ./package
 """
 
@@ -41,12 +43,13 @@ _PACKAGE_SKIP = {"__pycache__"}
 
 def build_autograder_zip(bundle: Path, zip_path: Path) -> Path:
     """Write the Gradescope zip: scripts at its top, ``grading/`` (the bundle), ``package/``."""
-    import umirobot_edu
-
-    package_dir = Path(umirobot_edu.__file__).parent
+    package_dir = Path(__file__).resolve().parents[2]  # umirobot_edu/ (grading -> course -> package)
     project_dir = package_dir.parent
     tmp = zip_path.with_suffix(".zip.tmp")
-    with zipfile.ZipFile(tmp, "w", zipfile.ZIP_DEFLATED) as zf:
+    # it holds the solution notebook: 0600 from its first byte, like the bundle's 0700
+    fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o600)
+    os.fchmod(fd, 0o600)
+    with os.fdopen(fd, "wb") as raw, zipfile.ZipFile(raw, "w", zipfile.ZIP_DEFLATED) as zf:
         for name, text in (("setup.sh", SETUP_SH), ("run_autograder", RUN_AUTOGRADER)):
             info = zipfile.ZipInfo(name)
             info.external_attr = 0o755 << 16
@@ -100,27 +103,54 @@ def can_run_as(user: str) -> bool:
     return proc.returncode == 0
 
 
+def _misconfigured(assignment, why: str) -> dict:
+    return {"score": 0.0, "visibility": "visible", "output_format": "text",
+            "output": "The autograder is misconfigured, so nothing was graded (not your fault; tell your "
+                      f"instructor): {why}",
+            "tests": [{"name": t.name, "score": 0.0, "max_score": t.weight, "status": "failed",
+                       "visibility": t.visibility, "output": "not run: the autograder is misconfigured"}
+                      for t in assignment.tests]}
+
+
+def sandbox_overrides() -> tuple[dict | None, str]:
+    """How student code runs here: ``(limit overrides, "")``, or ``(None, why it cannot run)``.
+
+    Namespaces (bubblewrap) when they work; else, as root, the account
+    ``nobody`` (Gradescope runs one submission per container); never as root.
+    """
+    from .isolation import isolation_problem
+
+    problem = isolation_problem()
+    if problem is None:
+        return {}, ""
+    if os.geteuid() != 0:
+        return {"isolate": False}, ""
+    if can_run_as("nobody"):
+        return {"isolate": False, "user": "nobody"}, ""
+    return None, (f"student code would run as root: the namespace sandbox is unavailable ({problem}) and "
+                  f"the user 'nobody' cannot run {sys.executable} with numpy")
+
+
 def run(root: Path) -> dict:
     """Grade ``root/submission`` with the bundle in ``root/source/grading``; write the results."""
     from .runner import Assignment, Reference, grade_notebook
 
-    bundle = root / "source" / "grading"
+    source, bundle = root / "source", root / "source" / "grading"
+    if os.geteuid() == 0 and source.is_dir():
+        # before any student code runs: the bundle (solutions, hidden tests) is root's alone
+        os.chmod(source, 0o700)
+        if bundle.is_dir():
+            os.chmod(bundle, 0o700)
     results_path = root / "results" / "results.json"
     results_path.parent.mkdir(parents=True, exist_ok=True)
     assignment = Assignment.load(bundle)
-    overrides = {}
-    if os.geteuid() == 0:
-        # Gradescope runs everything as root: student code runs as 'nobody' so it can
-        # read neither the bundle (made private here) nor the grader's memory
-        os.chmod(bundle, 0o700)
-        if can_run_as("nobody"):
-            overrides["user"] = "nobody"
-        else:
-            print("warning: student code runs as root: the user 'nobody' cannot run "
-                  f"{sys.executable} with numpy here", file=sys.stderr)
+    overrides, refusal = sandbox_overrides()
     notebook, note = find_submission(root / "submission", assignment.notebook.name)
-    if notebook is None:
-        data = {"score": 0.0, "output": note, "visibility": "visible",
+    if overrides is None:
+        print(f"refusing to grade: {refusal}", file=sys.stderr)
+        data = _misconfigured(assignment, refusal)
+    elif notebook is None:
+        data = {"score": 0.0, "output": note, "visibility": "visible", "output_format": "text",
                 "tests": [{"name": t.name, "score": 0.0, "max_score": t.weight, "status": "failed",
                            "visibility": t.visibility, "output": "not run: " + note}
                           for t in assignment.tests]}
@@ -150,7 +180,7 @@ def main(argv: list[str] | None = None) -> int:
 
         traceback.print_exc()
         (root / "results").mkdir(parents=True, exist_ok=True)
-        data = {"score": 0.0, "visibility": "visible", "tests": [],
+        data = {"score": 0.0, "visibility": "visible", "tests": [], "output_format": "text",
                 "output": f"The autograder failed (not your fault; tell your instructor): "
                           f"{type(exc).__name__}: {exc}"}
         (root / "results" / "results.json").write_text(json.dumps(data, indent=2))

@@ -118,9 +118,11 @@ class Assignment:
         values = {"cell_timeout": self.limits.get("cell_timeout", 30.0),
                   "memory_bytes": int(self.limits.get("memory_mb", 3072)) << 20,
                   "cpu_seconds": self.limits.get("cpu_seconds", 120.0),
+                  "processes": int(self.limits.get("processes", 4)),
                   "forbidden_imports": tuple(self.forbidden_imports)}
         values.update({k: v for k, v in overrides.items() if k in Limits.__dataclass_fields__})
-        return Limits(**values)
+        # two sandboxes run at once in a batch: each may hold half the machine at most
+        return Limits(**values).fitted(share=2)
 
     @property
     def test_timeout(self) -> float:
@@ -153,7 +155,9 @@ class Reference:
 
     def __init__(self, assignment: Assignment, limits: Limits | None = None):
         # the instructor's solution may use any library the students may not
-        lim = limits or assignment.sandbox_limits(nondumpable=True, forbidden_imports=())
+        # trusted code: no namespaces (it may need the instructor's files), allowed to run as root
+        lim = limits or assignment.sandbox_limits(nondumpable=True, forbidden_imports=(), isolate=False,
+                                                  untrusted=False)
         self.sandbox = Sandbox(read_code_cells(assignment.notebook), assignment.functions, lim)
         self.cache: dict = {}
         self.lock = threading.Lock()
@@ -200,27 +204,57 @@ class SubmissionResult:
         return round(sum(t.max_score for t in self.tests), 6)
 
     def to_gradescope(self) -> dict:
-        """The Gradescope ``results.json`` for this submission."""
-        failed = [t.name for t in self.tests if t.status != "passed"]
-        summary = [f"Score {self.score:g} / {self.max_score:g}."]
-        summary += self.notes
+        """The Gradescope ``results.json`` for this submission.
+
+        While any test is not ``visible``, the top-level ``output`` (always
+        shown) names only the visible tests not passed and gives no total: the
+        total and the hidden tests' names would tell what the hidden tests
+        check. Messages are plain text (``output_format``), so Gradescope does
+        not read ``<cell 6>`` as HTML.
+        """
+        hidden = any(t.visibility != "visible" for t in self.tests)
+        failed = [t.name for t in self.tests if t.status != "passed" and t.visibility == "visible"]
+        summary = ([] if hidden else [f"Score {self.score:g} / {self.max_score:g}."]) + list(self.notes)
         if failed:
             summary.append("Tests not passed: " + ", ".join(failed))
+        if hidden:
+            summary.append("More tests are hidden until grades are published; your total appears then.")
         return {
             "score": self.score,
             "output": "\n".join(summary),
+            "output_format": "text",
+            "test_output_format": "text",
             "visibility": "visible",
             "stdout_visibility": "hidden",
             "execution_time": round(self.seconds, 2),
             "tests": [{"name": t.name, "score": t.score, "max_score": t.max_score, "status":
                        "passed" if t.status == "passed" else "failed", "visibility": t.visibility,
-                       "output": t.output} for t in self.tests],
+                       "output": t.output, "output_format": "text"} for t in self.tests],
         }
+
+
+def crashed_result(assignment: Assignment, path, name: str | None, why: str) -> SubmissionResult:
+    """A zero for every test, saying why: what a submission gets when grading it failed."""
+    path = Path(path)
+    result = SubmissionResult(name=name or path.stem, path=str(path), notes=[why])
+    result.tests = [TestResult(t.name, 0.0, t.weight, t.visibility, f"not run: {why}", "not run")
+                    for t in assignment.tests]
+    return result
 
 
 def grade_notebook(assignment: Assignment, path, reference: Reference, tests: dict | None = None,
                    name: str | None = None, **limit_overrides) -> SubmissionResult:
-    """Grade one submitted notebook; never raises for anything the submission does."""
+    """Grade one submitted notebook; never raises: a failure of the grader itself is reported
+    for this submission (every test 0, "not run") so that a batch always finishes."""
+    try:
+        return _grade_notebook(assignment, path, reference, tests, name, **limit_overrides)
+    except Exception as exc:
+        return crashed_result(assignment, path, name, "the grader failed on this submission "
+                              f"(not the student's fault; tell the instructor): {type(exc).__name__}: {exc}")
+
+
+def _grade_notebook(assignment: Assignment, path, reference: Reference, tests: dict | None,
+                    name: str | None, **limit_overrides) -> SubmissionResult:
     path = Path(path)
     result = SubmissionResult(name=name or path.stem, path=str(path))
     tests = tests if tests is not None else assignment.load_test_functions()

@@ -5,7 +5,11 @@ starts a fresh interpreter (:mod:`umirobot_edu.course.grading.child`), sends it 
 notebook's code cells, then calls named functions with arguments and reads
 plain-data results back over a pipe, each call with a wall-clock timeout.
 
-What goes wrong in student code stays there:
+Each process runs in its own Linux namespaces (:mod:`.isolation`, bubblewrap):
+it sees no network, no other process and none of the grader's files, runs as an
+unprivileged uid with a process cap, and everything it starts dies with it.
+Every message it sends is checked (:mod:`.messages`) before use. What goes
+wrong in student code stays there:
 
 * a cell that raises costs that cell only; a cell that hangs or kills the
   process is skipped and the process restarted without it;
@@ -17,7 +21,6 @@ What goes wrong in student code stays there:
 """
 from __future__ import annotations
 
-import json
 import os
 import select
 import shutil
@@ -30,7 +33,9 @@ import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
+from . import isolation
 from .child import MAX_MESSAGE_BYTES, decode, dumps, encode
+from .messages import BadMessage, call_reply, cell_message, parse
 
 CHILD_SCRIPT = Path(__file__).with_name("child.py")
 
@@ -62,26 +67,48 @@ class StudentCrash(SandboxFailure):
 class Limits:
     """Resource limits of one sandboxed process.
 
-    ``cpu_seconds``/``memory_bytes``/``file_bytes`` are ``setrlimit`` caps
-    (RLIMIT_CPU, RLIMIT_AS, RLIMIT_FSIZE); ``cell_timeout`` is the wall-clock
-    limit for each notebook cell while the process starts; ``output_bytes`` is
-    how much of its stdout/stderr is kept. ``user`` (only when the grader runs
-    as root, e.g. on Gradescope) is the account the code runs as, so it cannot
-    read the grader's files or memory. ``forbidden_imports`` are packages the
-    notebook may not import (e.g. the course library in an assignment that asks
-    for what it computes).
+    ``cpu_seconds``/``memory_bytes``/``file_bytes``/``nofile``/``processes`` are
+    ``setrlimit`` caps (RLIMIT_CPU, RLIMIT_AS, RLIMIT_FSIZE, RLIMIT_NOFILE,
+    RLIMIT_NPROC); ``processes * memory_bytes`` is what one sandbox can hold
+    (:meth:`fitted` keeps it within the machine's memory). ``tmp_bytes`` sizes
+    its private ``/tmp``. ``cell_timeout`` is the wall-clock limit for each
+    notebook cell while the process starts; ``output_bytes`` is how much of its
+    stdout/stderr is kept. ``isolate`` runs it in namespaces (bubblewrap);
+    ``untrusted`` makes the child refuse to run as root. ``user`` (root without
+    namespaces only, the Gradescope fall-back) is the account the code runs as.
+    ``forbidden_imports`` are packages the notebook may not import.
     """
 
     cpu_seconds: float = 120.0
     memory_bytes: int = 3 << 30
     file_bytes: int = 16 << 20
-    nofile: int = 256
+    nofile: int = 64
+    processes: int = 4
+    tmp_bytes: int = 64 << 20
     output_bytes: int = 32 << 10
     cell_timeout: float = 30.0
     max_restarts: int = 12
+    isolate: bool = True
+    untrusted: bool = True
     user: str | None = None
     nondumpable: bool = False
     forbidden_imports: tuple[str, ...] = ()
+
+    def fitted(self, share: int = 1) -> "Limits":
+        """A copy whose ``memory_bytes * processes`` fits ``1/share`` of this machine's memory.
+
+        ``share`` is how many sandboxes run at once (the jobs of a batch).
+        """
+        from dataclasses import replace
+
+        try:
+            total = os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES")
+        except (ValueError, OSError, AttributeError):
+            return self
+        room = total // max(1, share)
+        if self.memory_bytes * max(1, self.processes) <= room:
+            return self
+        return replace(self, memory_bytes=max(256 << 20, room // max(1, self.processes)))
 
 
 @dataclass
@@ -169,6 +196,7 @@ class Sandbox:
         #: optional monotonic time after which no (re)start may run cells any more
         self.deadline: float | None = None
         self._workdir: str | None = None
+        self._isolated: isolation.IsolatedProcess | None = None
 
     # -- lifetime -----------------------------------------------------------------
     def __enter__(self) -> "Sandbox":
@@ -236,36 +264,67 @@ class Sandbox:
         except StudentCrash as exc:
             self._kill()
             raise StudentCrash(str(exc)) from None
-        if reply.get("ok"):
+        try:
+            ok, payload = call_reply(reply)
+        except BadMessage as exc:
+            self._kill()
+            raise StudentCrash(f"the process sent {exc}") from None
+        if ok:
             try:
-                return decode(reply.get("value"))
-            except Exception as exc:
-                raise StudentError({"type": "BadReturnValue", "message": str(exc)}) from None
-        raise StudentError(reply.get("error") or {"type": "Error", "message": "unknown error"})
+                return decode(payload)
+            except Exception as exc:  # ValueError, TypeError, RecursionError...: still the student's value
+                raise StudentError({"type": "BadReturnValue", "message": str(exc)[:500]}) from None
+        raise StudentError(payload)
 
     # -- internals ----------------------------------------------------------------
-    def _spawn(self) -> None:
-        if self._workdir is None:
-            self._workdir = tempfile.mkdtemp(prefix="umirobot-grade-")
-            if self.limits.user and os.geteuid() == 0:
-                import pwd
+    def _environment(self, home: str) -> dict[str, str]:
+        return {"PATH": "/usr/bin:/bin" if self.limits.isolate else os.environ.get("PATH", "/usr/bin:/bin"),
+                "HOME": home, "TMPDIR": home, "MPLBACKEND": "Agg", "MPLCONFIGDIR": home,
+                "OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1",
+                "PYTHONHASHSEED": "0", "PYTHONDONTWRITEBYTECODE": "1", "LANG": "C.UTF-8"}
 
-                entry = pwd.getpwnam(self.limits.user)
-                os.chown(self._workdir, entry.pw_uid, entry.pw_gid)
+    def _child_limits(self) -> dict:
+        lim = self.limits
+        config = {k: v for k, v in asdict(lim).items()
+                  if k in ("cpu_seconds", "memory_bytes", "file_bytes", "nofile", "nondumpable",
+                           "forbidden_imports", "untrusted")}
+        if lim.isolate:
+            # RLIMIT_NPROC counts the uid's tasks in the sandbox's own user namespace only;
+            # outside one it would count all of the grader's user's processes
+            config["processes"] = lim.processes
+            config["drop_to"] = isolation.SANDBOX_ID if os.geteuid() == 0 else None
+        else:
+            # never run untrusted code as root: without namespaces, become 'nobody'
+            config["user"] = lim.user or ("nobody" if lim.untrusted and os.geteuid() == 0 else None)
+        return config
+
+    def _spawn(self) -> None:
         cmd_r, cmd_w = os.pipe()
         res_r, res_w = os.pipe()
-        env = {"PATH": os.environ.get("PATH", "/usr/bin:/bin"), "HOME": self._workdir,
-               "TMPDIR": self._workdir, "MPLBACKEND": "Agg", "MPLCONFIGDIR": self._workdir,
-               "OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1",
-               "PYTHONHASHSEED": "0", "PYTHONDONTWRITEBYTECODE": "1", "LANG": "C.UTF-8"}
-        limits = {k: v for k, v in asdict(self.limits).items()
-                  if k in ("cpu_seconds", "memory_bytes", "file_bytes", "nofile", "user", "nondumpable",
-                           "forbidden_imports")}
+        child = [self.python, "-I", str(CHILD_SCRIPT), str(cmd_r), str(res_w)]
+        config = self._child_limits()
+        self._isolated = None
         try:
-            self._proc = subprocess.Popen(
-                [self.python, "-I", str(CHILD_SCRIPT), str(cmd_r), str(res_w), json.dumps(limits)],
-                pass_fds=(cmd_r, res_w), stdin=subprocess.DEVNULL, stdout=subprocess.PIPE,
-                stderr=subprocess.STDOUT, cwd=self._workdir, env=env, start_new_session=True)
+            if self.limits.isolate:
+                self._isolated = isolation.spawn(child, (cmd_r, res_w), self._environment("/tmp"),
+                                                 self.limits.tmp_bytes)
+                self._proc = self._isolated.proc
+            else:
+                if self._workdir is None:
+                    self._workdir = tempfile.mkdtemp(prefix="umirobot-grade-")
+                    if config.get("user") and os.geteuid() == 0:
+                        import pwd
+
+                        entry = pwd.getpwnam(config["user"])
+                        os.chown(self._workdir, entry.pw_uid, entry.pw_gid)
+                self._proc = subprocess.Popen(
+                    child, pass_fds=(cmd_r, res_w), stdin=subprocess.DEVNULL, stdout=subprocess.PIPE,
+                    stderr=subprocess.STDOUT, cwd=self._workdir, env=self._environment(self._workdir),
+                    start_new_session=True)
+        except BaseException:
+            for fd in (cmd_w, res_r):
+                os.close(fd)
+            raise
         finally:
             os.close(cmd_r)
             os.close(res_w)
@@ -273,10 +332,13 @@ class Sandbox:
         self._cmd_w, self._res_r, self._buffer = cmd_w, res_r, b""
         self._drain = _OutputDrain(self._proc.stdout, self.limits.output_bytes)
         self._drain.start()
+        # the child's arguments travel here, not on a command line the sandbox can read
+        self._send({"op": "config", "limits": config}, time.monotonic() + 10.0)
 
     def _run_cells(self) -> tuple[int, str] | None:
         """Run the cells; return (index, reason) of a cell that hung or crashed, else None."""
         cells = [[i, src] for i, src in self.cells if i not in self.skipped]
+        indices = {i for i, _ in cells}
         self.report = SetupReport(cells=[CellReport(i, "skipped", why) for i, why in self.skipped.items()])
         current = None
 
@@ -288,20 +350,20 @@ class Sandbox:
         try:
             self._send({"op": "cells", "cells": cells, "functions": self.functions}, deadline)
             while True:
-                reply = self._receive(deadline)
-                if reply.get("op") == "ready":
-                    self.report.defined = [n for n in reply.get("defined", []) if n in self.functions]
+                try:
+                    kind, index, extra = cell_message(self._receive(deadline), indices)
+                except BadMessage as exc:
+                    raise StudentCrash(f"the process sent {exc}") from None
+                if kind == "ready":
+                    self.report.defined = [n for n in extra["defined"] if n in self.functions]
                     self.report.cells.sort(key=lambda c: c.index)
                     return None
-                if reply.get("op") != "cell":
-                    raise StudentCrash(f"unexpected message while running cells: {str(reply)[:200]}")
-                if reply.get("status") == "start":
-                    current = reply.get("index")
+                if kind == "start":
+                    current = index
                     deadline = cell_deadline()
                     continue
-                err = reply.get("error") or {}
-                detail = f"{err.get('type')}: {err.get('message')}" if err else ""
-                self.report.cells.append(CellReport(int(reply["index"]), reply.get("status", "?"), detail))
+                detail = f"{extra['type']}: {extra['message']}" if extra else ""
+                self.report.cells.append(CellReport(index, kind, detail))
                 current = None
         except StudentTimeout:
             why = f"did not finish within {self.limits.cell_timeout:g} s"
@@ -344,33 +406,35 @@ class Sandbox:
                 raise StudentCrash("the process sent an oversized message")
         line, self._buffer = self._buffer.split(b"\n", 1)
         try:
-            reply = json.loads(line)
-        except ValueError:
-            raise StudentCrash("the process wrote something that is not a grader message") from None
-        if not isinstance(reply, dict):
-            raise StudentCrash("the process wrote something that is not a grader message")
-        return reply
+            return parse(line)
+        except BadMessage as exc:
+            raise StudentCrash(f"the process sent {exc}") from None
 
     def _death(self) -> str:
         try:
             code = self._proc.wait(timeout=2.0)
         except subprocess.TimeoutExpired:
             code = None
+        if self._isolated is not None and code is not None and 128 < code < 160:
+            code = 128 - code  # bwrap reports a child killed by signal N as exit status 128 + N
         return _describe_exit(code)
 
     def _kill(self) -> None:
         proc, self._proc = self._proc, None
         if proc is None:
             return
-        try:
-            os.killpg(proc.pid, signal.SIGKILL)  # the whole group: forked helpers too
-        except (ProcessLookupError, PermissionError):
-            pass
-        try:
-            proc.kill()
-        except ProcessLookupError:
-            pass
-        proc.wait()
+        if self._isolated is not None:
+            self._isolated.kill()  # the namespace's init: every process in it, setsid or not
+        else:
+            try:
+                os.killpg(proc.pid, signal.SIGKILL)  # the whole group: forked helpers too
+            except (ProcessLookupError, PermissionError):
+                pass
+            try:
+                proc.kill()
+            except ProcessLookupError:
+                pass
+            proc.wait()
         self._drain.join(timeout=2.0)
         self.outputs.append(self._drain.text())
         for fd in (self._cmd_w, self._res_r):

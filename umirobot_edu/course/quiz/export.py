@@ -16,11 +16,9 @@ from __future__ import annotations
 
 import html
 import re
-import sys
 import xml.etree.ElementTree as ET
-from pathlib import Path
 
-from .format import Question, Quiz, load_quizzes
+from .format import Question, Quiz
 
 _INLINE_CODE = re.compile(r"`([^`]+)`")
 _BOLD = re.compile(r"\*\*(.+?)\*\*")
@@ -160,16 +158,14 @@ def to_gift(quizzes: list[Quiz], top: str = "UMIRobot") -> str:
     return "\n".join(lines)
 
 
-def export_cli(args) -> int:
-    """Body of ``umirobot-edu quiz export``."""
-    quizzes = load_quizzes(args.paths)
-    text = to_moodle_xml(quizzes, args.category) if args.format == "moodle-xml" \
-        else to_gift(quizzes, args.category)
-    if args.output == "-":
-        sys.stdout.write(text)
-    else:
-        from .student import write_atomic
-        write_atomic(Path(args.output), text)
-        print(f"exported {sum(len(q.questions) for q in quizzes)} question(s) from "
-              f"{len(quizzes)} quiz(zes) to {args.output} ({args.format})")
-    return 0
+#: ``--format`` name -> exporter (each takes the quizzes and the top category).
+EXPORTERS = {"moodle-xml": to_moodle_xml, "gift": to_gift}
+
+
+def export_quizzes(quizzes: list[Quiz], fmt: str, top: str = "UMIRobot") -> str:
+    """The quizzes in format ``fmt`` (a key of :data:`EXPORTERS`)."""
+    try:
+        exporter = EXPORTERS[fmt]
+    except KeyError:
+        raise ValueError(f"unknown export format {fmt!r}; expected one of {sorted(EXPORTERS)}") from None
+    return exporter(quizzes, top)

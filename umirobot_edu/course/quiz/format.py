@@ -1,4 +1,4 @@
-"""The weekly quizzes: their plain-text format, validation and the CLI.
+"""The weekly quizzes' plain-text format: parsing, validation and scoring.
 
 A quiz is one Markdown-like file per lecture, ``quizzes/NN_name.md``, that an
 instructor edits by hand and reviews in a diff::
@@ -42,16 +42,16 @@ Scoring is the same everywhere (in-notebook grading, Moodle, GIFT): a correct
 choice is worth ``1/n_correct``, a wrong one ``-1/n_wrong``; the question's
 score is the sum, floored at 0. A single-answer question is therefore 1 or 0.
 
-The rest of the quiz tooling lives in ``quiz_student`` (student files with
-salted hashes, response files), ``quiz_grade`` (CSV grades and statistics),
-``quiz_export`` (Moodle XML, GIFT) and ``quiz_widget`` (the notebook widget).
+This module imports none of its siblings; they import it. The rest of the
+quiz tooling: :mod:`.student` (student files with salted hashes, response
+files), :mod:`.grade` (CSV grades and statistics), :mod:`.export` (Moodle XML,
+GIFT), :mod:`.cli` (``umirobot-edu quiz ...``) and
+:mod:`umirobot_edu.ui.quiz_widget` (the notebook widget).
 """
 from __future__ import annotations
 
-import argparse
 import hashlib
 import re
-import sys
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -379,74 +379,3 @@ def load_quizzes(paths: list[str | Path], min_questions: int = MIN_QUESTIONS) ->
     if problems:
         raise QuizFormatError(problems)
     return [parse_quiz(f, min_questions) for f in quiz_files(paths)]
-
-
-# --------------------------------------------------------------------- CLI
-def cli(command: str, argv: list[str]) -> int:
-    """``umirobot-edu quiz check|grade|export|student``."""
-    parser = argparse.ArgumentParser(prog=f"umirobot-edu {command}",
-                                     description="Check, grade or export the weekly quizzes.")
-    sub = parser.add_subparsers(dest="action", required=True)
-    p = sub.add_parser("check", help="validate quiz files; errors name file and line")
-    p.add_argument("paths", nargs="*", default=["quizzes"], help="quiz files or directories")
-    p.add_argument("--min-questions", type=int, default=MIN_QUESTIONS)
-    p = sub.add_parser("grade", help="grade response files into a CSV plus per-question statistics")
-    p.add_argument("quiz", help="the instructor's quiz file (NN_name.md)")
-    p.add_argument("responses", nargs="+", help="response files or directories of them")
-    p.add_argument("-o", "--output", default=None, help="grades CSV (default: NN_name-grades.csv)")
-    p.add_argument("--stats", default=None, help="statistics CSV (default: NN_name-stats.csv)")
-    p.add_argument("--policy", choices=["first", "last"], default="first",
-                   help="which attempt per question counts (default: first)")
-    p = sub.add_parser("export", help="export to Moodle XML or GIFT")
-    p.add_argument("paths", nargs="*", default=["quizzes"])
-    p.add_argument("--format", required=True, choices=["moodle-xml", "gift"])
-    p.add_argument("-o", "--output", default="-", help="output file ('-' = stdout)")
-    p.add_argument("--category", default="UMIRobot", help="top question-bank category")
-    p = sub.add_parser("student", help="write the student versions (salted hashes, no key)")
-    p.add_argument("paths", nargs="*", default=["quizzes"])
-    p.add_argument("-o", "--output", required=True, help="directory for NN_name.quiz.json")
-    p.add_argument("--force", action="store_true",
-                   help="replace existing files that differ (default: keep them and report)")
-    args = parser.parse_args(argv)
-
-    if args.action == "check":
-        problems = check_quizzes(args.paths, args.min_questions)
-        for prob in problems:
-            print(prob, file=sys.stderr)
-        if problems:
-            print(f"{len(problems)} problem(s)", file=sys.stderr)
-            return 1
-        print(f"ok: {len(quiz_files(args.paths))} quiz file(s)")
-        return 0
-    try:
-        if args.action == "grade":
-            from .grade import grade_cli
-            return grade_cli(args)
-        if args.action == "export":
-            from .export import export_cli
-            return export_cli(args)
-        from .student import write_student_quizzes
-        report = write_student_quizzes(args.paths, args.output, overwrite=args.force)
-        print(report.summary())
-        return 0
-    except QuizFormatError as exc:
-        print(exc, file=sys.stderr)
-        return 1
-
-
-# The other quiz modules import this one, so their public names are offered
-# here lazily: ``from umirobot_edu.course.quiz.format import write_student_quizzes`` works.
-_LAZY = {
-    "write_student_quizzes": "quiz_student", "student_version": "quiz_student",
-    "save_responses": "quiz_student", "response_path": "quiz_student",
-    "load_student_quiz": "quiz_student", "WriteReport": "quiz_student",
-    "grade_responses": "quiz_grade", "GradeReport": "quiz_grade",
-    "to_moodle_xml": "quiz_export", "to_gift": "quiz_export",
-}
-
-
-def __getattr__(name: str):
-    if name in _LAZY:
-        import importlib
-        return getattr(importlib.import_module(f"{__package__}.{_LAZY[name]}"), name)
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

@@ -3,23 +3,33 @@
 Tolerant by design, silent never: a malformed file, a file for another quiz,
 a second file for the same student, an unknown question or letter is listed
 in :attr:`GradeReport.problems` (and printed by the CLI); whatever can be
-graded still is. Two files of one student are merged (union of attempts by
-id), so a re-sent or copied file cannot lose or double an attempt.
+graded still is. Two files of one student (same normalised id) are merged
+(union of attempts by id), so a re-sent or copied file cannot lose or double
+an attempt.
+
+With the students' keys (``keys``, from ``quiz keys``) every file's HMAC chain
+is checked (:func:`.keys.verify_chain`): a forged file, an edited, removed or
+reordered attempt is named in the student's notes and the attempts from it on
+are not counted. Files signed by the quiz server are checked with its key
+(``server_key``) and marked as vouched for. Without keys nothing is checked and
+the ``verified`` column says so.
 """
 from __future__ import annotations
 
-import csv
-import io
 import json
 import os
-import sys
 from collections import Counter
 from dataclasses import dataclass, field
 from datetime import datetime, timezone
 from pathlib import Path
 
-from .format import Problem, Quiz, parse_quiz
-from .student import RESPONSE_FORMAT, attempt_order, selection_key, write_atomic
+from umirobot_edu.course.safe_files import write_atomic
+
+from umirobot_edu.course.grading.csv_safe import csv_text
+
+from .format import Problem, Quiz
+from .keys import normalise_id, verify_chain
+from .student import RESPONSE_FORMAT, attempt_order, parse_time, selection_key
 
 
 @dataclass
@@ -29,6 +39,7 @@ class StudentGrade:
     files: list[str]
     notes: list[str] = field(default_factory=list)
     selections: dict[str, str] = field(default_factory=dict)  # question id -> "a,c"
+    verified: str = "not checked"  # "key", "server", "FAILED" or "not checked" (no keys given)
 
     @property
     def total(self) -> float:
@@ -51,27 +62,24 @@ class GradeReport:
     problems: list[Problem]
     stats: list[QuestionStats]
 
-    def grades_csv(self) -> str:
-        out = io.StringIO()
-        w = csv.writer(out, lineterminator="\n")
+    def grades_csv(self, bom: bool = False) -> str:
+        """One row per student; cells a student controls are escaped against formulas."""
         ids = [q.id for q in self.quiz.questions]
-        w.writerow(["student", "score", "max_score", *ids, "files", "notes"])
+        rows = [["student", "score", "max_score", *ids, "verified", "files", "notes"]]
         for g in self.grades:
             cells = ["" if g.scores[i] is None else _fmt(g.scores[i]) for i in ids]
-            w.writerow([g.student, _fmt(g.total), len(ids), *cells,
-                        ";".join(g.files), " | ".join(g.notes)])
-        return out.getvalue()
+            rows.append([g.student, _fmt(g.total), len(ids), *cells, g.verified,
+                         ";".join(g.files), " | ".join(g.notes)])
+        return csv_text(rows, bom)
 
-    def stats_csv(self) -> str:
-        out = io.StringIO()
-        w = csv.writer(out, lineterminator="\n")
-        w.writerow(["question", "students", "answered", "correct", "percent_correct",
-                    "mean_score", "most_common_wrong"])
+    def stats_csv(self, bom: bool = False) -> str:
+        rows = [["question", "students", "answered", "correct", "percent_correct",
+                 "mean_score", "most_common_wrong"]]
         n = len(self.grades)
         for s in self.stats:
             pct = f"{100.0 * s.correct / n:.1f}" if n else ""
-            w.writerow([s.question, n, s.answered, s.correct, pct, _fmt(s.mean_score), s.common_wrong])
-        return out.getvalue()
+            rows.append([s.question, n, s.answered, s.correct, pct, _fmt(s.mean_score), s.common_wrong])
+        return csv_text(rows, bom)
 
 
 def _fmt(x: float) -> str:
@@ -133,6 +141,10 @@ def _valid_attempts(path: Path, data: dict, quiz: Quiz, problems: list[Problem])
             problems.append(Problem(str(path), None,
                                     f"{where}: unknown question {a.get('question')!r}; skipped"))
             continue
+        if parse_time(a.get("time")) is None:
+            problems.append(Problem(str(path), None, f"{where}: time {a.get('time')!r} is not ISO 8601; "
+                                    "skipped"))
+            continue
         choices = a.get("choices")
         if not isinstance(choices, list) or not all(isinstance(c, str) for c in choices):
             problems.append(Problem(str(path), None, f"{where}: 'choices' is not a list of letters; skipped"))
@@ -146,7 +158,8 @@ def _valid_attempts(path: Path, data: dict, quiz: Quiz, problems: list[Problem])
     return kept
 
 
-def grade_responses(quiz: Quiz, paths, policy: str = "first") -> GradeReport:
+def grade_responses(quiz: Quiz, paths, policy: str = "first", keys: dict[str, bytes] | None = None,
+                    server_key: bytes | None = None) -> GradeReport:
     """Grade response files (or directories of them) against ``quiz``.
 
     Parameters
@@ -154,6 +167,11 @@ def grade_responses(quiz: Quiz, paths, policy: str = "first") -> GradeReport:
     policy : {"first", "last"}
         Which attempt per question counts. ``first`` (default) suits the
         notebook widget, which gives feedback at once and lets students retry.
+    keys : dict, optional
+        ``{normalised student id: key}`` (:func:`.keys.load_keys`): check every
+        file's chain and count only verified attempts.
+    server_key : bytes, optional
+        The quiz server's key: files it signed are accepted as vouched for.
     """
     if policy not in ("first", "last"):
         raise ValueError(f"policy must be 'first' or 'last', not {policy!r}")
@@ -166,10 +184,19 @@ def grade_responses(quiz: Quiz, paths, policy: str = "first") -> GradeReport:
         data = _read_response(path, quiz, problems)
         if data is None:
             continue
-        student = data["student"].strip()
-        entry = by_student.setdefault(student, {"files": [], "attempts": {}, "notes": []})
+        student = normalise_id(data["student"])
+        entry = by_student.setdefault(student, {"files": [], "attempts": {}, "notes": [], "verified": [],
+                                                "shown": data["student"].strip()})
         if data.get("digest") != quiz.digest:
             entry["notes"].append(f"{path.name}: older quiz version")
+        if keys is not None or data.get("signer") == "server" and server_key is not None:
+            check = verify_chain(data, quiz.name, (keys or {}).get(student), server_key)
+            entry["verified"].append(check.verified)
+            entry["notes"] += [f"{path.name}: {n}" for n in check.notes]
+            if check.verified == "FAILED":
+                problems.append(Problem(str(path), None, f"student {data['student']!r}: "
+                                        + "; ".join(check.notes)))
+            data = dict(data, attempts=data["attempts"][:check.counted])
         attempts = _valid_attempts(path, data, quiz, problems)
         if entry["files"]:
             new = [a for a in attempts if a["id"] not in entry["attempts"]]
@@ -192,7 +219,10 @@ def grade_responses(quiz: Quiz, paths, policy: str = "first") -> GradeReport:
                   for q in quiz.questions}
         notes = ([f"{len(entry['files'])} files merged"] if len(entry["files"]) > 1 else []) + entry["notes"]
         selections = {qid: selection_key(a["choices"]) for qid, a in chosen.items()}
-        grades.append(StudentGrade(student, scores, entry["files"], notes, selections))
+        marks = set(entry["verified"])
+        verified = ("FAILED" if "FAILED" in marks else "server" if marks == {"server"} else
+                    "key" if marks else "not checked")
+        grades.append(StudentGrade(entry["shown"], scores, entry["files"], notes, selections, verified))
     return GradeReport(quiz, grades, problems, _statistics(quiz, grades))
 
 
@@ -208,8 +238,12 @@ def _statistics(quiz: Quiz, grades: list[StudentGrade]) -> list[QuestionStats]:
     return stats
 
 
-def _keep_previous(path: Path, text: str) -> Path | None:
-    """Rename an existing, different ``path`` to ``path.bak-TIMESTAMP`` (grades are never lost)."""
+def keep_previous(path: Path, text: str) -> Path | None:
+    """Rename an existing ``path`` whose content differs from ``text`` to ``path.bak-TIMESTAMP``.
+
+    Returns the backup's path, or ``None`` when there was nothing to keep
+    (no file, or the same content): grades are never lost to a re-run.
+    """
     if not path.exists() or path.read_text(encoding="utf-8", errors="replace") == text:
         return None
     stamp = datetime.now(timezone.utc).strftime("%Y%m%dT%H%M%S%f")
@@ -218,25 +252,15 @@ def _keep_previous(path: Path, text: str) -> Path | None:
     return backup
 
 
-def grade_cli(args) -> int:
-    """Body of ``umirobot-edu quiz grade``; exit 1 when problems were reported."""
-    quiz = parse_quiz(args.quiz, min_questions=1)
-    report = grade_responses(quiz, args.responses, policy=args.policy)
-    out = Path(args.output or f"{quiz.name}-grades.csv")
-    stats = Path(args.stats or out.with_name(out.stem.removesuffix("-grades") + "-stats.csv"))
-    for path, text in ((out, report.grades_csv()), (stats, report.stats_csv())):
-        kept = _keep_previous(path, text)
-        if kept:
-            print(f"previous {path.name} differed; kept as {kept}")
-        write_atomic(path, text)
-    print(f"graded {len(report.grades)} student(s) -> {out}; statistics -> {stats}")
-    for s in report.stats:
-        print(f"  {s.question:<24} {s.correct}/{len(report.grades)} correct")
-    for prob in report.problems:
-        print(f"problem: {prob}", file=sys.stderr)
-    if report.problems:
-        print(f"{len(report.problems)} problem(s) reported above; nothing was dropped silently",
-              file=sys.stderr)
-        return 1
-    return 0
+def save_report(report: GradeReport, grades_path: str | Path,
+                stats_path: str | Path, bom: bool = False) -> dict[Path, Path | None]:
+    """Write the grades CSV and the statistics CSV, each atomically.
 
+    A previous file with different content is kept first (see
+    :func:`keep_previous`). Returns ``{written path: its backup or None}``.
+    """
+    kept: dict[Path, Path | None] = {}
+    for path, text in ((Path(grades_path), report.grades_csv(bom)), (Path(stats_path), report.stats_csv(bom))):
+        kept[path] = keep_previous(path, text)
+        write_atomic(path, text)
+    return kept

@@ -11,12 +11,16 @@ Student file (``NN_name.quiz.json``)
     is. That is enough for an attendance quiz, and it is not exam security.
 
 Response file (``responses/NN_name__STUDENT.json``)
-    Every attempt the student made, each with a unique id and a UTC time.
-    Saving merges what is on disk with what is in memory (union by attempt
-    id), writes a temporary file in the same directory and ``os.replace``-s
-    it, so a crash leaves the old or the new file, never half of one. A double
-    submit appends a second attempt: nothing is lost, and grading uses the
-    *first* attempt per question by default (``--policy last`` for the last).
+    Every attempt the student made, each with a unique id and an ISO 8601
+    time with its UTC offset. ``STUDENT`` is the normalised id, escaped
+    injectively (:func:`.keys.file_stem`). Saving keeps the attempts on disk
+    in their order and appends the new ones (union by attempt id), each
+    chained to the one before with an HMAC under the student's key when one
+    is installed (:mod:`.keys`); it writes a temporary file in the same
+    directory and ``os.replace``-s it, so a crash leaves the old or the new
+    file, never half of one. A double submit appends a second attempt: nothing
+    is lost, and grading uses the *first* attempt per question by default
+    (``--policy last`` for the last).
 """
 from __future__ import annotations
 
@@ -24,14 +28,15 @@ import base64
 import hashlib
 import json
 import os
-import re
 import uuid
 from dataclasses import dataclass, field
 from datetime import datetime, timezone
 from pathlib import Path
 
-from .format import Quiz, load_quizzes
 from umirobot_edu.course.safe_files import write_atomic
+
+from .format import Quiz, load_quizzes
+from .keys import file_stem, normalise_id, sign_new
 
 STUDENT_FORMAT = "umirobot-edu-quiz-student"
 RESPONSE_FORMAT = "umirobot-edu-quiz-responses"
@@ -176,13 +181,10 @@ def write_student_quizzes(src_dir, dst_dir: str | Path, overwrite: bool = False)
 
 
 # ----------------------------------------------------------- response files
-_SLUG = re.compile(r"[^A-Za-z0-9._-]+")
-
-
 def response_path(responses_dir: str | Path, quiz_name: str, student: str) -> Path:
-    """``responses_dir/NN_name__student.json`` with the id made file-name safe."""
-    slug = _SLUG.sub("_", student.strip()).strip("._") or "student"
-    return Path(responses_dir) / f"{quiz_name}__{slug}.json"
+    """``responses_dir/NN_name__STUDENT.json``, ``STUDENT`` from the normalised id (see
+    :func:`.keys.file_stem`: ``"Ada Lovelace/1"`` -> ``ada_20lovelace_2f1``)."""
+    return Path(responses_dir) / f"{quiz_name}__{file_stem(student)}.json"
 
 
 def new_attempt(question_id: str, letters, when: datetime | None = None, seq: int = 0) -> dict:
@@ -194,10 +196,26 @@ def new_attempt(question_id: str, letters, when: datetime | None = None, seq: in
             "time": when.isoformat(timespec="microseconds"), "seq": seq}
 
 
+_EPOCH = datetime.min.replace(tzinfo=timezone.utc)
+
+
+def parse_time(text) -> datetime | None:
+    """An ISO 8601 time as an aware datetime (no offset: taken as UTC); None if it is not one."""
+    if not isinstance(text, str):
+        return None
+    try:
+        when = datetime.fromisoformat(text.strip())
+    except ValueError:
+        return None
+    return when if when.tzinfo is not None else when.replace(tzinfo=timezone.utc)
+
+
 def attempt_order(attempt: dict) -> tuple:
-    """Sort key: time, then sequence number, then id (total and deterministic)."""
+    """Sort key: the time (parsed with its offset, so 10:00+02:00 is before 09:30Z), then the
+    sequence number, then the id (total and deterministic)."""
     seq = attempt.get("seq")
-    return (str(attempt.get("time", "")), seq if isinstance(seq, int) else 0, str(attempt.get("id")))
+    return (parse_time(attempt.get("time")) or _EPOCH, seq if isinstance(seq, int) else 0,
+            str(attempt.get("id")))
 
 
 def read_attempts(path: str | Path) -> list[dict]:
@@ -214,34 +232,53 @@ class SaveResult:
     path: Path
     attempts: int
     moved_aside: Path | None = None  # an unreadable old file, kept under this name
+    records: list[dict] = field(default_factory=list)  # the attempts as written (signed if keyed)
+    signed: bool = False
 
 
 def save_responses(path: str | Path, quiz_name: str, digest: str, student: str,
-                   attempts: list[dict]) -> SaveResult:
+                   attempts: list[dict], key: bytes | None = None, signer: str = "student") -> SaveResult:
     """Merge ``attempts`` with the file on disk and write it atomically.
 
-    The merge is a union by attempt id, sorted by time, so saving twice, or
-    from two notebooks, keeps every attempt. An existing file that cannot be
-    read is renamed ``*.unreadable-TIMESTAMP`` (never deleted) and reported.
+    Attempts on disk keep their order; those not yet on disk (by id) follow in
+    time order, so saving twice, or from two notebooks, keeps every attempt.
+    With ``key`` the new attempts are chained and signed (:func:`.keys.sign_new`;
+    ``signer="server"`` for a server holding its own key); attempts already on
+    disk are never re-signed. An existing file that cannot be read is renamed
+    ``*.unreadable-TIMESTAMP`` (never deleted) and reported. A file of another
+    student (different normalised id) is refused with ``ValueError``.
     """
     p = Path(path)
     moved = None
     on_disk: list[dict] = []
+    previous: dict = {}
     if p.exists():
         try:
-            data = json.loads(p.read_text(encoding="utf-8"))
-            if data.get("format") != RESPONSE_FORMAT or not isinstance(data.get("attempts"), list):
+            previous = json.loads(p.read_text(encoding="utf-8"))
+            if previous.get("format") != RESPONSE_FORMAT or not isinstance(previous.get("attempts"), list):
                 raise ValueError("not a response file")
-            on_disk = [a for a in data["attempts"] if isinstance(a, dict) and "id" in a]
+            on_disk = [a for a in previous["attempts"] if isinstance(a, dict) and "id" in a]
         except (ValueError, OSError, AttributeError):
             stamp = datetime.now(timezone.utc).strftime("%Y%m%dT%H%M%S%f")
             moved = p.with_name(f"{p.name}.unreadable-{stamp}")
             os.replace(p, moved)
-    merged = {a["id"]: a for a in on_disk}
-    for a in attempts:
-        merged.setdefault(a["id"], a)
-    ordered = sorted(merged.values(), key=attempt_order)
+            previous, on_disk = {}, []
+    theirs = previous.get("student")
+    if isinstance(theirs, str) and normalise_id(theirs) != normalise_id(student):
+        raise ValueError(f"{p} holds the answers of {theirs!r}, not {student!r}; refusing to mix two "
+                         "students' answers in one file")
+    known = {a["id"] for a in on_disk}
+    new = sorted((a for a in {a["id"]: a for a in attempts}.values() if a["id"] not in known),
+                 key=attempt_order)
     record = {"format": RESPONSE_FORMAT, "version": FORMAT_VERSION, "quiz": quiz_name,
-              "digest": digest, "student": student, "attempts": ordered}
+              "digest": digest, "student": theirs if isinstance(theirs, str) else student}
+    if key is not None:
+        ordered, seal = sign_new(key, quiz_name, record["student"], on_disk, new)
+        record.update(signer=signer, attempts=ordered, chain=seal)
+    else:
+        ordered = on_disk + new
+        record["attempts"] = ordered
+        if isinstance(previous.get("chain"), dict):
+            record["chain"] = previous["chain"]  # unsigned additions will show as such when graded
     write_atomic(p, json.dumps(record, indent=1, ensure_ascii=False) + "\n")
-    return SaveResult(p, len(ordered), moved)
+    return SaveResult(p, len(ordered), moved, ordered, key is not None)

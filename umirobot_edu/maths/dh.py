@@ -1,4 +1,4 @@
-"""Denavit-Hartenberg kinematics of the UMIRobot: forward kinematics and Jacobians.
+"""Denavit-Hartenberg kinematics of any serial arm of revolute joints: the readable general path.
 
 Convention: **standard (distal) DH**. Joint ``i`` contributes the transform::
 
@@ -17,6 +17,9 @@ z axis and ``p_{i-1}`` the origin of frame ``i-1`` in the base frame::
 
 The second holds because ``d rz(theta+q)/dq = 1/2 k rz(theta+q)`` and
 ``r_{0,i-1} k r_{0,i-1}^* = z_{i-1}``.
+
+:class:`umirobot_edu.maths.umirobot.UMIRobot` runs the same maths through
+generated closed-form code for its own two tables.
 """
 from __future__ import annotations
 
@@ -27,7 +30,7 @@ import numpy as np
 
 from . import quaternion as quat
 
-__all__ = ["DHTable", "Pose", "SerialManipulator", "UMIRobot", "dh_transform", "check_q"]
+__all__ = ["DHTable", "Pose", "SerialManipulator", "dh_transform", "check_q"]
 
 
 @dataclass(frozen=True)
@@ -36,6 +39,21 @@ class DHTable:
 
     ``A_i(q_i) = Rz(theta_i + q_i) Tz(d_i) Tx(a_i) Rx(alpha_i)``; lengths in
     metres, angles and limits in radians.
+
+    Raises
+    ------
+    ValueError
+        If the columns differ in length, hold a non-finite value, or a limit has ``q_min >= q_max``.
+
+    Examples
+    --------
+    >>> two_link = DHTable(theta=(0, 0), d=(0, 0), a=(0.3, 0.2), alpha=(0, 0),
+    ...                    q_min=(-1, -1), q_max=(1, 1), name="planar")
+    >>> two_link.n_joints
+    2
+    >>> two_link.as_array()
+    array([[0. , 0. , 0.3, 0. ],
+           [0. , 0. , 0.2, 0. ]])
     """
 
     theta: tuple[float, ...]
@@ -62,11 +80,25 @@ class DHTable:
 
     @property
     def n_joints(self) -> int:
+        """The number of joints (rows)."""
         return len(self.theta)
 
     def as_array(self) -> np.ndarray:
         """The table as an (n, 4) array of rows ``[theta, d, a, alpha]``."""
         return np.column_stack([self.theta, self.d, self.a, self.alpha])
+
+    def fingerprint(self) -> tuple[float, ...]:
+        """A hashable key of the kinematic columns (theta, d, a, alpha, rounded to 1e-12).
+
+        Two tables with the same fingerprint have the same kinematics, whatever their
+        names and limits; the generated code is looked up by it.
+
+        Examples
+        --------
+        >>> DHTable((0,), (0.1,), (0,), (math.pi,), (-1,), (1,)).fingerprint()
+        (0.0, 0.1, 0.0, 3.14159265359)
+        """
+        return tuple(round(v, 12) for col in (self.theta, self.d, self.a, self.alpha) for v in col)
 
 
 def dh_transform(theta: float, d: float, a: float, alpha: float) -> np.ndarray:
@@ -77,7 +109,26 @@ def dh_transform(theta: float, d: float, a: float, alpha: float) -> np.ndarray:
          [0,       sin al,         cos al,        d       ],
          [0,       0,              0,             1       ]]
 
-    ``theta`` may be an array (N,): the result is then (N, 4, 4).
+    Parameters
+    ----------
+    theta : float or array (N,)
+        Rotation about z (rad), joint angle plus offset; an array gives (N, 4, 4).
+    d, a : float
+        Translation along z, then along the new x (m).
+    alpha : float
+        Rotation about the new x (rad).
+
+    Examples
+    --------
+    A quarter turn about z, then 0.1 m up and 0.2 m along the turned x:
+
+    >>> np.round(dh_transform(math.pi / 2, 0.1, 0.2, 0.0), 4) + 0.0  # + 0.0: no -0.
+    array([[ 0. , -1. ,  0. ,  0. ],
+           [ 1. ,  0. ,  0. ,  0.2],
+           [ 0. ,  0. ,  1. ,  0.1],
+           [ 0. ,  0. ,  0. ,  1. ]])
+    >>> dh_transform(np.zeros(3), 0.0, 0.0, 0.0).shape
+    (3, 4, 4)
     """
     th = np.asarray(theta, dtype=float)
     ct, st = np.cos(th), np.sin(th)
@@ -99,6 +150,14 @@ class Pose:
     """A pose: translation ``t`` (metres) and unit rotation quaternion ``r`` ``[w, x, y, z]``.
 
     Batched poses hold ``translation`` (N, 3) and ``rotation`` (N, 4).
+
+    Examples
+    --------
+    >>> pose = Pose(np.array([0.1, 0.0, 0.2]), np.array([1.0, 0.0, 0.0, 0.0]))
+    >>> pose
+    Pose(translation=[0.1, 0.0, 0.2], rotation=[1.0, 0.0, 0.0, 0.0])
+    >>> pose.as_matrix()[:3, 3]
+    array([0.1, 0. , 0.2])
     """
 
     __slots__ = ("translation", "rotation")
@@ -134,6 +193,15 @@ def check_q(q, n_joints: int, allow_batch: bool = True) -> np.ndarray:
     ------
     ValueError
         Saying what the shape or content was and what was expected.
+
+    Examples
+    --------
+    >>> check_q([0, 1, 2], 3)
+    array([0., 1., 2.])
+    >>> check_q([0, 1], 3)
+    Traceback (most recent call last):
+    ...
+    ValueError: q must have shape (3,) or (N, 3) (radians), got shape (2,)
     """
     try:
         arr = np.asarray(q, dtype=float)
@@ -153,7 +221,15 @@ class SerialManipulator:
     """A serial arm of revolute joints described by a :class:`DHTable`.
 
     This is the readable, general implementation (numpy, any table, batched).
-    :class:`UMIRobot` adds generated closed-form code for its own tables.
+    :class:`~umirobot_edu.maths.umirobot.UMIRobot` adds generated closed-form code for its own tables.
+
+    Examples
+    --------
+    A planar two-link arm, 0.3 m and 0.2 m, with its elbow at a right angle:
+
+    >>> arm = SerialManipulator(DHTable((0, 0), (0, 0), (0.3, 0.2), (0, 0), (-2, -2), (2, 2)))
+    >>> np.round(arm.fkine([0.0, math.pi / 2]).translation, 4)
+    array([0.3, 0.2, 0. ])
     """
 
     def __init__(self, dh: DHTable):
@@ -170,7 +246,14 @@ class SerialManipulator:
         return check_q(q, self.n, allow_batch)
 
     def within_limits(self, q) -> bool | np.ndarray:
-        """``q_min <= q <= q_max`` for every joint (per row for a batch)."""
+        """``q_min <= q <= q_max`` for every joint (per row for a batch).
+
+        Examples
+        --------
+        >>> arm = SerialManipulator(DHTable((0,), (0,), (0.1,), (0,), (-1,), (1,)))
+        >>> arm.within_limits([0.5]), arm.within_limits([[0.5], [1.5]]).tolist()
+        (True, [True, False])
+        """
         arr = self._check(q)
         inside = np.all((arr >= self.q_min) & (arr <= self.q_max), axis=-1)
         return bool(inside) if inside.ndim == 0 else inside
@@ -180,6 +263,14 @@ class SerialManipulator:
         """Every frame's transform in the base frame: ``[I, A_1, A_1 A_2, ..., T]``.
 
         Returns (n+1, 4, 4) for one configuration, (N, n+1, 4, 4) for a batch.
+
+        Examples
+        --------
+        >>> arm = SerialManipulator(DHTable((0, 0), (0, 0), (0.3, 0.2), (0, 0), (-2, -2), (2, 2)))
+        >>> np.round(arm.frames([0.0, 0.0])[:, :3, 3], 4)  # the origins of frames 0, 1, 2
+        array([[0. , 0. , 0. ],
+               [0.3, 0. , 0. ],
+               [0.5, 0. , 0. ]])
         """
         arr = self._check(q)
         batch = arr.ndim == 2
@@ -211,9 +302,18 @@ class SerialManipulator:
         return Pose(t if batch else t[0], r if batch else r[0])
 
     def fkine(self, q) -> Pose:
-        """Forward kinematics ``T(q)`` of the flange as a :class:`Pose`.
+        """Forward kinematics ``T(q) = A_1(q_1) ... A_n(q_n)`` of the flange as a :class:`Pose`.
 
         ``q`` (n,) gives one pose; (N, n) gives a batched pose, computed vectorised.
+
+        Examples
+        --------
+        One joint turning a 0.1 m link a quarter turn about z: ``r = rz(pi/2)``.
+
+        >>> arm = SerialManipulator(DHTable((0,), (0,), (0.1,), (0,), (-2,), (2,)))
+        >>> pose = arm.fkine([math.pi / 2])
+        >>> np.round(pose.translation, 4) + 0.0, np.round(pose.rotation, 4)
+        (array([0. , 0.1, 0. ]), array([0.7071, 0.    , 0.    , 0.7071]))
         """
         return self._fkine_general(self._check(q))
 
@@ -232,117 +332,57 @@ class SerialManipulator:
         return pose, Jt, Jr
 
     def fkine_and_jacobians(self, q) -> tuple[Pose, np.ndarray, np.ndarray]:
-        """``(pose, J_t, J_r)`` at one configuration, computed together (what a controller needs)."""
+        """``(pose, J_t, J_r)`` at one configuration, computed together (what a controller needs).
+
+        ``J_t[:, i] = vec4(z_{i-1} x (t - p_{i-1}))`` and ``J_r[:, i] = 1/2 H+(z_{i-1}) vec4(r)``.
+
+        Examples
+        --------
+        >>> arm = SerialManipulator(DHTable((0,), (0,), (0.1,), (0,), (-2,), (2,)))
+        >>> pose, Jt, Jr = arm.fkine_and_jacobians([0.0])
+        >>> Jt.ravel().tolist(), Jr.ravel().tolist()  # t moves along y; r along k/2
+        ([0.0, 0.0, 0.1, 0.0], [0.0, 0.0, 0.0, 0.5])
+        """
         return self._jacobians_general(self._check(q, allow_batch=False))
 
     def translation_jacobian(self, q) -> np.ndarray:
-        """``J_t(q)``, 4 x n, with ``vec4(t_dot) = J_t q_dot`` (first row zero)."""
+        """``J_t(q)``, 4 x n, with ``vec4(t_dot) = J_t q_dot`` (first row zero).
+
+        Examples
+        --------
+        >>> arm = SerialManipulator(DHTable((0,), (0,), (0.1,), (0,), (-2,), (2,)))
+        >>> np.round(arm.translation_jacobian([math.pi / 2]), 4).ravel() + 0.0
+        array([ 0. , -0.1,  0. ,  0. ])
+        """
         return self.fkine_and_jacobians(q)[1]
 
     def rotation_jacobian(self, q) -> np.ndarray:
-        """``J_r(q)``, 4 x n, with ``vec4(r_dot) = J_r q_dot``, for the sign of ``fkine(q).rotation``."""
+        """``J_r(q)``, 4 x n, with ``vec4(r_dot) = J_r q_dot``, for the sign of ``fkine(q).rotation``.
+
+        Examples
+        --------
+        ``r = cos(q/2) + k sin(q/2)``, so ``dr/dq = -sin(q/2)/2 + k cos(q/2)/2``:
+
+        >>> arm = SerialManipulator(DHTable((0,), (0,), (0.1,), (0,), (-2,), (2,)))
+        >>> np.round(arm.rotation_jacobian([math.pi / 2]), 4).ravel() + 0.0
+        array([-0.3536,  0.    ,  0.    ,  0.3536])
+        """
         return self.fkine_and_jacobians(q)[2]
+
+    def to_urdf(self, name: str | None = None) -> str:
+        """This arm as a URDF document (links, revolute joints with limits, simple visuals).
+
+        See :func:`umirobot_edu.maths.urdf.to_urdf`.
+
+        Examples
+        --------
+        >>> arm = SerialManipulator(DHTable((0,), (0,), (0.1,), (0,), (-1,), (1,), name="one"))
+        >>> arm.to_urdf().startswith('<robot name="one">')
+        True
+        """
+        from .urdf import to_urdf
+
+        return to_urdf(self.dh, name=name)
 
     def __repr__(self) -> str:
         return f"{type(self).__name__}(dh={self.dh.name!r}, n={self.n})"
-
-
-_HALF_PI = math.pi / 2
-
-#: The original working control code's table (the default; see the facts page).
-UMIROBOT_DH = DHTable(
-    theta=(0.0, -_HALF_PI, 0.0, 0.0, 0.0),
-    d=(0.0245, 0.0, 0.0, 0.16519, 0.0),
-    a=(0.0, 0.0813, 0.0, 0.0, 0.0),
-    alpha=(-_HALF_PI, math.pi, _HALF_PI, -_HALF_PI, 0.0),
-    q_min=(-_HALF_PI,) * 5,
-    q_max=(_HALF_PI,) * 5,
-    name="umirobot",
-)
-
-#: The table as printed in the paper: d1 = 0.00245 m (a dropped zero), alpha5 = pi/2.
-UMIROBOT_PAPER_DH = DHTable(
-    theta=UMIROBOT_DH.theta,
-    d=(0.00245, 0.0, 0.0, 0.16519, 0.0),
-    a=UMIROBOT_DH.a,
-    alpha=(-_HALF_PI, math.pi, _HALF_PI, -_HALF_PI, _HALF_PI),
-    q_min=UMIROBOT_DH.q_min,
-    q_max=UMIROBOT_DH.q_max,
-    name="umirobot-paper",
-)
-
-
-class UMIRobot(SerialManipulator):
-    """The UMIRobot: 5 revolute joints, each limited to +/- pi/2.
-
-    ``UMIRobot()`` uses the original control code's DH table, ``UMIRobot.paper()``
-    the table printed in the paper. For these tables forward kinematics and the
-    Jacobians run closed-form code generated once with sympy
-    (:mod:`umirobot_edu.maths.codegen`); other tables use the general path.
-    """
-
-    def __init__(self, dh: DHTable = UMIROBOT_DH):
-        super().__init__(dh)
-        from . import _generated as gen
-
-        self._fast = gen.FUNCTIONS.get(_table_key(dh))
-        self._cache_key: tuple | None = None
-        self._cache_value = None
-
-    @classmethod
-    def paper(cls) -> "UMIRobot":
-        """The paper's printed DH table (d1 = 0.00245 m, alpha5 = pi/2)."""
-        return cls(UMIROBOT_PAPER_DH)
-
-    def _scalar_q(self, q) -> tuple[float, ...]:
-        # fast validation for the hot path: a plain tuple of 5 finite floats
-        if isinstance(q, np.ndarray) and q.shape == (5,):
-            values = tuple(q.tolist())
-        elif isinstance(q, (list, tuple)) and len(q) == 5:
-            try:
-                values = tuple(float(v) for v in q)
-            except (TypeError, ValueError):
-                self._check(q, allow_batch=False)
-                raise
-        else:
-            return tuple(self._check(q, allow_batch=False).tolist())
-        if not math.isfinite(sum(values)):  # one check for all five (inf/NaN propagate)
-            self._check(q, allow_batch=False)  # raises with the full message
-        return values
-
-    def fkine(self, q) -> Pose:
-        if self._fast is None:
-            return super().fkine(q)
-        if isinstance(q, np.ndarray) and q.ndim == 2:
-            return self._fkine_batch(self._check(q))
-        key = self._scalar_q(q)
-        if key == self._cache_key:  # the Jacobians of this q were just computed
-            values = np.fromiter(self._cache_value[:7], float, 7)
-        else:
-            values = np.fromiter(self._fast.fk(*key), float, 7)
-        return Pose(values[0:3], values[3:7])
-
-    def _fkine_batch(self, arr: np.ndarray, chunk: int = 4096) -> Pose:
-        # chunks that fit in cache: the generated code makes ~100 temporaries
-        out = np.empty((arr.shape[0], 7))
-        for start in range(0, arr.shape[0], chunk):
-            self._fast.fk_batch(arr[start : start + chunk], out[start : start + chunk])
-        return Pose(out[:, :3], out[:, 3:])
-
-    def fkine_and_jacobians(self, q) -> tuple[Pose, np.ndarray, np.ndarray]:
-        if self._fast is None:
-            return super().fkine_and_jacobians(q)
-        key = self._scalar_q(q)
-        if key != self._cache_key:
-            # one entry: fkine(q) then translation_jacobian(q) evaluate the code once
-            self._cache_value = self._fast.fk_jacobians(*key)
-            self._cache_key = key
-        # one allocation; t, r, J_t, J_r are views into separate parts of it
-        values = np.fromiter(self._cache_value, float, 47)
-        pose = Pose(values[0:3], values[3:7])
-        return pose, values[7:27].reshape(4, 5), values[27:47].reshape(4, 5)
-
-
-def _table_key(dh: DHTable) -> tuple:
-    """A hashable fingerprint of a table's kinematic columns (rounded to 1e-12)."""
-    return tuple(round(v, 12) for col in (dh.theta, dh.d, dh.a, dh.alpha) for v in col)

@@ -1,0 +1,231 @@
+"""The hub deployment files without a hub: YAML and config lint, the sandbox layout, the helpers.
+
+No cluster or registry exists here, so ``values.yaml`` is parsed and its keys
+checked against the Zero to JupyterHub 4.x options this course uses, and
+``jupyterhub_config.py`` is executed with a plain traitlets config for each
+authenticator choice. The image's install steps themselves run in
+``tests/test_hub.py`` (a fresh venv), which the demo hub then uses.
+"""
+from __future__ import annotations
+
+import ast
+import os
+import runpy
+import shutil
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+import yaml
+
+from umirobot_edu.course.hub import sandbox
+from umirobot_edu.course.hub.processes import alive, descendants, kill_all
+from umirobot_edu.course.hub.workspace import seed_workspace
+
+ROOT = Path(__file__).resolve().parents[1]
+DEPLOY = ROOT / "deploy" / "jupyterhub"
+IMAGE = DEPLOY / "image"
+
+# The Zero to JupyterHub 4.x chart options values.yaml may use (a subset of the chart's
+# values.schema.json, written out from its documentation: a typo or a moved key fails here).
+LEAF = None
+Z2JH_KEYS = {
+    "hub": {"config": dict, "extraConfig": dict, "db": {"type": LEAF, "pvc": dict}, "resources": dict},
+    "singleuser": {
+        "image": {"name": LEAF, "tag": LEAF, "pullPolicy": LEAF},
+        "defaultUrl": LEAF, "lifecycleHooks": {"postStart": dict, "preStop": dict},
+        "cpu": {"guarantee": LEAF, "limit": LEAF}, "memory": {"guarantee": LEAF, "limit": LEAF},
+        "storage": {"type": LEAF, "capacity": LEAF, "homeMountPath": LEAF},
+        "networkPolicy": {"enabled": LEAF, "egressAllowRules": {
+            "cloudMetadataServer": LEAF, "dnsPortsCloudMetadataServer": LEAF, "dnsPortsKubeSystemNamespace": LEAF,
+            "dnsPortsPrivateIPs": LEAF, "nonPrivateIPs": LEAF, "privateIPs": LEAF}},
+        "extraEnv": dict, "cmd": LEAF,
+    },
+    "proxy": {"https": {"enabled": LEAF, "hosts": LEAF, "type": LEAF,
+                        "letsencrypt": {"contactEmail": LEAF}}, "secretToken": LEAF},
+    "cull": {"enabled": LEAF, "timeout": LEAF, "every": LEAF, "users": LEAF, "maxAge": LEAF},
+    "scheduling": {"userScheduler": {"enabled": LEAF}, "podPriority": {"enabled": LEAF},
+                   "userPlaceholder": {"enabled": LEAF, "replicas": LEAF}},
+    "prePuller": {"hook": {"enabled": LEAF}, "continuous": {"enabled": LEAF}},
+}
+
+
+def _unknown_keys(values: dict, schema: dict, where: str = "") -> list[str]:
+    bad = []
+    for key, value in values.items():
+        path = f"{where}.{key}" if where else key
+        if key not in schema:
+            bad.append(path)
+        elif isinstance(schema[key], dict):
+            if not isinstance(value, dict):
+                bad.append(f"{path} (expected a mapping)")
+            else:
+                bad += _unknown_keys(value, schema[key], path)
+        elif schema[key] is dict and not isinstance(value, dict):
+            bad.append(f"{path} (expected a mapping)")
+    return bad
+
+
+def test_values_yaml_parses_and_uses_only_known_chart_keys():
+    values = yaml.safe_load((DEPLOY / "values.yaml").read_text())
+    assert _unknown_keys(values, Z2JH_KEYS) == []
+    image = values["singleuser"]["image"]
+    assert image["tag"] not in ("latest", "") and isinstance(image["tag"], str)
+    assert values["singleuser"]["defaultUrl"] == "/lab/tree/umirobot-course/index.ipynb"
+    assert values["hub"]["config"]["JupyterHub"]["authenticator_class"] != "dummy"
+    command = values["singleuser"]["lifecycleHooks"]["postStart"]["exec"]["command"]
+    assert command[:3] == ["python", "-m", "umirobot_edu.course.hub.workspace"]
+    assert command[3] == "/opt/umirobot-course"  # where the Dockerfile's postBuild writes the template
+
+
+def test_dockerfile_runs_the_image_files_and_installs_no_editable_package():
+    text = (IMAGE / "Dockerfile").read_text()
+    for name in ("apt.txt", "requirements.txt", "postBuild"):
+        assert f"deploy/jupyterhub/image/{name}" in text and (IMAGE / name).is_file()
+    assert "pip install -e" not in text and "--editable" not in text
+    assert os.access(IMAGE / "postBuild", os.X_OK)
+    subprocess.run(["bash", "-n", str(IMAGE / "postBuild")], check=True)
+
+
+def test_requirements_match_the_hub_major_version():
+    from packaging.requirements import Requirement
+
+    reqs = [Requirement(line.split("#")[0]) for line in (IMAGE / "requirements.txt").read_text().splitlines()
+            if line.split("#")[0].strip()]
+    hub = next(r for r in reqs if r.name == "jupyterhub")
+    assert hub.specifier.contains("5.4.4") and not hub.specifier.contains("6.0.0")
+    jupyterhub = pytest.importorskip("jupyterhub")
+    assert hub.specifier.contains(jupyterhub.__version__), "the demo hub must run the image's major version"
+
+
+def test_apt_txt_names_known_debian_packages():
+    names = [line.strip() for line in (IMAGE / "apt.txt").read_text().splitlines()
+             if line.strip() and not line.startswith("#")]
+    assert names
+    if shutil.which("apt-cache") is None:
+        pytest.skip("apt-cache is not available to check the names")
+    for name in names:
+        assert subprocess.run(["apt-cache", "show", name], capture_output=True).returncode == 0, name
+
+
+@pytest.fixture
+def fake_env(tmp_path, monkeypatch):
+    prefix = tmp_path / "env"
+    (prefix / "bin").mkdir(parents=True)
+    (prefix / "pyvenv.cfg").write_text(f"home = {Path(sys.base_prefix) / 'bin'}\n")
+    monkeypatch.setenv("UMIROBOT_HUB_STATE", str(tmp_path / "state"))
+    monkeypatch.setenv("UMIROBOT_HUB_ENV", str(prefix))
+    return prefix
+
+
+def _load_config(monkeypatch, auth: str, **env) -> object:
+    from traitlets.config import Config
+
+    monkeypatch.setenv("UMIROBOT_HUB_AUTH", auth)
+    for key, value in env.items():
+        monkeypatch.setenv(key, value)
+    config = Config()
+    runpy.run_path(str(DEPLOY / "jupyterhub_config.py"), init_globals={"get_config": lambda: config})
+    return config
+
+
+@pytest.mark.parametrize("auth, expected, env", [
+    ("native", "native", {}),
+    ("oauth", "generic-oauth", {k: "x" for k in ("OAUTH_CLIENT_ID", "OAUTH_CLIENT_SECRET", "OAUTH_CALLBACK_URL",
+                                                 "OAUTH_AUTHORIZE_URL", "OAUTH_TOKEN_URL", "OAUTH_USERDATA_URL")}),
+    ("lti13", "ltiauthenticator.lti13.auth.LTI13Authenticator",
+     {k: "x" for k in ("LTI_ISSUER", "LTI_AUTHORIZE_URL", "LTI_JWKS_URL", "LTI_CLIENT_ID")}),
+])
+def test_machine_config_sets_the_sandbox_spawner_and_a_real_authenticator(fake_env, monkeypatch, auth, expected, env):
+    config = _load_config(monkeypatch, auth, **env)
+    assert config.JupyterHub.authenticator_class == expected
+    assert config.JupyterHub.spawner_class == "umirobot_edu.course.hub.spawner.BubblewrapSpawner"
+    assert config.BubblewrapSpawner.environment_prefix == str(fake_env)
+    assert config.Spawner.cmd == [str(fake_env / "bin" / "jupyterhub-singleuser")]
+    assert config.JupyterHub.bind_url.startswith("http://127.0.0.1:")
+    assert config.JupyterHub.cleanup_servers is True and config.JupyterHub.cleanup_proxy is True
+
+
+def test_machine_config_refuses_the_dummy_authenticator(fake_env, monkeypatch):
+    with pytest.raises(SystemExit, match="native, oauth or lti13"):
+        _load_config(monkeypatch, "dummy")
+
+
+def test_bwrap_layout_shows_only_the_users_own_home_and_shares_the_network(tmp_path):
+    layout = sandbox.Layout(name="alice", uid=200001, host_home=tmp_path / "homes" / "alice",
+                            etc_dir=tmp_path / "etc" / "alice", read_only=[sys.base_prefix, str(tmp_path / "env")])
+    (tmp_path / "env").mkdir()
+    for as_root in (False, True):
+        args = sandbox.bwrap_args(layout, as_root)
+        assert "--unshare-all" in args and "--share-net" in args and "--die-with-parent" in args
+        binds = [args[i + 1:i + 3] for i, a in enumerate(args) if a in ("--bind", "--ro-bind")]
+        writable = [b for i, b in enumerate(binds) if args[args.index(b[0]) - 1] == "--bind"]
+        assert writable == [[str(tmp_path / "homes" / "alice"), "/home/alice"]]
+        assert not any(str(ROOT) == src or src.startswith(str(ROOT) + "/") for src, _ in binds)
+        tmpfs = [args[i - 4:i + 2] for i, a in enumerate(args) if a == "--tmpfs"]
+        assert tmpfs == [["--perms", "01777", "--size", str(layout.tmp_bytes), "--tmpfs", "/tmp"],
+                         ["--perms", "01777", "--size", str(layout.tmp_bytes), "--tmpfs", "/dev/shm"]]
+        assert args.index("/tmp") < args.index(str(tmp_path / "env"))  # binds below /tmp stay visible
+        assert ("--uid" in args) is (not as_root)
+    assert sandbox.drop_privileges(200001, ["x"])[:2] == ["/usr/bin/setpriv", "--reuid=200001"]
+    assert sandbox.uid_map(200001) == "0 0 1\n200001 200001 1\n"
+
+
+def test_home_names_are_plain_or_hashed():
+    assert sandbox.home_name("alice") == "alice"
+    for odd in ("../bob", "Bob", "a b", ".", "x" * 80, "al/ice"):
+        name = sandbox.home_name(odd)
+        assert name.startswith("u-") and "/" not in name and len(name) == 18
+
+
+def test_seeding_a_workspace_never_overwrites_a_students_file(tmp_path):
+    template = tmp_path / "template"
+    (template / "lectures").mkdir(parents=True)
+    (template / "index.ipynb").write_text("index")
+    (template / "lectures" / "08.ipynb").write_text("course")
+    workspace = tmp_path / "ws"
+    assert sorted(seed_workspace(template, workspace)) == ["index.ipynb", "lectures/08.ipynb"]
+    (workspace / "lectures" / "08.ipynb").write_text("mine")
+    (workspace / "index.ipynb").unlink()
+    assert seed_workspace(template, workspace) == ["index.ipynb"]
+    assert (workspace / "lectures" / "08.ipynb").read_text() == "mine"
+    with pytest.raises(FileNotFoundError, match="no index.ipynb"):
+        seed_workspace(tmp_path / "nothing", workspace)
+
+
+def test_process_tree_is_found_and_killed():
+    parent = subprocess.Popen([sys.executable, "-c",
+                               "import subprocess, sys, time\n"
+                               "subprocess.Popen([sys.executable, '-c', 'import time; time.sleep(60)'])\n"
+                               "time.sleep(60)\n"])
+    try:
+        deadline = time.monotonic() + 10
+        while len(descendants(os.getpid())) < 2 and time.monotonic() < deadline:
+            time.sleep(0.05)
+        tree = descendants(os.getpid())
+        assert parent.pid in tree and len(tree) >= 2
+        assert sorted(kill_all(tree)) == sorted(tree)  # both were running, both killed
+        parent.wait(5)
+        assert alive(tree) == []
+    finally:
+        parent.kill()
+
+
+def test_hub_modules_import_no_robot_package():
+    robot = ("maths", "control", "arms", "teleop", "viz", "ui")
+    for path in (ROOT / "umirobot_edu" / "course" / "hub").glob("*.py"):
+        for node in ast.walk(ast.parse(path.read_text())):
+            names = []
+            if isinstance(node, ast.Import):
+                names = [a.name for a in node.names]
+            elif isinstance(node, ast.ImportFrom):
+                module = node.module or ""
+                names = [module if node.level == 0 else "umirobot_edu.course.hub." + module]
+                if node.level >= 3:
+                    names = ["umirobot_edu." + module]
+            for name in names:
+                parts = name.split(".")
+                assert not (parts[0] == "umirobot_edu" and len(parts) > 1 and parts[1] in robot), (path, name)
+                assert parts[0] != "ipywidgets", (path, name)

@@ -1,0 +1,279 @@
+"""The student edition (``umirobot-edu release``): built twice here, its whole history checked for secrets.
+
+The secrets are read from the instructor sources (every line of every
+solution region and instructor-only cell, every hidden test, every quiz's
+explanations and correct choices), and every blob of the edition's history
+(``git rev-list --objects --all``) is searched for them. Besides, a few checks
+that do not go through ``release_secrets`` at all: raw searches for hidden test
+names, the count of stubs per assignment, the files' names.
+
+The edition's own ``./course test`` runs in the built edition with a venv shim
+(a venv without pip whose ``.pth`` puts the edition first on ``sys.path`` and
+this repository's installed packages after it, with the install stamp
+``./course`` expects, so nothing is installed): by default on a fast subset
+(``-k`` over the full collection, so every edition test still has to import);
+``UMIROBOT_EDITION_FULL_TEST=1`` runs all of it (every lecture: many minutes).
+"""
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import re
+import subprocess
+import sys
+import sysconfig
+from pathlib import Path
+
+import pytest
+
+from umirobot_edu import cli
+from umirobot_edu.course import launcher
+from umirobot_edu.course.release import NotAnEdition, ReleaseLeak, build_edition
+from umirobot_edu.course.release_content import INSTRUCTOR_TESTS, MARKER, STUDENT_ASSIGNMENT, STUDENT_TESTS
+from umirobot_edu.course.release_secrets import history_blobs, instructor_secrets, scan
+
+ROOT = Path(__file__).resolve().parents[1]
+FAST_SUBSET = "02_servo_motors or test_every_link_of_the_index_resolves"
+FIRST_COMMIT: dict[Path, str] = {}
+
+
+def git(repo: Path, *args: str) -> str:
+    return subprocess.run(["git", "-C", str(repo), *args], capture_output=True, text=True, check=True).stdout.strip()
+
+
+@pytest.fixture(scope="module")
+def edition(tmp_path_factory) -> Path:
+    out = tmp_path_factory.mktemp("edition") / "umirobot-edu"
+    first = build_edition(out, ROOT)
+    assert first == out
+    FIRST_COMMIT[out] = git(out, "rev-parse", "HEAD")
+    build_edition(out, ROOT, message="Release 2: week 2")
+    return out
+
+
+@pytest.fixture(scope="module")
+def secrets():
+    found = instructor_secrets(ROOT)
+    # not vacuous: every assignment and every quiz contributes secret lines
+    origins = " ".join(found.lines.values())
+    for a in sorted(ROOT.glob("assignments/*/manifest.json")):
+        assert f"solution or instructor-only line of {a.parent.name}/" in origins, a
+        assert f"of {a.parent.name}/tests_hidden.py" in origins, a
+    for q in sorted(ROOT.glob("quizzes/[0-9][0-9]_*.md")):
+        assert f"quizzes/{q.name}" in origins, q
+    return found
+
+
+def test_every_test_file_is_either_the_students_or_the_instructors():
+    found = {p.name for p in (ROOT / "tests").glob("test_*.py")}
+    unlisted = found - set(STUDENT_TESTS) - set(INSTRUCTOR_TESTS)
+    assert not unlisted, (f"{sorted(unlisted)}: add each to STUDENT_TESTS (ships in the edition) or "
+                          "INSTRUCTOR_TESTS in umirobot_edu/course/release_content.py")
+    assert not set(STUDENT_TESTS) & set(INSTRUCTOR_TESTS)
+
+
+def test_two_releases_are_two_commits_of_one_continuous_history(edition):
+    commits = git(edition, "rev-list", "--parents", "HEAD").splitlines()
+    assert len(commits) == 2
+    second, first = commits[0].split(), commits[1].split()
+    assert second[1] == first[0] == FIRST_COMMIT[edition]  # release 2's parent is release 1
+    assert len(first) == 1  # release 1 is the root: nothing before it
+    assert git(edition, "symbolic-ref", "HEAD") == "refs/heads/main"
+    assert git(edition, "log", "-1", "--format=%s") == "Release 2: week 2"
+    assert json.loads((edition / MARKER).read_text())["release"] == 2
+    assert git(edition, "status", "--porcelain", "--untracked-files=no") == ""  # the folder is the release
+    # a student's clone follows: a fresh clone sees both releases
+    assert len(git(edition, "rev-list", "--all").splitlines()) == 2
+
+
+def test_no_secret_in_any_blob_of_the_edition_history(edition, secrets):
+    blobs = list(history_blobs(edition))
+    assert len(blobs) > 150
+    assert scan(blobs, secrets) == []
+
+
+def test_the_scan_finds_what_it_looks_for(secrets):
+    """The detector is not blind: the instructor's own files, and one planted line, are caught."""
+    for a in sorted(ROOT.glob("assignments/*/manifest.json")):
+        for name in ("tests_hidden.py", json.loads(a.read_text())["notebook"]):
+            path = a.parent / name
+            leaks = scan([(f"x/{name}.txt", path.read_bytes())], secrets)
+            assert any("copy of the instructor" in l.what for l in leaks), path
+            # the same content one byte longer is no copy, but its lines still are secrets
+            assert any("line of" in l.what for l in scan([("x.txt", path.read_bytes() + b"\n")], secrets)), path
+    line = next(k for k, v in secrets.lines.items() if "solution" in v)
+    planted = json.dumps({"cells": [{"cell_type": "code", "source": ["x = 1\n", f"    {line}\n"]}]})
+    assert scan([("lectures/leak.ipynb", planted.encode())], secrets)
+    assert scan([("quizzes/01_welcome_and_the_kit.md", b"x")], secrets)
+    assert scan([("a/b_autograder.zip", b"PK\x03\x04...")], secrets)
+
+
+def test_instructor_only_cells_and_solution_regions_are_secrets(tmp_path):
+    folder = tmp_path / "assignments" / "99_demo"
+    folder.mkdir(parents=True)
+    cells = [{"cell_type": "markdown", "metadata": {"tags": ["instructor-only"]},
+              "source": ["Grading note: accept any sign of the quaternion\n"]},
+             {"cell_type": "code", "metadata": {}, "source": [
+                 "def f(x):\n", "    ### BEGIN SOLUTION\n", "    return x * 2.5 + 0.125\n", "    ### END SOLUTION\n"]}]
+    (folder / "99_demo.ipynb").write_text(json.dumps({"cells": cells, "nbformat": 4, "nbformat_minor": 5}))
+    (folder / "tests_hidden.py").write_text("def test_f_doubles_and_a_half(student, ref, rng):\n    pass\n")
+    (folder / "manifest.json").write_text(json.dumps({"notebook": "99_demo.ipynb"}))
+    found = instructor_secrets(tmp_path)
+    assert {"Grading note: accept any sign of the quaternion", "return x * 2.5 + 0.125",
+            "def test_f_doubles_and_a_half(student, ref, rng):"} <= set(found.lines)
+    assert "def scaled_value(x):" not in found.lines  # the student gets that line
+
+
+def test_hidden_test_names_and_seeds_never_ship(edition):
+    """Raw searches, independent of release_secrets: hidden tests' names, manifests' seeds."""
+    everything = b"\n".join(data for _, data in history_blobs(edition))
+    for manifest in sorted(ROOT.glob("assignments/*/manifest.json")):
+        m = json.loads(manifest.read_text())
+        hidden = [t["name"] for t in m["tests"] if t.get("visibility") != "visible"]
+        assert hidden, manifest
+        for name in hidden:
+            assert f"def {name}(".encode() not in everything, name
+        assert f'"seed": {m["seed"]}'.encode() not in everything, manifest
+
+
+def test_the_edition_holds_student_files_only(edition):
+    paths = set()
+    for commit in git(edition, "rev-list", "HEAD").splitlines():
+        paths |= set(git(edition, "ls-tree", "-r", "--name-only", commit).splitlines())
+    assert not [p for p in paths if p.endswith(("tests_hidden.py", ".zip")) or "/grading/" in p and
+                not p.startswith("umirobot_edu/")]
+    assert not [p for p in paths if p.startswith("quizzes/") and p.endswith(".md") and p != "quizzes/README.md"]
+    assert not [p for p in paths if p.startswith("assignments/") and p.endswith("manifest.json")]
+    assert {f"tests/{t}" for t in STUDENT_TESTS} <= paths
+    assert not {"tests/test_grading.py", "tests/test_quiz_grade.py", "tests/test_release.py"} & paths
+    assert not [p for p in paths if p.startswith("tests/grading_submissions")]
+    for required in ("course", "README.md", "pyproject.toml", "lectures/lecture_checks/__init__.py",
+                     "firmware/UMIRobot/UMIRobot.ino", "deploy/jupyterhub/image/postBuild", "docs/robot-facts.md"):
+        assert required in paths, required
+    assert (edition / "course").stat().st_mode & 0o111  # still executable
+    for quiz in sorted(ROOT.glob("quizzes/[0-9][0-9]_*.md")):
+        data = json.loads((edition / "quizzes" / f"{quiz.stem}.quiz.json").read_text())
+        assert data["format"] == "umirobot-edu-quiz-student"
+    for manifest in sorted(ROOT.glob("assignments/*/manifest.json")):
+        m = json.loads(manifest.read_text())
+        public = json.loads((edition / "assignments" / manifest.parent.name / STUDENT_ASSIGNMENT).read_text())
+        assert set(public) == {"format", "name", "title", "notebook", "functions", "forbidden_imports"}
+        instructor = (manifest.parent / m["notebook"]).read_text()
+        student = (edition / "assignments" / manifest.parent.name / m["notebook"]).read_text()
+        regions = instructor.count("### BEGIN SOLUTION")
+        assert regions and student.count("raise NotImplementedError") >= regions, manifest
+        assert "BEGIN SOLUTION" not in student and "instructor-only" not in student
+    # the lectures ship without outputs
+    for nb in sorted((edition / "lectures").glob("*.ipynb")):
+        cells = json.loads(nb.read_text())["cells"]
+        assert all(not c.get("outputs") for c in cells if c["cell_type"] == "code"), nb
+
+
+def test_no_instructor_commit_or_tree_in_the_edition(edition):
+    if not (ROOT / ".git").exists():
+        pytest.skip("the instructor tree is not a git repository here")
+    ours = set(git(ROOT, "rev-list", "--all").splitlines())
+    ours |= {git(ROOT, "rev-parse", f"{c}^{{tree}}") for c in list(ours)[:50]}
+    theirs = {row.split()[0] for row in git(edition, "rev-list", "--objects", "--all").splitlines()}
+    assert ours and not ours & theirs
+
+
+def test_a_workspace_synced_from_the_edition_holds_the_whole_course(edition, tmp_path):
+    report = launcher.sync_workspace(tmp_path / "ws", root=edition)
+    files = set(report.added)
+    assert len([f for f in files if f.startswith("assignments/") and f.endswith(".ipynb")]) == 6
+    assert len([f for f in files if f.startswith("quizzes/") and f.endswith(".quiz.json")]) == 13
+    assert "lectures/lecture_checks/__init__.py" in files
+    assert not [f for f in files if f.endswith(("tests_hidden.py", ".md", "assignment.json"))]
+    index = json.loads((tmp_path / "ws" / launcher.INDEX).read_text())["cells"][0]["source"]
+    links = re.findall(r"\]\(([^)\s]+)\)", "".join(index))
+    assert len([l for l in links if l.startswith("assignments/")]) == 6
+    assert all((tmp_path / "ws" / l).is_file() for l in links), links
+
+
+@pytest.mark.parametrize("kind", ["files", "foreign_repo", "instructor", "uncommitted", "a_file"])
+def test_refuses_a_folder_that_is_not_a_previous_edition(kind, edition, tmp_path):
+    out = tmp_path / "out"
+    if kind == "files":
+        out.mkdir()
+        (out / "notes.txt").write_text("mine")
+        expected = "not a git repository"
+    elif kind == "foreign_repo":
+        out.mkdir()
+        subprocess.run(["git", "init", "-q", str(out)], check=True)
+        (out / "x").write_text("x")
+        subprocess.run(["git", "-C", str(out), "add", "x"], check=True)
+        subprocess.run(["git", "-C", str(out), "-c", "user.name=a", "-c", "user.email=a@b", "commit", "-qm", "x"],
+                       check=True)
+        expected = "not a student edition"
+    elif kind == "instructor":
+        out, expected = ROOT, "instructor"
+    elif kind == "uncommitted":
+        subprocess.run(["git", "clone", "-q", str(edition), str(out)], check=True)
+        (out / "README.md").write_text("edited by hand")
+        expected = "changes no release made"
+    else:
+        out.write_text("x")
+        expected = "is a file"
+    listing = (lambda: None) if kind == "instructor" else (  # colleagues' files come and go in ROOT
+        lambda: sorted(p.name for p in out.iterdir()) if out.is_dir() else out.read_text())
+    before = listing()
+    with pytest.raises(NotAnEdition, match=expected):
+        build_edition(out, ROOT)
+    assert listing() == before  # nothing written
+
+
+def test_cli_release_names_the_problem(tmp_path, capsys):
+    (tmp_path / "notes.txt").write_text("mine")
+    assert cli.main(["release", "--out", str(tmp_path)]) == 2
+    assert "not a student edition" in capsys.readouterr().err
+
+
+def test_cli_check_searches_the_history(edition, capsys):
+    assert cli.main(["release", "--out", str(edition), "--check"]) == 0
+    assert "0 secret(s)" in capsys.readouterr().out
+
+
+def test_a_leak_stops_the_release_before_any_commit(tmp_path, monkeypatch):
+    from umirobot_edu.course import release, release_docs
+
+    secret = next(k for k, v in instructor_secrets(ROOT).lines.items() if "tests_hidden" in v)
+    monkeypatch.setattr(release_docs, "QUIZZES_README", f"oops\n{secret}\n")
+    with pytest.raises(ReleaseLeak, match="quizzes/README.md"):
+        release.build_edition(tmp_path / "ed", ROOT)
+    assert not (tmp_path / "ed").exists()
+
+
+# -- the edition's own ./course test ---------------------------------------------------------------
+def _venv_shim(edition: Path) -> None:
+    """A venv for the edition that reuses this repository's installed packages (see the module doc)."""
+    venv = edition / ".venv"
+    subprocess.run([getattr(sys, "_base_executable", sys.executable), "-m", "venv", "--without-pip", str(venv)],
+                   check=True)
+    purelib = subprocess.run([str(venv / "bin" / "python"), "-c",
+                              "import sysconfig; print(sysconfig.get_paths()['purelib'])"],
+                             capture_output=True, text=True, check=True).stdout.strip()
+    ours = sysconfig.get_paths()["purelib"]
+    # the edition first (like its editable install), then our packages with their own .pth files
+    (Path(purelib) / "_edition_test.pth").write_text(f"{edition}\nimport site; site.addsitedir({ours!r})\n")
+    stamp = hashlib.sha256((edition / "pyproject.toml").read_bytes()).hexdigest()[:16]
+    (venv / ".installed").write_text(f"{stamp} .[test]\n")  # ./course installs nothing
+    proxy = Path(sys.prefix) / "node_modules"
+    if proxy.is_dir():
+        (venv / "node_modules").symlink_to(proxy)
+
+
+def test_the_editions_course_test_passes(edition):
+    _venv_shim(edition)
+    check = subprocess.run([str(edition / ".venv" / "bin" / "python"), "-c",
+                            "import umirobot_edu; print(umirobot_edu.__file__)"],
+                           capture_output=True, text=True, cwd="/", check=True)
+    assert check.stdout.strip() == str(edition / "umirobot_edu" / "__init__.py")  # the edition's library
+    subset = [] if os.environ.get("UMIROBOT_EDITION_FULL_TEST") == "1" else ["-k", FAST_SUBSET]
+    run = subprocess.run([str(edition / "course"), "test", "-q", *subset], cwd=edition,
+                         capture_output=True, text=True, timeout=3600)
+    tail = "\n".join((run.stdout + run.stderr).splitlines()[-30:])
+    assert run.returncode == 0, tail
+    assert re.search(r"\d+ passed", run.stdout), tail
+    assert git(edition, "status", "--porcelain", "--untracked-files=no") == ""  # testing changed no file

@@ -1,0 +1,226 @@
+"""Binding quiz responses to their student: ids, file names, keys, and the HMAC chain.
+
+* **Ids and file names.** A student id is compared once normalised (NFKC, case
+  and whitespace folded: ``" Alice  B "`` is ``"alice b"``). The response file
+  name encodes the normalised id injectively (letters, digits and ``-`` kept,
+  every other character as ``_`` and its UTF-8 hex), so ``"a l"`` and ``"a_l"``
+  get different files and no two ids collide on a case-insensitive disk.
+* **Keys.** ``quiz keys --roster roster.csv -o keys.csv`` gives each student a
+  random 256-bit key; ``keys.csv`` (0600) holds them with the one command each
+  student runs to install theirs (``umirobot-edu quiz install-key TOKEN``, sent
+  through the LMS). Issuing again keeps every key already issued.
+* **The chain.** Every attempt carries ``prev`` (the MAC of the attempt before
+  it, ``""`` for the first) and ``mac`` = HMAC-SHA256 under the student's key of
+  the quiz, the normalised id, the attempt and ``prev``; the file ends with a
+  seal (count and last MAC, also under the key). ``quiz grade --keys keys.csv``
+  counts the attempts up to the first one that fails, and names what failed.
+
+What this proves, and what not: another student cannot write a file that
+verifies under your key, and a hand edit, a removed or reordered attempt is
+detected. But a student holds their own key and this code, so they can rewrite
+their *own* chain. Attempts that count for grades need a server that holds the
+key and the clock: its files say ``"signer": "server"`` and are checked with
+the server's key (``--server-key``), which students never see.
+"""
+from __future__ import annotations
+
+import base64
+import binascii
+import csv
+import hashlib
+import hmac
+import io
+import json
+import os
+import secrets
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from umirobot_edu.course.grading.csv_safe import csv_text
+from umirobot_edu.course.grading.roster import load_roster, normalise_id
+from umirobot_edu.course.safe_files import write_atomic
+
+__all__ = ["normalise_id", "file_stem", "issue_keys", "load_keys", "install_key", "find_key", "key_token",
+           "parse_token", "sign_new", "verify_chain", "Verification", "KeyFileError", "ENV_KEY_DIR"]
+
+TOKEN_PREFIX = "uqk1"
+ENV_KEY_DIR = "UMIROBOT_EDU_QUIZ_KEYS"
+MAX_ID_LENGTH = 64
+_KEEP = set("abcdefghijklmnopqrstuvwxyz0123456789-")
+
+
+class KeyFileError(ValueError):
+    """A key token or keys file is malformed; ``str()`` says what was expected."""
+
+
+def file_stem(student_id: str) -> str:
+    """The response file's part for a student: the normalised id, injectively escaped."""
+    norm = normalise_id(student_id)
+    if not norm:
+        raise ValueError("the student id is empty; type your student id")
+    if len(norm) > MAX_ID_LENGTH:
+        raise ValueError(f"the student id is {len(norm)} characters long; at most {MAX_ID_LENGTH} expected")
+    return "".join(c if c in _KEEP else "_" + c.encode().hex() for c in norm)
+
+
+# -- keys -------------------------------------------------------------------------------------
+def key_token(student_id: str, key: bytes) -> str:
+    """``uqk1.<id, base64url>.<key, hex>``: what a student pastes into ``quiz install-key``."""
+    sid = base64.urlsafe_b64encode(normalise_id(student_id).encode()).decode().rstrip("=")
+    return f"{TOKEN_PREFIX}.{sid}.{key.hex()}"
+
+
+def parse_token(token: str) -> tuple[str, bytes]:
+    """``(normalised id, key)`` of a token; raise :class:`KeyFileError` if it is not one."""
+    parts = token.strip().split(".")
+    try:
+        if len(parts) != 3 or parts[0] != TOKEN_PREFIX:
+            raise ValueError
+        sid = base64.urlsafe_b64decode(parts[1] + "=" * (-len(parts[1]) % 4)).decode()
+        key = bytes.fromhex(parts[2])
+        if len(key) < 16 or not sid:
+            raise ValueError
+    except (ValueError, binascii.Error, UnicodeDecodeError):
+        raise KeyFileError(f"not a quiz key: expected '{TOKEN_PREFIX}.<id>.<hex key>' as your instructor "
+                           "sent it (copy the whole line)") from None
+    return sid, key
+
+
+def issue_keys(roster_path: str | Path, keys_path: str | Path) -> tuple[int, int]:
+    """Give every roster student without a key a new one; write ``keys_path`` (0600).
+
+    Returns ``(new, kept)``. Keys already in ``keys_path`` are kept: re-issuing
+    would orphan the students' chains.
+    """
+    roster = load_roster(roster_path)
+    existing = load_keys(keys_path) if Path(keys_path).is_file() else {}
+    rows = [["student_id", "email", "name", "token", "install_command"]]
+    new = kept = 0
+    for e in roster.entries:
+        norm = normalise_id(e.student_id)
+        file_stem(e.student_id)  # refuse ids that cannot name a file
+        if norm in existing:
+            key, kept = existing[norm], kept + 1
+        else:
+            key, new = secrets.token_bytes(32), new + 1
+        token = key_token(e.student_id, key)
+        rows.append([e.student_id, e.email, e.name, token, f"umirobot-edu quiz install-key {token}"])
+    write_atomic(keys_path, csv_text(rows))
+    return new, kept
+
+
+def load_keys(keys_path: str | Path) -> dict[str, bytes]:
+    """``{normalised id: key}`` from a ``keys.csv`` written by :func:`issue_keys`."""
+    p = Path(keys_path)
+    try:
+        reader = csv.DictReader(io.StringIO(p.read_text(encoding="utf-8-sig")))
+        keys = {}
+        for row in reader:
+            sid, key = parse_token((row.get("token") or "").lstrip("'"))
+            keys[sid] = key
+    except (OSError, UnicodeDecodeError) as exc:
+        raise KeyFileError(f"{p}: cannot read the keys file ({exc})") from None
+    except KeyFileError as exc:
+        raise KeyFileError(f"{p}: {exc}") from None
+    return keys
+
+
+def _key_dir(key_dir: str | Path | None) -> Path:
+    return Path(key_dir or os.environ.get(ENV_KEY_DIR) or Path.home() / ".config" / "umirobot-edu" / "quiz-keys")
+
+
+def install_key(token: str, key_dir: str | Path | None = None) -> Path:
+    """Install a student's key (0600 in a 0700 folder); returns the key file's path."""
+    sid, key = parse_token(token)
+    folder = _key_dir(key_dir)
+    folder.mkdir(parents=True, exist_ok=True)
+    folder.chmod(0o700)
+    path = folder / f"{file_stem(sid)}.key"
+    write_atomic(path, key_token(sid, key) + "\n")
+    return path
+
+
+def find_key(student_id: str, key_dir: str | Path | None = None) -> bytes | None:
+    """The installed key of ``student_id``, or None (no key installed)."""
+    try:
+        path = _key_dir(key_dir) / f"{file_stem(student_id)}.key"
+        sid, key = parse_token(path.read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return None
+    return key if sid == normalise_id(student_id) else None
+
+
+# -- the chain --------------------------------------------------------------------------------
+SIGNED = ("id", "question", "choices", "time", "seq")
+
+
+def _mac(key: bytes, *parts) -> str:
+    message = json.dumps(parts, sort_keys=True, separators=(",", ":"), ensure_ascii=True)
+    return hmac.new(key, message.encode(), hashlib.sha256).hexdigest()
+
+
+def attempt_mac(key: bytes, quiz: str, student_id: str, attempt: dict, prev: str) -> str:
+    body = {k: attempt.get(k) for k in SIGNED}
+    return _mac(key, "attempt", quiz, normalise_id(student_id), body, prev)
+
+
+def seal_mac(key: bytes, quiz: str, student_id: str, count: int, head: str) -> str:
+    return _mac(key, "seal", quiz, normalise_id(student_id), count, head)
+
+
+def sign_new(key: bytes, quiz: str, student_id: str, on_disk: list[dict], new: list[dict]) -> tuple[list, dict]:
+    """Append ``new`` attempts (copies, signed) after ``on_disk``; returns (all attempts, seal)."""
+    head = on_disk[-1].get("mac", "") if on_disk else ""
+    signed = list(on_disk)
+    for a in new:
+        a = dict(a, prev=head)
+        a["mac"] = head = attempt_mac(key, quiz, student_id, a, head)
+        signed.append(a)
+    return signed, {"count": len(signed), "head": head, "mac": seal_mac(key, quiz, student_id, len(signed), head)}
+
+
+@dataclass
+class Verification:
+    counted: int  # attempts in the verified prefix
+    verified: str  # "key", "server" or "FAILED"
+    notes: list[str] = field(default_factory=list)
+
+
+def verify_chain(data: dict, quiz: str, key: bytes | None, server_key: bytes | None = None) -> Verification:
+    """Check a response file's chain; count attempts up to the first that fails.
+
+    A file signed by the server is checked with ``server_key``; any other with
+    the student's ``key``. Each failure is named: a missing key, an edited
+    attempt, a removed or reordered one, a cut-off end.
+    """
+    student, attempts = data.get("student", ""), data.get("attempts") or []
+    by_server = data.get("signer") == "server"
+    use = server_key if by_server else key
+    if use is None:
+        why = ("signed by the server, but no --server-key was given" if by_server
+               else f"no key was issued for {student!r} (not in keys.csv)")
+        return Verification(0, "FAILED", [f"not counted: {why}"])
+    head = ""
+    for i, a in enumerate(attempts):
+        if not isinstance(a, dict) or not isinstance(a.get("mac"), str):
+            return _broken(i, len(attempts), "is not signed")
+        if a.get("prev") != head:
+            what = ("the first attempt was removed, or the attempts reordered" if i == 0
+                    else "an attempt was removed or reordered before it")
+            return _broken(i, len(attempts), f"does not follow the one before ({what})")
+        if not hmac.compare_digest(a["mac"], attempt_mac(use, quiz, student, a, head)):
+            return _broken(i, len(attempts), "was edited, or signed with another student's key (forged)")
+        head = a["mac"]
+    seal = data.get("chain") if isinstance(data.get("chain"), dict) else {}
+    expected = seal_mac(use, quiz, student, len(attempts), head)
+    if seal.get("count") != len(attempts) or not hmac.compare_digest(str(seal.get("mac", "")), expected):
+        return Verification(len(attempts), "FAILED",
+                            ["the file's seal does not match: attempts were removed from its end"])
+    return Verification(len(attempts), "server" if by_server else "key",
+                        ["vouched for by the server"] if by_server else [])
+
+
+def _broken(i: int, total: int, what: str) -> Verification:
+    later = total - i - 1
+    rest = f"; it and {later} later attempt(s) not counted" if later else "; not counted"
+    return Verification(i, "FAILED", [f"attempt {i + 1} {what}{rest}"])

@@ -1,0 +1,108 @@
+"""The student edition's own README files (the instructor's READMEs describe what students never get)."""
+from __future__ import annotations
+
+EDITION_README = """\
+# umirobot-edu (student edition)
+
+Jupyter courseware and a small teaching library for the **UMIRobot**, a ~70 USD
+3D-printed 5-DoF arm with a gripper on an Arduino UNO, built for the course
+*Teleoperated robots: the basics of design, fabrication, and control*.
+
+Thirteen lecture notebooks build DH kinematics, quaternion errors and a
+constrained QP controller step by step; the same library drives a
+meshcat-visualised model of the arm or the real arm over USB serial.
+
+This is the **student edition**: the repository you clone. Your instructors
+release a new version during the term; `git pull` gets it.
+
+## The two commands
+
+On Linux or macOS with Python >= 3.10 (Debian: `python3-venv`):
+
+```bash
+./course          # set up .venv, install the package, open the course in JupyterLab
+./course test     # set up .venv (+ test extras, + Debian tools when root), run the tests
+```
+
+`./course` copies the course into your workspace (default `~/umirobot-course`)
+and opens JupyterLab at its index. Work there, not in this folder: after
+`git pull`, `./course` adds the new files to your workspace and never
+overwrites a file you changed.
+
+`./course test` runs the library's tests and every lecture notebook. As root it
+installs the Debian packages some tests need (Chromium, the AVR toolchain,
+simavr); as a normal user it says which are missing and those tests skip.
+Extra arguments go to pytest: `./course test -k quaternion -x`.
+
+On Windows (or by hand anywhere):
+
+```bash
+python -m venv .venv
+.venv/Scripts/python -m pip install -e .        # .venv/bin/python elsewhere
+.venv/Scripts/python -m umirobot_edu            # the course launcher
+```
+
+## The library in one screen
+
+```python
+from umirobot_edu import UMIRobot, connect
+
+robot = UMIRobot()                    # the DH table of the original control code
+pose = robot.fkine([0, 0.3, 0, 0, 0]) # pose.translation (m), pose.rotation [w, x, y, z]
+
+with connect("sim") as arm:           # or connect("/dev/ttyACM0") for the real arm
+    arm.set_targets([0, 0.3, 0, 0, 0], gripper=0.5)
+    print(arm.read().q)
+```
+
+## Commands
+
+`umirobot-edu` (or `.venv/bin/python -m umirobot_edu`) with no command opens the course.
+
+| command | what it does |
+|---|---|
+| `lab [--workspace DIR]` | copy the course into your workspace and open JupyterLab at the course index |
+| `doctor` | check your set-up: Python and packages, the viewer, serial ports, the dialout group |
+| `firmware build` / `firmware flash --port PORT` | build the UNO firmware with avr-gcc; upload it with avrdude (see `firmware/README.md`) |
+| `board --emulate` | run the firmware on an emulated UNO (simavr) |
+| `share PORT` | serve an arm to one remote client over RFC 2217 (see `docs/remote-teleoperation.md`) |
+
+## Layout
+
+- `lectures/` the thirteen notebooks and their exercise checks (`lecture_checks/`);
+- `assignments/` the graded assignments, one notebook each (see `assignments/README.md`);
+- `quizzes/` the weekly quizzes, taken in each lecture's last cell;
+- `umirobot_edu/` the library; `firmware/` the UNO sketch; `docs/` the guides;
+  `tests/` the library's tests; `deploy/jupyterhub/image/` what the course's
+  JupyterHub installs.
+
+## Licence and sources
+
+Our own code, MIT-licensed. The robot's facts come from the UMIRobot paper
+(Marinho, Lin, Zhao) and its public documentation (`docs/robot-facts.md`); the
+original UMIRobot software is GPL-3.0 and no line of it is copied here.
+"""
+
+ASSIGNMENTS_README = """\
+# Graded assignments
+
+One folder per assignment: the notebook you complete and hand in, and
+`assignment.json` (its title and the functions that are graded). Replace each
+`raise NotImplementedError(...)` with your code; keep every function's name
+and `def` line. The cells at the end run a few public checks; more tests run
+when your notebook is graded. The packages listed as `forbidden_imports` in
+`assignment.json` may not be imported by your code (they would compute the
+answer for you).
+
+Open the notebooks from your course workspace (`./course`), not from this
+folder, so `git pull` never conflicts with your work.
+"""
+
+QUIZZES_README = """\
+# Weekly quizzes
+
+`NN_name.quiz.json` is the quiz of lecture NN, taken in that lecture's last
+cell: every "Check" is saved to `responses/` next to the quiz in your
+workspace. The file holds no answer in clear, only what the notebook needs to
+say right or wrong at once.
+"""
