@@ -166,7 +166,12 @@ def hub(tmp_path_factory):
         match = re.search(r"password:\s+(\S+)", line)
         password = match.group(1) if match else None
     if password is None:
-        proc.kill()
+        # SIGINT first: the launcher then stops the hub, its proxy and the managed service (a kill orphans them)
+        proc.send_signal(signal.SIGINT)
+        try:
+            proc.wait(60)
+        except subprocess.TimeoutExpired:
+            proc.kill()
         log = state / "jupyterhub.log"
         pytest.fail("the demo hub did not start:\n" + "".join(lines) + (log.read_text()[-4000:] if log.exists() else ""))
     FIGURES["hub start (edition release + env) s"] = time.monotonic() - t0

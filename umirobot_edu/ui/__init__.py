@@ -17,11 +17,23 @@
 
 May import every layer below.
 """
-from .calibration_widget import CalibrationWidget
-from .master_inputs import SimulatedInputs
-from .panel import ControlPanel, EmergencyStopActive
-from .teleop_status import teleoperation_status
-from .widget_view import WidgetSink, widget_viewer
+from __future__ import annotations
 
-__all__ = ["ControlPanel", "CalibrationWidget", "EmergencyStopActive", "SimulatedInputs", "teleoperation_status",
-           "WidgetSink", "widget_viewer"]
+import importlib
+
+#: public name -> the module that defines it; loaded on first use, so that a lecture's
+#: ``from umirobot_edu.ui.quiz_widget import show_quiz`` does not pay for the panel, the
+#: controller and meshcat
+_NAMES = {
+    "CalibrationWidget": "calibration_widget", "SimulatedInputs": "master_inputs",
+    "ControlPanel": "panel", "EmergencyStopActive": "panel", "teleoperation_status": "teleop_status",
+    "WidgetSink": "widget_view", "widget_viewer": "widget_view",
+}
+
+__all__ = list(_NAMES)
+
+
+def __getattr__(name: str):
+    if name in _NAMES:
+        return getattr(importlib.import_module(f".{_NAMES[name]}", __name__), name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

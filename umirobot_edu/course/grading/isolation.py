@@ -122,7 +122,7 @@ def seccomp_program() -> bytes | None:
     return b"".join(struct.pack("=HBBI", *ins) for ins in program)
 
 
-def _pipe_with(data: bytes) -> int:
+def pipe_with(data: bytes) -> int:
     """The read end of a pipe already holding ``data`` (small: well under the pipe's buffer)."""
     r, w = os.pipe()
     try:
@@ -153,7 +153,7 @@ class IsolatedProcess:
         self.proc.wait()
 
 
-def _read_info(fd: int, deadline: float) -> dict:
+def read_info(fd: int, deadline: float) -> dict:
     """bwrap's ``--info-fd`` JSON (the namespace init's pid), or ``{}`` if it died first."""
     buf = b""
     while time.monotonic() < deadline:
@@ -204,10 +204,10 @@ def spawn(command: list[str], pass_fds: tuple[int, ...], env: dict[str, str], tm
         args += ["--uid", str(SANDBOX_ID), "--gid", str(SANDBOX_ID), "--disable-userns"]
     program = seccomp_program()
     if program is not None:
-        seccomp_fd = _pipe_with(program)
+        seccomp_fd = pipe_with(program)
         fds.append(seccomp_fd)
         args += ["--seccomp", str(seccomp_fd)]
-    args_fd = _pipe_with(b"".join(a.encode() + b"\0" for a in args))
+    args_fd = pipe_with(b"".join(a.encode() + b"\0" for a in args))
     fds.append(args_fd)
     try:
         proc = subprocess.Popen([bwrap_path() or "bwrap", "--args", str(args_fd), "--"] + command,
@@ -217,7 +217,7 @@ def spawn(command: list[str], pass_fds: tuple[int, ...], env: dict[str, str], tm
         for fd in fds[len(pass_fds):]:  # the launcher's own: the caller closes its pass_fds
             os.close(fd)
     try:
-        info = _read_info(info_r, time.monotonic() + 10.0)
+        info = read_info(info_r, time.monotonic() + 10.0)
         init_pid = info.get("child-pid") if isinstance(info.get("child-pid"), int) else None
         if as_root:
             if init_pid is not None:

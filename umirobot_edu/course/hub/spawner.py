@@ -17,9 +17,7 @@ Imported only by the hub process (it needs ``jupyterhub``).
 from __future__ import annotations
 
 import asyncio
-import json
 import os
-import select
 import shlex
 import signal
 import time
@@ -30,37 +28,9 @@ from jupyterhub.spawner import LocalProcessSpawner
 from jupyterhub.utils import random_port
 from traitlets import Integer, List, Unicode
 
-from ..grading.isolation import seccomp_program
+from ..grading.isolation import pipe_with, read_info, seccomp_program
 from . import sandbox
 from .workspace import WORKSPACE, seed_workspace
-
-
-def _pipe_with(data: bytes) -> int:
-    """The read end of a pipe already holding ``data`` (small: within a pipe's buffer)."""
-    r, w = os.pipe()
-    try:
-        os.write(w, data)
-    finally:
-        os.close(w)
-    return r
-
-
-def _read_info(fd: int, timeout_s: float) -> dict:
-    """bwrap's ``--info-fd`` JSON (holds ``child-pid``, the namespace init), ``{}`` if it died first."""
-    buf, deadline = b"", time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        readable, _, _ = select.select([fd], [], [], max(0.0, deadline - time.monotonic()))
-        if not readable:
-            break
-        chunk = os.read(fd, 4096)
-        if not chunk:
-            break
-        buf += chunk
-        try:
-            return json.loads(buf)
-        except ValueError:
-            continue
-    return {}
 
 
 def _children(pid: int) -> list[int]:
@@ -144,9 +114,9 @@ class BubblewrapSpawner(LocalProcessSpawner):
             args += ["--userns-block-fd", str(block_r)]
         program = seccomp_program()  # no TIOCSTI, no nested user namespaces
         if program is not None:
-            own_fds.append(_pipe_with(program))
+            own_fds.append(pipe_with(program))
             args += ["--seccomp", str(own_fds[-1])]
-        own_fds.append(_pipe_with(b"".join(a.encode() + b"\0" for a in args)))
+        own_fds.append(pipe_with(b"".join(a.encode() + b"\0" for a in args)))
         argv = [self.bwrap, "--args", str(own_fds[-1]), "--"] + cmd
         self.log.info("Spawning %s in a bubblewrap sandbox as uid %d", shlex.join(cmd), layout.uid)
         try:
@@ -156,7 +126,7 @@ class BubblewrapSpawner(LocalProcessSpawner):
             for fd in own_fds:
                 os.close(fd)
         try:
-            info = await asyncio.to_thread(_read_info, info_r, 20.0)
+            info = await asyncio.to_thread(read_info, info_r, time.monotonic() + 20.0)
             self.init_pid = int(info.get("child-pid") or 0)
             if as_root and self.init_pid:
                 for name in ("uid_map", "gid_map"):
