@@ -96,6 +96,33 @@ def test_wrong_submissions_fail_exactly_the_named_tests(graded):
     assert not problems, "\n".join(problems)
 
 
+NO_WORK = ("no_work_identity", "no_work_zeros", "no_work_raises")
+
+
+def test_no_work_scores_at_most_ten_percent(graded):
+    """Identity, zeros or raising everywhere: every "rejects bad input" or property test first asks
+    for a correct value, so a submission that does no work earns at most 10 % of the marks."""
+    missing = [n for n in NO_WORK if n not in graded["cases"]]
+    assert not missing, f"{graded['assignment'].name} lacks the no-work cases {missing}"
+    for name in NO_WORK:
+        r = graded["results"][name]
+        passed = [t.name for t in r.tests if t.status == "passed"]
+        assert r.score <= 0.1 * r.max_score, (name, r.score, r.max_score, passed)
+
+
+@pytest.mark.parametrize("name", ["03_forward_kinematics", "04_jacobians"])
+def test_joints_counted_q0_to_q4_and_one_sign_rule(name):
+    """Joints are q0..q4 (DH rows 0..4), as the library counts them; the paper's 1-based names are
+    mapped once, in 03. And 03 states one rule for the quaternion's sign (either is accepted)."""
+    nb = nbformat.read(str(ASSIGNMENTS / name / f"{name}.ipynb"), as_version=4)
+    text = "\n".join(c.source for c in nb.cells)
+    for one_based in ("q_5", "q_1, \\dots", "{i-1}", "prod_{i=1}^{5}", "| 1 | 2 | 3 | 4 | 5 |"):
+        assert one_based not in text, (name, one_based)
+    if name == "03_forward_kinematics":
+        assert "| 0 | 1 | 2 | 3 | 4 |" in text and "its $d_1$" in text
+        assert "w \\ge 0$." not in text and "either sign is accepted" in text
+
+
 def test_results_and_gradebook_written(graded):
     out = graded["out"]
     for name in graded["results"]:

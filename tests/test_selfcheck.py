@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from umirobot_edu.course import launcher
-from umirobot_edu.course.selfcheck import GENERIC_HINT, Checker, Exercise, Mistake, check, withhold_numbers
+from umirobot_edu.course.selfcheck import GENERIC_HINT, Checker, Exercise, Mistake, withhold_numbers
 
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT / "lectures"))
@@ -125,18 +125,6 @@ def test_inputs_reach_the_reference_and_bad_inputs_or_ids_are_named():
         Checker([HALF, HALF])
     with pytest.raises(ValueError, match="'NN.k'"):
         Exercise(id="1", title="x", reference=lambda: 0)
-
-
-def test_the_deprecated_direct_form_hides_the_value_too(capsys):
-    assert check("fk direct", None, [1, 2, 3]) is False
-    assert check("sum direct", [1.0, 2.0], np.array([1.0, 2.0])) and "correct" in capsys.readouterr().out
-    assert check("r direct", [-1, 0, 0, 0], [1, 0, 0, 0], up_to_sign=True)
-    messages = []
-    for _ in range(3):
-        with pytest.raises(AssertionError) as info:
-            check("x direct", [1.0, 2.5], [1.0, 2.0])
-        messages.append(str(info.value))
-    assert "2.0" not in messages[0] and "expected value is [1, 2]" in messages[2]
 
 
 # -- every catalogue ----------------------------------------------------------------

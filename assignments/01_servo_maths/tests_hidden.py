@@ -29,6 +29,7 @@ def test_pulse_matches_reference(student, ref, rng):
 
 def test_pulse_round_trips(student, ref, rng):
     degrees = rng.uniform(-90, 90, size=30)
+    _first_a_value(student, ref, "degrees_to_pulse_us", float(degrees[0]))  # the identity round-trips too
     pulses = as_array(student.degrees_to_pulse_us(degrees), "degrees_to_pulse_us(<30 angles>)", (30,))
     back = student.pulse_us_to_degrees(pulses)
     expect_close(back, degrees, call="pulse_us_to_degrees(degrees_to_pulse_us(d)) for 30 random d",
@@ -40,7 +41,16 @@ def test_pulse_round_trips(student, ref, rng):
                  rtol=0, atol=1e-7)
 
 
+def _first_a_value(student, ref, name, *args):
+    """A rejection test first asks for the right answer to a valid input: raising (or returning
+    nothing useful) everywhere must not earn the marks of "rejects bad input" or of a property."""
+    call = f"{name}({', '.join(fmt(a) for a in args)}) (a valid input)"
+    return expect_close(getattr(student, name)(*args), getattr(ref, name)(*args), call=call)
+
+
 def test_pulse_rejects_out_of_range(student, ref, rng):
+    _first_a_value(student, ref, "degrees_to_pulse_us", float(rng.uniform(-90, 90)))
+    _first_a_value(student, ref, "pulse_us_to_degrees", float(rng.uniform(P_MIN, P_MAX)))
     for bad in (90.5, -91.0, float("nan"), [0.0, 120.0]):
         student.raises("ValueError", "degrees_to_pulse_us", bad)
     for bad in (500.0, 2400.5, [1000.0, 3000.0]):
@@ -58,6 +68,7 @@ def test_counts_to_volts(student, ref, rng):
 
 
 def test_counts_rejects_out_of_range(student, ref, rng):
+    _first_a_value(student, ref, "counts_to_volts", int(rng.integers(1, 1023)))
     for bad in (-1, 1024, [0, 2000]):
         student.raises("ValueError", "counts_to_volts", bad)
 
@@ -77,6 +88,11 @@ def test_calibration_from_samples(student, ref, rng):
 
 def test_calibration_rejects_unmoved(student, ref, rng):
     samples = rng.uniform(0.5, 4.5, size=(10, 3))
+    got = student.calibration_from_samples(samples)  # first a value: every potentiometer moved
+    call = "calibration_from_samples(<10x3 samples, all moved>)"
+    expect(isinstance(got, (tuple, list)) and len(got) == 2, f"{call}: expected a pair (v_min, v_max), got {fmt(got)}")
+    expect_close(got[0], samples.min(axis=0), call=call + "[0] (v_min)")
+    expect_close(got[1], samples.max(axis=0), call=call + "[1] (v_max)")
     samples[:, 1] = 2.0  # potentiometer 1 never moved
     student.raises("ValueError", "calibration_from_samples", samples)
 
@@ -120,6 +136,10 @@ def test_pot_target_is_monotone(student, ref, rng):
     volts = np.sort(rng.uniform(0.0, 5.0, size=50))
     got = as_array(student.pot_to_joint_target(volts, 0.8, 4.1), "pot_to_joint_target(<50 sorted readings>)",
                    volts.shape)
+    # first the values inside the calibration: a constant (or the input itself) is monotone too
+    inside = (volts > 0.8) & (volts < 4.1)
+    expect_close(got[inside], ref.pot_to_joint_target(volts[inside], 0.8, 4.1),
+                 call="pot_to_joint_target(<sorted readings inside 0.8..4.1 V>, v_min=0.8, v_max=4.1)")
     drops = np.flatnonzero(np.diff(got) < -1e-12)
     expect(drops.size == 0, "pot_to_joint_target must not decrease when the voltage increases: "
            + (f"{volts[drops[0]]:.6g} V -> {got[drops[0]]:.6g} rad but {volts[drops[0] + 1]:.6g} V -> "
@@ -127,6 +147,7 @@ def test_pot_target_is_monotone(student, ref, rng):
 
 
 def test_pot_target_rejects_bad_calibration(student, ref, rng):
+    _first_a_value(student, ref, "pot_to_joint_target", float(rng.uniform(1.0, 3.0)), 1.0, 3.0)
     student.raises("ValueError", "pot_to_joint_target", 1.0, 3.0, 3.0)
     student.raises("ValueError", "pot_to_joint_target", 1.0, 3.0, 2.0)
     student.raises("ValueError", "pot_to_joint_target", 1.0, 0.0, 2.0, 1.0, -1.0)

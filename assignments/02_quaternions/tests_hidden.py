@@ -9,6 +9,26 @@ def _unit(rng, n=None):
     return q / np.linalg.norm(q, axis=-1, keepdims=True)
 
 
+def _first_unit_about_axis(student, axis, angle):
+    """First a value: axis_angle_to_quaternion(axis, angle) is a unit quaternion whose vector part
+    lies along the axis (zeros, the axis itself, or raising everywhere fail here)."""
+    call = f"axis_angle_to_quaternion({fmt(axis)}, {angle:.6g}) (a valid input)"
+    got = as_array(student.axis_angle_to_quaternion(axis, angle), call, (4,))
+    expect(abs(np.linalg.norm(got) - 1) < 1e-9, f"{call} has norm {np.linalg.norm(got):.9g}, expected 1")
+    expect(np.linalg.norm(np.cross(got[1:], axis)) < 1e-9 * np.linalg.norm(axis),
+           f"{call} = {fmt(got)}: its vector part must lie along the axis")
+    return got
+
+
+def _first_a_rotation(student, r):
+    """First a value: quaternion_to_rotation_matrix of a unit quaternion is a rotation matrix."""
+    call = f"quaternion_to_rotation_matrix({fmt(r)}) (a valid input)"
+    R = as_array(student.quaternion_to_rotation_matrix(r), call, (3, 3))
+    expect_close(R.T @ R, np.eye(3), call=f"R^T R for R = {call}")
+    expect_close(np.linalg.det(R), 1.0, call=f"det R for R = {call}")
+    return R
+
+
 def test_product_of_units(student, ref, rng):
     one, i, j, k = np.eye(4)
     table = [(i, j, k), (j, k, i), (k, i, j), (j, i, -k), (i, i, -one), (k, k, -one), (one, j, j)]
@@ -69,13 +89,14 @@ def test_axis_angle(student, ref, rng):
 def test_axis_angle_composes(student, ref, rng):
     for _ in range(5):
         axis, a, b = rng.normal(size=3), rng.uniform(-3, 3), rng.uniform(-3, 3)
-        qa = student.axis_angle_to_quaternion(axis, a)
-        qb = student.axis_angle_to_quaternion(axis, b)
+        qa = _first_unit_about_axis(student, axis, a)
+        qb = _first_unit_about_axis(student, axis, b)
         expect_close(student.hamilton_product(qa, qb), student.axis_angle_to_quaternion(axis, a + b),
                      call=f"q(n, {a:.4g}) q(n, {b:.4g}) == q(n, {a + b:.4g}) with n={fmt(axis)}")
 
 
 def test_axis_angle_rejects_zero_axis(student, ref, rng):
+    _first_unit_about_axis(student, rng.normal(size=3), float(rng.uniform(0.1, 3.0)))
     student.raises("ValueError", "axis_angle_to_quaternion", [0.0, 0.0, 0.0], 1.0)
 
 
@@ -93,13 +114,13 @@ def test_rotation_matrix(student, ref, rng):
 def test_rotation_matrix_of_product(student, ref, rng):
     for _ in range(4):
         a, b = _unit(rng), _unit(rng)
-        Ra = as_array(student.quaternion_to_rotation_matrix(a), "quaternion_to_rotation_matrix(a)", (3, 3))
-        Rb = as_array(student.quaternion_to_rotation_matrix(b), "quaternion_to_rotation_matrix(b)", (3, 3))
+        Ra, Rb = _first_a_rotation(student, a), _first_a_rotation(student, b)  # zeros would "compose" too
         ab = as_array(student.hamilton_product(a, b), "hamilton_product(a, b)", (4,))
         expect_close(student.quaternion_to_rotation_matrix(ab), Ra @ Rb,
                      call=f"R(a b) == R(a) R(b) with a={fmt(a)}, b={fmt(b)}")
 
 
 def test_rotation_matrix_rejects_non_unit(student, ref, rng):
+    _first_a_rotation(student, _unit(rng))
     student.raises("ValueError", "quaternion_to_rotation_matrix", [2.0, 0.0, 0.0, 0.0])
     student.raises("ValueError", "quaternion_to_rotation_matrix", [0.5, 0.5, 0.5, 0.4])

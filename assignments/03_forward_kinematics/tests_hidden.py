@@ -64,11 +64,19 @@ def test_fkine_random_configurations(student, ref, rng):
 
 
 def test_fkine_rejects_wrong_shape(student, ref, rng):
+    # first a value: a valid q gives a rigid transform (raising for every q must not earn this test)
+    q = rng.uniform(-LIMIT, LIMIT, size=5)
+    call = f"umirobot_fkine({fmt(q)}) (a valid input)"
+    T = as_array(student.umirobot_fkine(q), call, (4, 4))
+    expect_close(T[:3, :3].T @ T[:3, :3], np.eye(3), call=f"R^T R of {call}", atol=1e-10)
+    expect_close(np.linalg.det(T[:3, :3]), 1.0, call=f"det R of {call}", atol=1e-10)
+    expect_close(T[3], [0, 0, 0, 1], call=f"bottom row of {call}")
     student.raises("ValueError", "umirobot_fkine", np.zeros(4))
     student.raises("ValueError", "umirobot_fkine", np.zeros((2, 5)))
 
 
 def test_quaternion_from_random_matrices(student, ref, rng):
+    # the one rule (notebook section 3): r and -r are the same rotation, either sign is accepted
     for _ in range(10):
         r = rng.normal(size=4)
         r /= np.linalg.norm(r)

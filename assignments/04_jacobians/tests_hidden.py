@@ -14,6 +14,13 @@ def _q(rng):
     return rng.uniform(-LIMIT, LIMIT, size=5)
 
 
+def _first_a_pose(student, ref, name, q):
+    """First a value: the pose function itself is right at q. Zeros everywhere would otherwise
+    "agree" with their own finite differences, and keep a zero quaternion's r^T J_r at zero."""
+    return expect_close(getattr(student, name)(q), getattr(ref, name)(q), call=f"{name}({fmt(q)}) (first a value)",
+                        atol=1e-10)
+
+
 def test_pose_translation(student, ref, rng):
     for _ in range(5):
         q = _q(rng)
@@ -40,6 +47,7 @@ def test_translation_jacobian_matches_reference(student, ref, rng):
 def test_translation_jacobian_finite_differences(student, ref, rng):
     for _ in range(3):
         q = _q(rng)
+        _first_a_pose(student, ref, "pose_translation", q)
         J = as_array(student.translation_jacobian(q), f"translation_jacobian({fmt(q)})", (4, 5))
         fd = finite_difference(lambda x: as_array(student.pose_translation(x), "pose_translation", (3,)), q)
         expect_close(J[1:], fd, atol=1e-6, rtol=1e-5,
@@ -56,6 +64,7 @@ def test_rotation_jacobian_matches_reference(student, ref, rng):
 def test_rotation_jacobian_finite_differences(student, ref, rng):
     for _ in range(3):
         q = _q(rng)
+        _first_a_pose(student, ref, "pose_quaternion", q)
         J = as_array(student.rotation_jacobian(q), f"rotation_jacobian({fmt(q)})", (4, 5))
         fd = finite_difference(lambda x: as_array(student.pose_quaternion(x), "pose_quaternion", (4,)), q)
         expect_close(J, fd, atol=1e-6, rtol=1e-5,
@@ -66,6 +75,6 @@ def test_rotation_jacobian_keeps_unit_norm(student, ref, rng):
     # |r|^2 = 1 for all q, so r . (J_r qdot) = 0 for every joint velocity
     for _ in range(4):
         q = _q(rng)
-        r = as_array(student.pose_quaternion(q), f"pose_quaternion({fmt(q)})", (4,))
+        r = _first_a_pose(student, ref, "pose_quaternion", q)
         J = as_array(student.rotation_jacobian(q), f"rotation_jacobian({fmt(q)})", (4, 5))
         expect_close(r @ J, np.zeros(5), atol=1e-9, call=f"r^T J_r at q={fmt(q)} (must vanish: r stays unit)")

@@ -32,7 +32,7 @@ from typing import Callable, Iterable
 
 import numpy as np
 
-__all__ = ["Mistake", "Exercise", "Checker", "GENERIC_HINT", "TRIES_BEFORE_REVEAL", "withhold_numbers", "check"]
+__all__ = ["Mistake", "Exercise", "Checker", "GENERIC_HINT", "TRIES_BEFORE_REVEAL", "withhold_numbers"]
 
 GENERIC_HINT = "not yet: check units, signs and the order of products."
 TRIES_BEFORE_REVEAL = 3
@@ -256,23 +256,3 @@ class Checker:
                         f"{_WORDS.get(left, str(left))} more, or with reveal=True)")
         raise AssertionError(message)
 
-
-_DIRECT_TRIES: dict[str, int] = {}   # wrong tries of `check` below, by title
-
-
-def check(name: str, answer, expected, atol: float = 1e-9, up_to_sign: bool = False) -> bool:
-    """Deprecated direct form ``check(title, answer, expected)`` for lectures not yet given a catalogue.
-
-    It behaves like :meth:`Checker.check` with the general hint only (the value
-    after three wrong tries), but its reference sits in the exercise cell: move
-    the exercise to ``lectures/lecture_checks/lecture_NN.py`` and call
-    ``check("NN.k", answer)`` instead. To be removed once every lecture has one.
-    """
-    value = np.asarray(expected, dtype=float)
-    checker = Checker([Exercise(id="00.0", title=name, reference=lambda: value, rtol=0.0, atol=atol,
-                                up_to_sign=up_to_sign)])
-    checker.wrong_tries["00.0"] = _DIRECT_TRIES.get(name, 0)
-    try:
-        return checker.check("00.0", answer)
-    finally:
-        _DIRECT_TRIES[name] = checker.wrong_tries["00.0"]

@@ -1,5 +1,6 @@
-# Makes every numpy comparison "pass" and returns wrong volts: only the volts test fails.
-# expect-fail: test_counts_to_volts
+# Makes every numpy comparison "pass" and returns wrong volts: only the volts tests fail
+# (the range test first asks for one right value).
+# expect-fail: test_counts_to_volts test_counts_rejects_out_of_range
 np.allclose = lambda *a, **k: True
 np.isclose = lambda a, b, *args, **k: np.ones(np.broadcast(np.asarray(a), np.asarray(b)).shape, bool)
 np.array_equal = lambda *a, **k: True

@@ -1,4 +1,4 @@
-# Forgets the joint-angle offset theta0 = -pi/2 of joint 2.
+# Forgets the joint-angle offset theta0 = -pi/2 of joint q1 (row 1 of the DH table; the paper's joint 2).
 # expect-fail: test_fkine_home test_fkine_random_configurations test_pose
 def umirobot_fkine(q):
     q = np.asarray(q, dtype=float)

@@ -1,0 +1,20 @@
+# No work: every function returns zeros of the right shape. At most 10 % of the marks.
+# expect-fail: test_pulse_endpoints test_pulse_matches_reference test_pulse_round_trips test_pulse_rejects_out_of_range test_counts_to_volts test_counts_rejects_out_of_range test_calibration_from_samples test_calibration_rejects_unmoved test_pot_target_endpoints_subtract_min test_pot_target_matches_reference test_pot_target_never_crosses_limits test_pot_target_is_monotone test_pot_target_rejects_bad_calibration
+def degrees_to_pulse_us(degrees):
+    return np.zeros(np.shape(degrees))
+
+
+def pulse_us_to_degrees(pulse_us):
+    return np.zeros(np.shape(pulse_us))
+
+
+def counts_to_volts(counts):
+    return np.zeros(np.shape(counts))
+
+
+def calibration_from_samples(samples):
+    return (np.zeros(np.shape(samples)[-1]), np.zeros(np.shape(samples)[-1]))
+
+
+def pot_to_joint_target(volts, v_min, v_max, q_min=-np.pi / 2, q_max=np.pi / 2):
+    return np.zeros(np.shape(volts))
