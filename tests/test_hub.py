@@ -20,12 +20,12 @@ import signal
 import subprocess
 import sys
 import time
-import uuid
 from pathlib import Path
 
 import pytest
 
 from conftest import require_tool
+from hub_support import run_code
 
 ROOT = Path(__file__).resolve().parents[1]
 USERS = ("alice", "bob")
@@ -197,42 +197,6 @@ def test_alice_is_refused_bobs_server_and_api(hub):
     assert reply.status_code in (302, 403) and reply.status_code != 200
 
 
-def _run_code(hub, user: str, code: str) -> str:
-    """Run ``code`` in a new kernel of ``user``'s server (kernels REST API and its WebSocket); its stdout."""
-    import websocket
-
-    token = hub["tokens"][user]
-    kernel = _api(hub, token, "POST", f"/user/{user}/api/kernels", json={"name": "python3"})
-    assert kernel.status_code == 201, kernel.text
-    kernel_id = kernel.json()["id"]
-    ws = websocket.create_connection(f"ws://127.0.0.1:{hub['port']}/user/{user}/api/kernels/{kernel_id}/channels",
-                                     header=[f"Authorization: token {token}"], timeout=60)
-    try:
-        msg_id = uuid.uuid4().hex
-        ws.send(json.dumps({
-            "header": {"msg_id": msg_id, "username": user, "session": uuid.uuid4().hex,
-                       "msg_type": "execute_request", "version": "5.3"},
-            "parent_header": {}, "metadata": {}, "channel": "shell", "buffers": [],
-            "content": {"code": code, "silent": False, "store_history": False, "user_expressions": {},
-                        "allow_stdin": False, "stop_on_error": True}}))
-        out, deadline = [], time.monotonic() + 60
-        while time.monotonic() < deadline:
-            msg = json.loads(ws.recv())
-            if msg.get("parent_header", {}).get("msg_id") != msg_id:
-                continue
-            kind = msg["header"]["msg_type"]
-            if kind == "stream":
-                out.append(msg["content"]["text"])
-            elif kind == "error":
-                raise AssertionError("\n".join(msg["content"]["traceback"]))
-            elif kind == "status" and msg["content"]["execution_state"] == "idle":
-                break
-        return "".join(out)
-    finally:
-        ws.close()
-        _api(hub, token, "DELETE", f"/user/{user}/api/kernels/{kernel_id}")
-
-
 PROBE = r"""
 import json, os, pathlib, umirobot_edu
 procs = []
@@ -271,7 +235,7 @@ def test_servers_are_sandboxed_apart(hub):
     seen = {}
     for user in USERS:
         code = f"PATHS = {paths!r}\n" + PROBE
-        seen[user] = json.loads(_run_code(hub, user, code).strip().splitlines()[-1])
+        seen[user] = json.loads(run_code(hub, user, code).strip().splitlines()[-1])
     alice, bob = seen["alice"], seen["bob"]
     assert alice["uid"] != bob["uid"] and alice["uid"] >= 200000 and bob["uid"] >= 200000
     assert alice["home"] == "/home/alice" and alice["homes"] == ["alice"] and bob["homes"] == ["bob"]
@@ -301,7 +265,7 @@ def test_alice_cannot_use_bobs_server_over_loopback_without_his_token(hub):
             "req = urllib.request.Request(url, headers={'Authorization': 'token ' + os.environ['JUPYTERHUB_API_TOKEN']})\n"
             "try:\n    print(urllib.request.urlopen(req, timeout=10).status)\n"
             "except urllib.error.HTTPError as e:\n    print(e.code)\n")
-    assert _run_code(hub, "alice", code).strip() == "403"
+    assert run_code(hub, "alice", code).strip() == "403"
 
 
 LECTURE_08 = "lectures/08_dh_forward_kinematics.ipynb"

@@ -24,7 +24,6 @@ import signal
 import subprocess
 import sys
 import time
-import uuid
 from datetime import datetime, timedelta, timezone
 from pathlib import Path
 
@@ -32,6 +31,7 @@ import nbformat
 import pytest
 
 from conftest import require_tool
+from hub_support import run_code
 
 ROOT = Path(__file__).resolve().parents[1]
 QUIZ = "01_welcome_and_the_kit"
@@ -229,45 +229,6 @@ def _start_server(hub, user: str) -> None:
     pytest.fail(f"{user}'s server did not start:\n" + (hub["state"] / "jupyterhub.log").read_text()[-4000:])
 
 
-def _run_code(hub, user: str, code: str) -> str:
-    """Run ``code`` in a new kernel of ``user``'s server; its stdout."""
-    import requests
-    import websocket
-
-    token = hub["tokens"][user]
-    headers = {"Authorization": f"token {token}"}
-    kernel = requests.post(f"{hub['url']}/user/{user}/api/kernels", json={"name": "python3"}, headers=headers,
-                           timeout=30)
-    assert kernel.status_code == 201, kernel.text
-    kernel_id = kernel.json()["id"]
-    ws = websocket.create_connection(f"ws://127.0.0.1:{hub['port']}/user/{user}/api/kernels/{kernel_id}/channels",
-                                     header=[f"Authorization: token {token}"], timeout=90)
-    try:
-        msg_id = uuid.uuid4().hex
-        ws.send(json.dumps({
-            "header": {"msg_id": msg_id, "username": user, "session": uuid.uuid4().hex,
-                       "msg_type": "execute_request", "version": "5.3"},
-            "parent_header": {}, "metadata": {}, "channel": "shell", "buffers": [],
-            "content": {"code": code, "silent": False, "store_history": False, "user_expressions": {},
-                        "allow_stdin": False, "stop_on_error": True}}))
-        out, deadline = [], time.monotonic() + 90
-        while time.monotonic() < deadline:
-            msg = json.loads(ws.recv())
-            if msg.get("parent_header", {}).get("msg_id") != msg_id:
-                continue
-            kind = msg["header"]["msg_type"]
-            if kind == "stream":
-                out.append(msg["content"]["text"])
-            elif kind == "error":
-                raise AssertionError("\n".join(msg["content"]["traceback"]))
-            elif kind == "status" and msg["content"]["execution_state"] == "idle":
-                break
-        return "".join(out)
-    finally:
-        ws.close()
-        requests.delete(f"{hub['url']}/user/{user}/api/kernels/{kernel_id}", headers=headers, timeout=30)
-
-
 def test_hub_serves_the_edition_and_registers_the_service(hub):
     edition = hub["state"] / "edition"
     assert (edition / "lectures").is_dir() and not list(edition.rglob("tests_hidden.py"))
@@ -293,7 +254,7 @@ def test_a_student_cannot_submit_as_another(hub):
 def test_a_token_from_bobs_server_acts_only_as_bob(hub):
     """Bob's server token (what a student could take from his kernel) records bob, never the body's name."""
     _start_server(hub, "bob")
-    bobs_server_token = _run_code(hub, "bob", "import os; print(os.environ['JUPYTERHUB_API_TOKEN'])").strip()
+    bobs_server_token = run_code(hub, "bob", "import os; print(os.environ['JUPYTERHUB_API_TOKEN'])").strip()
     assert bobs_server_token and bobs_server_token != hub["tokens"]["bob"]
     q = _quiz().questions[1]
     wrong = next(c.letter for c in q.choices if not c.correct)
@@ -347,7 +308,7 @@ def test_end_to_end_submit_collect_grade_gradebook(hub, tmp_path):
         f"    entry = SubmitButton({ASSIGNMENT!r}, 'mine.ipynb').submit(save=False)\n"
         "    print(json.dumps({'hub': w.hub, 'ok': ok, 'student': w.student_box.value, 'status': w.status.value,\n"
         "                      'entry': entry}))\n")
-    alice = json.loads(_run_code(hub, "alice", code).strip().splitlines()[-1])
+    alice = json.loads(run_code(hub, "alice", code).strip().splitlines()[-1])
     if "widget_error" in alice:  # a packaging problem of the ui package, not of the service: say it loudly
         import warnings
 
@@ -365,7 +326,7 @@ def test_end_to_end_submit_collect_grade_gradebook(hub, tmp_path):
         "b = submit_notebook(os.path.expanduser('~/umirobot-course/assignments/02_quaternions/02_quaternions.ipynb'),"
         " '02_quaternions')\n"
         "print(json.dumps([a, b]))\n")
-    bob = json.loads(_run_code(hub, "bob", bob_code).strip().splitlines()[-1])
+    bob = json.loads(run_code(hub, "bob", bob_code).strip().splitlines()[-1])
     assert [e["student"] for e in bob] == ["bob", "bob"] and [e["late"] for e in bob] == [False, True]
 
     env = dict(os.environ, JUPYTERHUB_API_TOKEN=hub["tokens"]["alice"])

@@ -59,9 +59,18 @@ def visible_paths() -> list[str]:
     user_site = site.getusersitepackages()
     if user_site in sys.path and os.path.isdir(user_site):
         wanted.add(user_site)
-    real = sorted({os.path.realpath(p) for p in wanted if p and os.path.isdir(p)} |
-                  {p for p in wanted if p and os.path.isdir(p)})
-    # drop what a bound parent already shows; /usr is bound whole
+    return minimal_binds(wanted, keep_links=True)
+
+
+def minimal_binds(paths, keep_links: bool = False) -> list[str]:
+    """The folders to bind so that all of ``paths`` are visible, fewest first.
+
+    Real paths (and, with ``keep_links``, the symlinked spellings too, so both
+    resolve inside), without those under ``/usr`` (bound whole) or under
+    another one in the list.
+    """
+    existing = {p for p in paths if p and os.path.isdir(p)}
+    real = sorted({os.path.realpath(p) for p in existing} | (existing if keep_links else set()))
     kept: list[str] = []
     for path in real:
         if path == "/usr" or path.startswith("/usr/"):

@@ -29,6 +29,8 @@ import re
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from ..grading.isolation import minimal_binds
+
 #: /etc entries a Jupyter server and its kernels read (name resolution, TLS roots, fonts, time zone)
 ETC_ENTRIES = ("hosts", "resolv.conf", "nsswitch.conf", "host.conf", "gai.conf", "services", "protocols",
                "ssl", "ca-certificates", "fonts", "localtime", "timezone", "mime.types", "alternatives",
@@ -112,7 +114,7 @@ def bwrap_args(layout: Layout, as_root: bool) -> list[str]:
             args += ["--ro-bind", "/etc/" + name, "/etc/" + name]
     for name in ("passwd", "group"):
         args += ["--ro-bind", str(layout.etc_dir / name), "/etc/" + name]
-    kept = _minimal(layout.read_only)
+    kept = minimal_binds(layout.read_only)
     args += _parents(kept)
     for path in kept:
         args += ["--ro-bind", path, path]
@@ -121,18 +123,6 @@ def bwrap_args(layout: Layout, as_root: bool) -> list[str]:
     if not as_root:
         args += ["--uid", str(layout.uid), "--gid", str(layout.uid), "--disable-userns"]
     return args
-
-
-def _minimal(paths: list[str]) -> list[str]:
-    """Real paths, without those under /usr (bound whole) or under another one in the list."""
-    real = sorted({os.path.realpath(p) for p in paths if p and os.path.isdir(p)})
-    kept: list[str] = []
-    for path in real:
-        if path == "/usr" or path.startswith("/usr/"):
-            continue
-        if not any(path.startswith(k.rstrip("/") + "/") for k in kept):
-            kept.append(path)
-    return kept
 
 
 def drop_privileges(uid: int, command: list[str]) -> list[str]:
