@@ -15,6 +15,7 @@ Units are the same everywhere:
 """
 from __future__ import annotations
 
+import math
 import numbers
 import threading
 from abc import ABC, abstractmethod
@@ -75,15 +76,16 @@ class ArmState:
     @classmethod
     def from_firmware(cls, servo_degrees, pot_counts, digital, time: float) -> "ArmState":
         """Build a state from the firmware's integer units (degrees, ADC counts)."""
-        deg = np.asarray(servo_degrees, dtype=int).reshape(N_SERVOS)
+        # np.array copies: the state never shares memory with the firmware's lists
+        deg = np.array(servo_degrees, dtype=int).reshape(N_SERVOS)
         rad = np.deg2rad(deg.astype(float))
         return cls(
-            q=rad[:N_JOINTS].copy(),
+            q=rad[:N_JOINTS],
             gripper=float(rad[N_JOINTS]),
             potentiometers=counts_to_volts(pot_counts),
-            digital_inputs=np.asarray(digital, dtype=int).reshape(N_DIGITAL_INPUTS).copy(),
+            digital_inputs=np.array(digital, dtype=int).reshape(N_DIGITAL_INPUTS),
             time=float(time),
-            servo_degrees=deg.copy(),
+            servo_degrees=deg,
         )
 
 
@@ -120,21 +122,25 @@ def targets_to_degrees(q, gripper: float, limit_rad: float = JOINT_LIMIT_RAD) ->
         raise ValueError(
             f"joint targets must have shape (5,) (radians, one per joint), got shape {arr.shape}"
         )
-    g = float(gripper)
-    full = np.append(arr, g)
-    if not np.all(np.isfinite(full)):
-        raise ValueError(f"joint targets must be finite numbers, got q={arr.tolist()}, gripper={g}")
+    # plain floats: this runs once per command, at the loop's rate, and NumPy's per-call cost dominates
+    full = arr.tolist() + [float(gripper)]
+    if not all(map(math.isfinite, full)):
+        raise ValueError(f"joint targets must be finite numbers, got q={full[:N_JOINTS]}, gripper={full[-1]}")
     tol = 1e-9
-    bad = np.flatnonzero(np.abs(full) > limit_rad + tol)
-    if bad.size:
+    bad = [i for i, v in enumerate(full) if abs(v) > limit_rad + tol]
+    if bad:
         names = [f"q{i}" if i < N_JOINTS else "gripper" for i in bad]
         raise ValueError(
             "joint targets outside the limits [-pi/2, pi/2] rad: "
             + ", ".join(f"{n}={full[i]:.4f}" for n, i in zip(names, bad))
             + " (clip them first, e.g. np.clip(q, robot.q_min, robot.q_max))"
         )
-    deg = np.rint(np.rad2deg(full)).astype(int)
-    return np.clip(deg, -SERVO_LIMIT_DEG, SERVO_LIMIT_DEG)
+    # round half to even, as np.rint; 180/pi as np.rad2deg multiplies
+    deg = [min(max(round(v * _DEG_PER_RAD), -SERVO_LIMIT_DEG), SERVO_LIMIT_DEG) for v in full]
+    return np.array(deg, dtype=int)
+
+
+_DEG_PER_RAD = 180.0 / math.pi
 
 
 def _check_real(value, what: str) -> None:

@@ -321,6 +321,9 @@ def _check_index(index: int, n: int, what: str) -> int:
 
 
 def _check_counts(counts) -> tuple[int, ...]:
+    if type(counts) in (list, tuple) and len(counts) == N_POTENTIOMETERS \
+            and all(type(v) is int and 0 <= v <= ADC_MAX_COUNTS for v in counts):
+        return tuple(counts)  # plain ints, checked without NumPy: the simulated board's per-step path
     values = np.asarray(counts).reshape(-1)
     if values.shape != (N_POTENTIOMETERS,) or values.dtype.kind not in "iu" \
             or np.any(values < 0) or np.any(values > ADC_MAX_COUNTS):

@@ -49,8 +49,8 @@ import weakref
 
 import numpy as np
 
-from .base import Arm, ArmError, ArmState, Inputs, Stepping, volts_to_counts
-from .board import ADC_REFERENCE_V, N_DIGITAL_INPUTS, N_POTENTIOMETERS, N_SERVOS
+from .base import Arm, ArmError, ArmState, Inputs, Stepping
+from .board import ADC_MAX_COUNTS, ADC_REFERENCE_V, N_DIGITAL_INPUTS, N_POTENTIOMETERS, N_SERVOS
 from .firmware_model import OUR_FIRMWARE, FirmwareBehaviour, FirmwareModel, firmware_behaviour
 from .protocol import encode_command
 
@@ -123,7 +123,7 @@ class SimulatedArm(Arm):
         self._stop = threading.Event()
         self._inputs = _SimulatedInputs(self)
         self._stepping = None if self.realtime else _SimulatedStepping(self)
-        self._status = self._snapshot(time.monotonic() if self.realtime else 0.0)
+        self._publish(time.monotonic() if self.realtime else 0.0)
         if self.realtime:
             self._thread = threading.Thread(
                 target=_run_realtime,
@@ -134,9 +134,16 @@ class SimulatedArm(Arm):
             self._thread.start()
 
     # -- the firmware loop ---------------------------------------------------------
-    def _snapshot(self, when: float) -> ArmState:
+    @property
+    def _status(self) -> ArmState:
+        """The last status line as a state, built when first asked for (lock held): most loops are never read."""
+        if self._status_state is None:
+            self._status_state = ArmState.from_firmware(*self._status_line)
+        return self._status_state
+
+    def _publish(self, when: float) -> None:
         fw = self._firmware
-        return ArmState.from_firmware(fw.angles, fw.pot_counts, fw.digital, when)
+        self._status_line, self._status_state = (fw.angles, fw.pot_counts, fw.digital, when), None
 
     def _firmware_loop(self, when: float) -> None:
         """One loop period of the board: slew, sample inputs, parse, publish the status line. Lock held."""
@@ -145,7 +152,7 @@ class SimulatedArm(Arm):
             fw.receive(self._command)  # the latest target, right after the last status line
         if not fw.loop():
             return  # the original's parser waits for bytes: no status line
-        self._status = self._snapshot(when)
+        self._publish(when)
         self._loop_times.append(when)
         while self._loop_times and when - self._loop_times[0] > _RATE_WINDOW_S:
             self._loop_times.popleft()
@@ -385,16 +392,18 @@ def _check_index(index: int, n: int, what: str) -> int:
     return int(index)
 
 
-def _check_volts(volts, n: int = N_POTENTIOMETERS) -> np.ndarray:
+def _check_volts(volts, n: int = N_POTENTIOMETERS) -> list[int]:
     v = np.asarray(volts, dtype=float)
     if v.shape != (n,):
         raise ValueError(f"potentiometer voltages must have shape ({n},) (volts), got shape {v.shape}")
-    if not np.all(np.isfinite(v)) or np.any(v < 0) or np.any(v > ADC_REFERENCE_V):
+    values = v.tolist()  # plain floats: called once per loop step, where NumPy's per-call cost dominates
+    if not all(0.0 <= x <= ADC_REFERENCE_V for x in values):  # NaN fails too
         raise ValueError(
             f"potentiometer voltages must be finite and within [0, {ADC_REFERENCE_V}] V "
-            f"(the UNO's ADC range), got {v.tolist()}"
+            f"(the UNO's ADC range), got {values}"
         )
-    return volts_to_counts(v)
+    # the nearest count, as volts_to_counts (round half to even, like np.rint)
+    return [round(x / ADC_REFERENCE_V * ADC_MAX_COUNTS) for x in values]
 
 
 def _check_digital(values, n: int = N_DIGITAL_INPUTS) -> np.ndarray:

@@ -133,6 +133,9 @@ def stacked_rows(constraints, q: np.ndarray, pose, J_t: np.ndarray):
     if not constraints:
         return None, None
     rows = [c.rows(q, pose, J_t) for c in constraints]
+    if len(rows) == 1:  # the usual case (the table plane): no stacking, which costs more than the row
+        W_x, w_x = rows[0]
+        return np.atleast_2d(W_x), np.atleast_1d(w_x)
     return np.vstack([r[0] for r in rows]), np.concatenate([r[1] for r in rows])
 
 

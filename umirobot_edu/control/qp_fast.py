@@ -148,7 +148,7 @@ class QuadprogStep:
         for u_i, q_i, lo_i, hi_i in zip(u.tolist(), q.tolist(), self.q_lo_list, self.q_hi_list):
             if not k * (lo_i - q_i) <= u_i <= k * (hi_i - q_i):
                 return None
-        if W_x is not None and not np.all(W_x @ u <= w_x):
+        if W_x is not None and not (W_x @ u <= w_x).all():
             return None
         return u
 

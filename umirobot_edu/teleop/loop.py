@@ -170,7 +170,8 @@ class Teleoperation:
             If a target is NaN/infinite or not five joints.
         """
         q = np.asarray(q, dtype=float)
-        if q.shape != (self.robot.n,) or not np.all(np.isfinite(q)) or not math.isfinite(float(gripper)):
+        if q.shape != (self.robot.n,) or not all(map(math.isfinite, q.tolist())) \
+                or not math.isfinite(float(gripper)):
             raise TeleoperationError(
                 f"the master produced an unusable target q={np.asarray(q).tolist()}, gripper={gripper}; "
                 "nothing was sent (the follower holds its last target)"
