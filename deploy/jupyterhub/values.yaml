@@ -38,7 +38,7 @@ singleuser:
       exec:
         command: [python, -m, umirobot_edu.course.hub.workspace, /opt/umirobot-course, /home/jovyan/umirobot-course]
   cpu:
-    guarantee: 0.25
+    guarantee: 0.5    # half a core: one student's live control loop with the view (docs/deploy.md, Sizing)
     limit: 1
   memory:
     guarantee: 1G

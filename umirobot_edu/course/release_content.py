@@ -48,7 +48,7 @@ INSTRUCTOR_TESTS = (
     "test_grading.py", "test_grading_assignments.py", "test_grading_references.py", "test_gradebook.py",
     "test_quiz_format.py", "test_quiz_student.py", "test_quiz_grade.py", "test_quiz_export.py",
     "test_quiz_keys.py", "test_lectures.py", "test_layout.py", "test_hub.py", "test_hub_deploy.py", "test_hub_service.py",
-    "test_release.py",
+    "test_hub_load.py", "test_release.py",
 )
 #: what those tests import from beside them
 TEST_HELPERS = ("conftest.py", "fake_board.py", "waiting.py")
