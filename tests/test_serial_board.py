@@ -11,6 +11,7 @@ from __future__ import annotations
 import os
 import subprocess
 import sys
+import time
 import warnings
 
 import numpy as np
@@ -163,6 +164,24 @@ def test_auto_reconnect_comes_back_by_itself_and_waits_for_a_new_target(board, a
         wait_until(lambda: reads(arm), "the automatic reconnection", DEADLINE_S)
     assert arm.port == os.path.realpath(board.port)
     assert arm.target_degrees is None and arm.stats().commands_sent == 0
+
+
+def test_a_failed_automatic_reconnection_is_reported_not_hidden(board, arms, monkeypatch):
+    # the board is still listed (a USB hub that is slow to notice) while its port no longer opens:
+    # every automatic attempt fails inside the reopening, and the arm must keep saying it is disconnected
+    device = os.path.realpath(board.port)
+    fake_usb(monkeypatch, lambda: [usb_port(device)])
+    arm = SerialArm(device, timeout=5.0, auto_reconnect=True, reset_wait=0.3)
+    arms.append(arm)
+    arm.read()
+    board.unplug()
+    wait_until(lambda: arm.stats().last_error, "the unplug to be noticed")
+    time.sleep(1.5)  # several failed attempts, each reopening the (gone) port
+    error = arm.stats().last_error
+    assert error and ("not connected" in error or "lost the connection" in error), error
+    assert not arm.stats().connected
+    with pytest.raises(ArmDisconnected, match=r"reconnect"):
+        arm.read()
 
 
 # -- a port another program holds ------------------------------------------------------------------

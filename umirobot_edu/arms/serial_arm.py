@@ -111,8 +111,7 @@ class SerialArm(Arm):
         self.baudrate = int(baudrate)
         self.reset_wait = float(reset_wait)
         self.timeout = float(timeout)
-        self._on_close = on_close
-        self._on_status = on_status
+        self._on_close, self._on_status = on_close, on_status
         self._inputs = inputs
         self._name = str(name)
         self._cond = threading.Condition()
@@ -173,8 +172,7 @@ class SerialArm(Arm):
     def _open_port(self) -> serial.SerialBase:
         url, token = split_token(self.port)  # pyserial refuses the share's ?token=: it is ours to send
         device = "://" not in url
-        # exclusive: Linux would let us share the port silently with, say, the Arduino IDE's serial monitor
-        extra = {"exclusive": True} if device else {}
+        extra = {"exclusive": True} if device else {}  # else Linux shares it silently with, e.g., a serial monitor
         ser = serial.serial_for_url(url, baudrate=self.baudrate, timeout=_READ_POLL_S, do_not_open=True, **extra)
         # a board that stops reading must not hang the thread; rfc2217:// has no write timeout
         # (trying one there would cost a second connection to the share, which serves one client)
@@ -238,10 +236,10 @@ class SerialArm(Arm):
 
         The board restarts, and the last target is forgotten: nothing is sent
         until :meth:`set_targets` is called again (from the pose ``read()``
-        reports), so the arm does not jump to an old command by surprise.
-        A USB board is found again by its USB serial number (by vendor,
-        product and USB socket for clones without one), under whatever name
-        it has now.
+        reports), so the arm does not jump to an old command by surprise. A
+        USB board is found again by its USB serial number (or vendor, product
+        and socket), under whatever name it has now; if that fails, ``read()``
+        says so until a reconnection succeeds.
 
         Parameters
         ----------
@@ -260,25 +258,30 @@ class SerialArm(Arm):
             with self._cond:
                 self._command = self._commanded = None
             self._target_degrees = None  # Arm.target_degrees: nothing is being sent now
-            if port is not None:
-                self.port = port
-            elif self._identity is not None:
-                self.port = find_same_board(self._identity, prefer=self.port)
-            self._open()
+            try:
+                if port is not None:
+                    self.port = port
+                elif self._identity is not None:
+                    self.port = find_same_board(self._identity, prefer=self.port)
+                self._open()
+            except ArmError as exc:
+                with self._cond:  # the port is closed: read() and stats() must not look healthy
+                    self._error = errors.not_reconnected(self.port, exc)
+                raise
 
     def _auto_reconnect(self) -> None:
         """Thread body of ``auto_reconnect=True``: try every half second until connected or closed."""
         while not self.closed:
             try:
                 self.reconnect()
-            except ArmError:
+            except ArmError:  # recorded by reconnect(): read() tells the student
                 time.sleep(0.5)
                 continue
             if self.closed:  # closed while reconnecting: leave nothing running
                 self._shutdown()
-                return
-            self._tell("reconnected", f"Reconnected to the arm on {self.port} by itself. Its board restarted, so "
-                       "nothing is sent until you give a new target: start from arm.read().")
+            else:
+                self._tell("reconnected", f"Reconnected to the arm on {self.port} by itself. Its board restarted, "
+                           "so nothing is sent until you give a new target: start from arm.read().")
             return
 
     # -- the reader thread -------------------------------------------------------------

@@ -50,6 +50,14 @@ def unplugged(port: str, exc: BaseException) -> ArmDisconnected:
     )
 
 
+def not_reconnected(port: str, exc: BaseException) -> ArmDisconnected:
+    """A reconnection failed: the port stays closed until the next one succeeds."""
+    return ArmDisconnected(
+        f"not connected to the arm on {port!r}: reconnecting failed ({exc}). "
+        "Plug the board in, then call arm.reconnect() (or wait, with auto_reconnect=True)."
+    )
+
+
 def silent(port: str, age_s: float, timeout_s: float) -> ArmDisconnected:
     """No status line for longer than allowed."""
     return ArmDisconnected(
