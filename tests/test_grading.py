@@ -6,6 +6,7 @@ import os
 import shutil
 import subprocess
 import sys
+import tempfile
 import zipfile
 from pathlib import Path
 
@@ -104,6 +105,29 @@ def test_cli_assign_and_grade(tmp_path, capsys):
     assert "bob: 21 / 21" in out and "01_servo_maths: 0 / 21" in out
     assert top_cli.main(["grade", str(A01), str(sub), "--out", str(tmp_path / "g")]) == 2
     assert "refusing to overwrite" in capsys.readouterr().err
+
+
+def test_a_course_cloned_under_tmp_grades_correct_work_in_full(tmp_path):
+    """The sandbox's private /tmp must not hide a package that lives under the host's /tmp."""
+    from grading_submissions.cases import require_isolation_or_skip
+
+    require_isolation_or_skip()
+    clone = Path(tempfile.mkdtemp(dir="/tmp", prefix="umirobot-clone-"))
+    try:
+        shutil.copytree(Path(top_cli.__file__).parent, clone / "umirobot_edu",
+                        ignore=shutil.ignore_patterns("__pycache__"))
+        sub = tmp_path / "bob.ipynb"
+        shutil.copy(A01 / "01_servo_maths.ipynb", sub)
+        env = dict(os.environ, PYTHONPATH=str(clone))  # before the editable install's finder
+        where = subprocess.run([sys.executable, "-c", "import umirobot_edu; print(umirobot_edu.__file__)"],
+                               env=env, cwd=tmp_path, capture_output=True, text=True, timeout=60)
+        assert where.stdout.startswith(str(clone)), where.stdout + where.stderr  # the copy, not the repository
+        done = subprocess.run([sys.executable, "-m", "umirobot_edu", "grade", str(A01), str(sub),
+                               "--out", str(tmp_path / "g"), "--test-timeout", "5"],
+                              env=env, cwd=tmp_path, capture_output=True, text=True, timeout=300)
+        assert done.returncode == 0 and "bob: 21 / 21" in done.stdout, done.stdout + done.stderr
+    finally:
+        shutil.rmtree(clone, ignore_errors=True)
 
 
 def test_sandbox_survives_each_kind_of_failure():

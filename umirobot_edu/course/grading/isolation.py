@@ -92,14 +92,18 @@ def _root_links() -> list[str]:
     return args
 
 
-def _parents(paths: list[str]) -> list[str]:
-    """``--dir`` for each parent of a bind (mode 0755, or /root would come out 0700)."""
+def parent_dirs(paths: list[str]) -> list[str]:
+    """``--dir`` for each parent of a bind (mode 0755, or /root would come out 0700).
+
+    Not ``/tmp`` or ``/usr``: those are mounted whole (a course cloned under
+    ``/tmp`` is bound on top of the private ``/tmp``, which must stay 1777).
+    """
     args, made = [], set()
     for path in paths:
         parts = path.split("/")
         for i in range(2, len(parts)):
             parent = "/".join(parts[:i])
-            if parent not in made:
+            if parent not in made and parent not in ("/tmp", "/usr") and not parent.startswith("/usr/"):
                 made.add(parent)
                 args += ["--perms", "0755", "--dir", parent]
     return args
@@ -190,16 +194,17 @@ def spawn(command: list[str], pass_fds: tuple[int, ...], env: dict[str, str], tm
     """
     as_root = os.geteuid() == 0
     paths = visible_paths()
-    args = ["--unshare-all", "--unshare-user", "--die-with-parent", "--new-session",
-            "--hostname", "sandbox", "--ro-bind", "/usr", "/usr"]
-    args += _root_links() + _parents(paths)
+    args = ["--unshare-all", "--unshare-user", "--die-with-parent", "--new-session", "--hostname", "sandbox",
+            # the private areas first, so a course or an environment under /tmp is bound on top of them
+            "--proc", "/proc", "--dev", "/dev",
+            # 1777: as root the tmpfs belongs to the namespace's root, and 65534 must write there
+            "--perms", "01777", "--size", str(int(tmp_bytes)), "--tmpfs", "/tmp",
+            "--perms", "01777", "--size", str(SHM_BYTES), "--tmpfs", "/dev/shm",
+            "--ro-bind", "/usr", "/usr"]
+    args += _root_links() + parent_dirs(paths)
     for path in paths:
         args += ["--ro-bind", path, path]
-    args += ["--proc", "/proc", "--dev", "/dev",
-             # 1777: as root the tmpfs belongs to the namespace's root, and 65534 must write there
-             "--perms", "01777", "--size", str(int(tmp_bytes)), "--tmpfs", "/tmp",
-             "--perms", "01777", "--size", str(SHM_BYTES), "--tmpfs", "/dev/shm",
-             "--remount-ro", "/", "--chdir", "/tmp"]
+    args += ["--remount-ro", "/", "--chdir", "/tmp"]
     fds = list(pass_fds)
     info_r, info_w = os.pipe()
     fds.append(info_w)

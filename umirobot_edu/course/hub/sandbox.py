@@ -29,7 +29,7 @@ import re
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from ..grading.isolation import minimal_binds
+from ..grading.isolation import minimal_binds, parent_dirs
 
 #: /etc entries a Jupyter server and its kernels read (name resolution, TLS roots, fonts, time zone)
 ETC_ENTRIES = ("hosts", "resolv.conf", "nsswitch.conf", "host.conf", "gai.conf", "services", "protocols",
@@ -80,19 +80,6 @@ def write_identity(layout: Layout) -> None:
     (layout.etc_dir / "group").write_text(f"root:x:0:\n{user}:x:{layout.uid}:\nnogroup:x:65534:\n")
 
 
-def _parents(paths: list[str]) -> list[str]:
-    """``--dir`` for each parent of a bind, mode 0755 (so /root would not come out 0700)."""
-    args, made = [], set()
-    for path in paths:
-        parts = path.split("/")
-        for i in range(2, len(parts)):
-            parent = "/".join(parts[:i])
-            if parent not in made and not parent.startswith("/usr") and parent != "/tmp":
-                made.add(parent)
-                args += ["--perms", "0755", "--dir", parent]
-    return args
-
-
 def bwrap_args(layout: Layout, as_root: bool) -> list[str]:
     """bubblewrap's options (without the command) for ``layout``; see the module docstring."""
     args = ["--unshare-all", "--unshare-user", "--share-net", "--die-with-parent", "--new-session",
@@ -115,7 +102,7 @@ def bwrap_args(layout: Layout, as_root: bool) -> list[str]:
     for name in ("passwd", "group"):
         args += ["--ro-bind", str(layout.etc_dir / name), "/etc/" + name]
     kept = minimal_binds(layout.read_only)
-    args += _parents(kept)
+    args += parent_dirs(kept)
     for path in kept:
         args += ["--ro-bind", path, path]
     args += ["--perms", "0755", "--dir", "/home", "--bind", str(layout.host_home), layout.home,
