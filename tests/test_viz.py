@@ -580,6 +580,27 @@ def test_follow_draws_the_arm_live_until_stopped(fresh):
         fresh.follow(arm, rate_hz=0)
 
 
+def test_following_an_arm_at_rest_sends_nothing_until_it_moves():
+    log = CommandLog()
+    v = Viewer(sink=log)
+    try:
+        arm = FakeArm()
+        drawn = log.sends  # the scene
+        v.follow(arm, rate_hz=100)
+        wait_until(lambda: log.sends > drawn, "the first reading to be drawn")
+        at_rest = log.sends
+        time.sleep(0.3)  # about 30 readings of the same pose
+        assert log.sends == at_rest, "an arm at rest was drawn again"
+        arm.q = np.array([0.5, 0.1, -0.2, 0.3, 0.4])
+        wait_until(lambda: np.array_equal(v.q, arm.q), "the viewer to draw the arm's new q")
+        assert log.sends == at_rest + 1
+        v.start_recording()  # a recording keeps time: every reading is drawn (and recorded)
+        time.sleep(0.3)
+        assert log.sends >= at_rest + 10 and len(v.stop_recording()) >= 10
+    finally:
+        v.close()
+
+
 # -- recording, playback, export -------------------------------------------------------------------
 def test_recording_keeps_what_was_drawn(fresh):
     qs = [np.full(5, 0.1 * k) for k in range(3)]

@@ -260,13 +260,23 @@ class Viewer(Grasping, GripperMounting, SceneObjects):
     def follow(self, arm, rate_hz: float = 30.0) -> None:
         """Draw ``arm.read()`` live from a background thread until :meth:`stop_following`.
 
+        A reading equal to the pose drawn last is not sent again (unless
+        recording), so an arm at rest costs the views no frames.
         A failing read (e.g. the arm was closed) stops the thread; the error is
         kept in ``viewer.follow_error``.
         """
         self._check_open()
         Follower.check(arm, rate_hz)
         self.stop_following()
-        self._follower = Follower(arm, lambda state: self.show(state.q, state.gripper), rate_hz)
+        self._follower = Follower(arm, self._draw_followed, rate_hz)
+
+    def _draw_followed(self, state) -> None:
+        # an arm at rest sends nothing: every message makes each open view render a frame again
+        with self._lock:
+            still = (self._recorder is None and state.gripper == self._gripper
+                     and np.array_equal(state.q, self._q))
+        if not still:
+            self.show(state.q, state.gripper)
 
     def stop_following(self) -> None:
         """Stop the thread started by :meth:`follow` (no-op when not following)."""
