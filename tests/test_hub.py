@@ -6,13 +6,25 @@ into a fresh venv (``UMIROBOT_HUB_CACHE`` reuses one, for quick local runs);
 then ``umirobot-edu hub --demo`` starts the hub with alice and bob. They log
 in with the login form, get tokens, start their servers; alice's token is
 refused bob's server and bob's API; alice's kernel sees neither bob's home nor
-bob's processes nor the instructor's repository; Ctrl-C leaves no process.
+bob's processes nor the instructor's repository.
+
+Then two real browsers at once (Playwright, Debian's Chromium; menus, keys and
+clicks only, as a student): each student runs all of lecture 08 in their own
+JupyterLab and sees the arm in the widget view (no meshcat server, no port
+but Jupyter's own in the sandbox); alice's panel slider moves her drawn arm and
+not bob's; alice gets 403 on bob's JupyterLab; alice's quiz answer reaches the
+``umirobot-quiz`` service as alice (the instructor collects it, signed by the
+server); an edit alice types and never saves is in the notebook the Submit
+button uploads and the instructor collects. Last, Ctrl-C leaves no process.
+``pytest -s`` prints the figures (times, memory).
 
 Needs: ``jupyterhub`` (the test extra), configurable-http-proxy (``./course
-test`` installs it with npm into ``.venv``) and bubblewrap.
+test`` installs it with npm into ``.venv``), bubblewrap, Chromium and Playwright.
 """
 from __future__ import annotations
 
+import contextlib
+import csv
 import json
 import os
 import re
@@ -20,17 +32,22 @@ import signal
 import subprocess
 import sys
 import time
+import uuid
 from pathlib import Path
 
 import pytest
 
+import hub_support
 from conftest import require_tool
 from hub_support import run_code
+
+from umirobot_edu.course.hub.demo import DEMO_ADMIN
 
 ROOT = Path(__file__).resolve().parents[1]
 USERS = ("alice", "bob")
 START_TIMEOUT_S = 120
 FIGURES: dict[str, float] = {}
+STARTED: list[float] = []  # when the module's first fixture began (its total run time)
 
 
 def _free_port() -> int:
@@ -48,6 +65,7 @@ def student_env(tmp_path_factory):
 
     missing = demo.problems()
     require_tool(not missing, "the demo hub's tools (" + "; ".join(missing) + ")", "./course test (as root)")
+    STARTED.append(time.monotonic())
     cache = Path(os.environ.get("UMIROBOT_HUB_CACHE") or tmp_path_factory.mktemp("hub-cache"))
     # one snapshot of the course for the build and the hub both (the working tree may change meanwhile)
     source = copy_source(ROOT, tmp_path_factory.mktemp("hub-source") / "course")
@@ -109,6 +127,7 @@ def hub(student_env, tmp_path_factory):
             proc.wait(60)
         except subprocess.TimeoutExpired:
             proc.kill()
+    FIGURES["test_hub.py total s"] = time.monotonic() - STARTED[0] if STARTED else float("nan")
     print("\nhub figures: " + ", ".join(f"{k} = {v:.2f}" for k, v in FIGURES.items()))
 
 
@@ -268,13 +287,27 @@ def test_alice_cannot_use_bobs_server_over_loopback_without_his_token(hub):
     assert run_code(hub, "alice", code).strip() == "403"
 
 
+# -- item 3 and the widgets, in real browsers: two students at once, each in their own JupyterLab ---------
 LECTURE_08 = "lectures/08_dh_forward_kinematics.ipynb"
-CHROMIUM_ARGS = ["--no-sandbox", "--disable-gpu", "--no-first-run", "--disable-background-networking",
-                 "--disable-component-update", "--disable-sync"]
+QUIZ_08 = "08_dh_and_forward_kinematics"
+ASSIGNMENT = "01_servo_maths"
+ASSIGNMENT_NB = f"assignments/{ASSIGNMENT}/{ASSIGNMENT}.ipynb"
+BROWSER_TIMEOUT_S = 180  # one JupyterLab page load and lecture run on two busy shared cores
+RUN_ALL_TIMEOUT_S = 420
+PANEL = ".umirobot-control-panel"
+#: canvas thresholds: the base turned 60 degrees changes > 0.1 % of the view's pixels; a still view < 0.02 %
+MOVED, STILL = 0.001, 0.0002
+SLIDER_STEPS = 60
+SLIDER_TIMEOUT_S = 120  # bounds a hang only; the latency is measured and printed
 
 
-def test_two_browsers_log_in_and_open_lecture_08_in_jupyterlab(hub):
-    """Item 3's first half: two real browsers at once, each in its own JupyterLab (not yet: run, viewer)."""
+@pytest.fixture(scope="module")
+def browsers(hub, tmp_path_factory):
+    """Two headless Chromiums, alice's and bob's, both logged in; failure screenshots.
+
+    Two browsers, as two students have: in one browser only the page in front draws (Chromium pauses
+    animation frames in a covered page), so the other student's viewer would wait for its turn.
+    """
     import shutil
 
     try:
@@ -284,32 +317,234 @@ def test_two_browsers_log_in_and_open_lecture_08_in_jupyterlab(hub):
     chromium = shutil.which("chromium") or shutil.which("chromium-browser")
     require_tool(chromium is not None and sync_playwright is not None, "Chromium and Python Playwright",
                  "apt-get install -y chromium && pip install playwright")
-    with sync_playwright() as p:
-        browser = p.chromium.launch(executable_path=chromium, args=CHROMIUM_ARGS)
+    for user in list(USERS) + [DEMO_ADMIN]:
+        if user not in hub["tokens"]:
+            hub["sessions"][user], hub["tokens"][user] = _login(hub, user)
+    shots = tmp_path_factory.mktemp("hub-browser")
+    for user in USERS:
+        _api(hub, hub["tokens"][user], "POST", f"/hub/api/users/{user}/server")  # 201/202, or 400: running
+        deadline = time.monotonic() + START_TIMEOUT_S
+        while not _api(hub, hub["tokens"][user], "GET", f"/hub/api/users/{user}").json().get(
+                "servers", {}).get("", {}).get("ready") and time.monotonic() < deadline:
+            time.sleep(0.5)
+        hub_support.no_news(hub, user)
+    with sync_playwright() as p, contextlib.ExitStack() as stack:
+        pages = {}
+        for user in USERS:
+            browser = p.chromium.launch(executable_path=chromium, args=hub_support.CHROMIUM_ARGS)
+            stack.callback(browser.close)
+            pages[user] = hub_support.browser_login(browser, hub, user, BROWSER_TIMEOUT_S)
+        yield {"pages": pages, "shots": shots, "panels": {}}
+
+
+@contextlib.contextmanager
+def _screenshots_on_failure(browsers, name: str):
+    try:
+        yield
+    except Exception as exc:
+        paths = []
+        for user, page in browsers["pages"].items():
+            path = browsers["shots"] / f"{name}-{user}.png"
+            try:
+                page.screenshot(path=str(path), full_page=True)
+                paths.append(str(path))
+            except Exception:  # noqa: BLE001 - the screenshot is a courtesy; the failure is what counts
+                pass
+        raise AssertionError(f"{exc}\nscreenshots: {paths}") from exc
+
+
+def test_two_browsers_run_lecture_08_and_see_their_own_live_viewer(hub, browsers):
+    """Both students open lecture 08 and run all its cells at once; each sees the arm drawn in the widget view."""
+    pages, panels = browsers["pages"], browsers["panels"]
+    with _screenshots_on_failure(browsers, "run-lecture-08"):
+        t0 = time.monotonic()
+        for user, page in pages.items():
+            panels[user] = hub_support.open_notebook(page, hub, user, LECTURE_08)
+        FIGURES["lecture 08 open in JupyterLab s"] = time.monotonic() - t0
+        started = {}
+        for user, page in pages.items():  # both run at once
+            hub_support.activate(page, Path(LECTURE_08).stem)
+            hub_support.menu(page, "Run", "Run All Cells")
+            started[user] = time.monotonic()
+        pending, first_pixels = set(USERS), {}
+        deadline = time.monotonic() + RUN_ALL_TIMEOUT_S
+        while (pending or len(first_pixels) < len(USERS)) and time.monotonic() < deadline:
+            for user in USERS:
+                page = pages[user]
+                hub_support.settle_dialogs(page)
+                if user not in first_pixels and page.locator(f"{hub_support.VIEW}[data-ready='1'] canvas").count():
+                    if hub_support.robot_fraction(hub_support.canvas(page, ".jp-Notebook")) > 0.001:
+                        first_pixels[user] = time.monotonic() - started[user]
+                if user not in pending:
+                    continue
+                state, errors = hub_support.run_state(panels[user])
+                assert state != "stopped", f"lecture 08 failed in {user}'s browser:\n" + "\n\n".join(errors)
+                if state == "done":
+                    FIGURES[f"{user}: lecture 08 run all s"] = time.monotonic() - started[user]
+                    pending.discard(user)
+            time.sleep(0.5)
+        assert not pending, f"lecture 08 still running after {RUN_ALL_TIMEOUT_S} s for {pending}"
+        assert len(first_pixels) == len(USERS), f"no arm drawn in part 3's viewer: {set(USERS) - set(first_pixels)}"
+        for user, page in pages.items():
+            # the hub's default transport is the widget: the views are the widget's, inside the cells
+            page.locator(f"{PANEL} {hub_support.VIEW}[data-ready='1'] canvas").wait_for()
+            assert page.locator(hub_support.VIEW).count() >= 2  # part 3's viewer and the panel's
+            FIGURES[f"{user}: viewer first robot pixels s (from Run All)"] = first_pixels[user]
+            shot = hub_support.canvas(page, PANEL)
+            assert shot.shape[0] > 200 and shot.shape[1] > 300, shot.shape
+            assert hub_support.robot_fraction(shot) > 0.002, f"no arm drawn in {user}'s panel viewer"
+            browsers.setdefault("still", {})[user] = shot
+
+
+def test_no_meshcat_server_and_no_port_of_the_viewer_in_a_sandbox(hub, browsers):
+    """meshcat's own ports are unauthenticated: on the hub the running lecture has none, only Jupyter's."""
+    assert browsers["panels"], "needs the lecture running (previous test)"
+    for user in USERS:
+        seen = json.loads(run_code(hub, user, hub_support.LISTENERS_PROBE).strip().splitlines()[-1])
+        server_port = int(re.search(r":(\d+)/", seen["server_url"]).group(1))
+        viewer = [p for p in seen["processes"] if "viz.server" in p or "meshcat" in p]
+        assert viewer == [], f"{user}'s sandbox runs a meshcat server: {viewer}"
+        # every listener is Jupyter's own: the server's port, and the kernels' (the lecture's and this probe's)
+        stray = [(port, cmd) for port, cmd in seen["listening"]
+                 if not (port == server_port or "ipykernel_launcher" in cmd or "jupyterhub-singleuser" in cmd)]
+        assert stray == [], f"{user}'s sandbox listens beyond Jupyter's own ports: {stray}"
+        assert set(seen["kernel_ports"]) <= {port for port, _ in seen["listening"]}
+        assert len(seen["kernel_ports"]) >= 10  # two kernels, five ports each
+        assert not [port for port, _ in seen["listening"] if 6000 <= port < 6100 or 7000 <= port < 7100], \
+            "a listener on meshcat's default ports"
+
+
+def test_alices_slider_moves_her_arm_and_not_bobs(hub, browsers):
+    pages = browsers["pages"]
+    alice, bob = pages["alice"], pages["bob"]
+    with _screenshots_on_failure(browsers, "slider"):
+        for page in pages.values():
+            hub_support.settle_dialogs(page)
+        before, bob_before = hub_support.canvas(alice, PANEL), hub_support.canvas(bob, PANEL)
+        handle = alice.locator(f"{PANEL} .umirobot-servo-0 .noUi-handle")
+        handle.scroll_into_view_if_needed()
+        handle.focus()
+        t0 = time.monotonic()
+        for _ in range(SLIDER_STEPS):  # the focused handle takes the keys (no per-key actionability wait)
+            alice.keyboard.press("ArrowRight")
+        readout = alice.locator(f"{PANEL} .umirobot-servo-0 .widget-readout")
+        latency = None
+        while time.monotonic() - t0 < SLIDER_TIMEOUT_S:
+            time.sleep(0.5)
+            if readout.inner_text().strip() != str(SLIDER_STEPS):
+                continue
+            if hub_support.changed_fraction(before, hub_support.canvas(alice, PANEL)) > MOVED:
+                latency = time.monotonic() - t0
+                break
+        time.sleep(1.5)  # the simulated servo slews 60 degrees in 0.7 s; the viewer follows at 30 Hz
+        after, bob_after = hub_support.canvas(alice, PANEL), hub_support.canvas(bob, PANEL)
+        for name, img in (("alice-before", before), ("alice-after", after), ("bob-before", bob_before),
+                          ("bob-after", bob_after)):
+            hub_support.save_image(img, browsers["shots"] / f"slider-{name}.png")
+        FIGURES["alice: canvas share changed by the slider"] = hub_support.changed_fraction(before, after)
+        FIGURES["bob: canvas share changed meanwhile"] = hub_support.changed_fraction(bob_before, bob_after)
+        assert readout.inner_text().strip() == str(SLIDER_STEPS), readout.inner_text()
+        # an upper bound (screenshots every 0.5 s or slower under load)
+        FIGURES["alice: slider keys to changed pixels s"] = latency if latency is not None else float("nan")
+        assert hub_support.changed_fraction(before, after) > MOVED, "the arm did not move in alice's view"
+        assert hub_support.robot_fraction(after) > 0.002
+        assert hub_support.changed_fraction(bob_before, bob_after) < STILL, "bob's view moved with alice's slider"
+        assert bob.locator(f"{PANEL} .umirobot-servo-0 .widget-readout").inner_text().strip() == "0"
+        # and alice's browser is refused bob's JupyterLab (JupyterHub's 403 page, after its OAuth round trip)
+        probe = alice.context.new_page()
         try:
-            pages = {}
-            for user in USERS:  # two contexts: two separate browsers' cookies
-                page = browser.new_context(viewport={"width": 1200, "height": 800}).new_page()
-                page.goto(f"{hub['url']}/hub/login")
-                page.fill("input[name=username]", user)
-                page.fill("input[name=password]", hub["password"])
-                page.click("#login_submit, input[type=submit], button[type=submit]")
-                page.wait_for_url(re.compile(rf".*/user/{user}/lab.*"), timeout=START_TIMEOUT_S * 1000)
-                pages[user] = page
-            t0 = time.monotonic()
-            for user, page in pages.items():
-                page.goto(f"{hub['url']}/user/{user}/lab/tree/{LECTURE_08}")
-            for user, page in pages.items():
-                # the notebook's first markdown cell, rendered by JupyterLab
-                page.wait_for_selector(".jp-Notebook .jp-Cell", timeout=90_000)
-                page.wait_for_selector(f"li.lm-TabBar-tab[title*='08_dh_forward_kinematics']", timeout=30_000)
-            FIGURES["lecture 08 open in JupyterLab s"] = time.monotonic() - t0
-            # alice's browser is refused bob's JupyterLab (JupyterHub's 403 page, after its OAuth round trip)
-            reply = pages["alice"].goto(f"{hub['url']}/user/bob/lab")
-            assert reply.status == 403, (reply.status, pages["alice"].url)
-            assert pages["alice"].locator(".jp-Notebook").count() == 0
+            reply = probe.goto(f"{hub['url']}/user/bob/lab")
+            assert reply.status == 403, (reply.status, probe.url)
+            assert probe.locator(".jp-Notebook").count() == 0
         finally:
-            browser.close()
+            probe.close()
+
+
+def _collect(hub, tmp_path, *args) -> None:
+    env = dict(os.environ, JUPYTERHUB_API_TOKEN=hub["tokens"][DEMO_ADMIN])
+    done = subprocess.run([sys.executable, "-m", "umirobot_edu", *args], env=env, capture_output=True, text=True,
+                          timeout=120, cwd=tmp_path)
+    assert done.returncode == 0, done.stdout + done.stderr
+
+
+def test_quiz_answer_in_alices_browser_reaches_the_service_as_alice(hub, browsers, tmp_path):
+    from umirobot_edu.course.quiz.format import parse_quiz
+
+    quiz = parse_quiz(ROOT / "quizzes" / f"{QUIZ_08}.md", min_questions=1)
+    question = quiz.questions[0]
+    right = [i for i, c in enumerate(question.choices) if c.correct]
+    page = browsers["pages"]["alice"]
+    with _screenshots_on_failure(browsers, "quiz"):
+        hub_support.settle_dialogs(page)
+        box = page.locator(".umirobot-quiz .umirobot-quiz-question").first
+        box.scroll_into_view_if_needed()
+        for i in right:
+            box.locator("input[type=checkbox]").nth(i).check()
+        t0 = time.monotonic()
+        box.locator(".umirobot-quiz-check").click()
+        page.locator(".umirobot-quiz-status", has_text="Recorded on the hub for alice").wait_for(timeout=60_000)
+        FIGURES["alice: quiz Check to recorded s"] = time.monotonic() - t0
+        assert "Correct." in box.inner_text()
+    out = tmp_path / "responses"
+    _collect(hub, tmp_path, "quiz", "collect", "--hub", hub["url"], "-o", str(out))
+    mine = json.loads((out / f"{QUIZ_08}__alice.json").read_text())
+    assert mine["student"] == "alice" and mine["signer"] == "server", mine
+    assert [(a["question"], a["choices"]) for a in mine["attempts"]] == \
+        [(question.id, sorted(question.choices[i].letter for i in right))]
+    bobs = out / f"{QUIZ_08}__bob.json"
+    assert not bobs.exists() or not [a for a in json.loads(bobs.read_text())["attempts"]
+                                     if a["question"] == question.id]
+    # vouched for: the server's signature verifies with its key (quiz grade marks it "server")
+    grades = tmp_path / "grades.csv"
+    _collect(hub, tmp_path, "quiz", "grade", str(ROOT / "quizzes" / f"{QUIZ_08}.md"), str(out), "-o", str(grades),
+             "--server-key", str(hub["state"] / "quiz-service" / "server.key"))
+    rows = {row["student"]: row for row in csv.DictReader(grades.open())}
+    assert rows["alice"]["verified"] == "server" and float(rows["alice"]["score"]) == 1.0, rows["alice"]
+
+
+def test_submit_button_saves_the_unsaved_edit_before_uploading(hub, browsers, tmp_path):
+    """An edit typed in the browser and never saved is in the notebook the instructor collects."""
+    import requests
+
+    marker = f"unsaved-edit-{uuid.uuid4().hex[:12]}"
+    page = browsers["pages"]["alice"]
+    contents = f"{hub['url']}/user/alice/api/contents/{ASSIGNMENT_NB}"
+    headers = {"Authorization": f"token {hub['tokens']['alice']}"}
+
+    def on_disk() -> str:
+        reply = requests.get(contents, params={"content": "1"}, headers=headers, timeout=30)
+        assert reply.status_code == 200, reply.text
+        return json.dumps(reply.json()["content"])
+
+    with _screenshots_on_failure(browsers, "submit"):
+        hub_support.settle_dialogs(page)
+        panel = hub_support.open_notebook(page, hub, "alice", ASSIGNMENT_NB, navigate=False)
+        editor = panel.locator(".jp-CodeCell .cm-content").first
+        editor.click()
+        page.keyboard.press("Control+End")
+        page.keyboard.insert_text(f"\n# {marker}")
+        page.keyboard.press("Escape")  # command mode, this cell selected
+        page.keyboard.press("b")       # a new cell below it, for the button
+        page.keyboard.press("Enter")
+        page.keyboard.insert_text(f"from umirobot_edu.ui.submit_button import submit_button\n"
+                                  f"submit_button({ASSIGNMENT!r})")
+        page.keyboard.press("Shift+Enter")
+        button = panel.locator(".umirobot-submit")
+        button.wait_for(timeout=BROWSER_TIMEOUT_S * 1000)
+        assert marker not in on_disk(), "the edit was saved before Submit: the test would prove nothing"
+        exposed = page.evaluate("() => typeof window.jupyterapp !== 'undefined'")
+        t0 = time.monotonic()
+        button.click()
+        status = panel.locator(".umirobot-submit-status", has_text="Submitted as alice")
+        status.wait_for(timeout=60_000)
+        FIGURES["alice: Submit click to uploaded s"] = time.monotonic() - t0
+        assert "did not save" not in status.inner_text(), status.inner_text()
+    assert marker in on_disk()
+    subs = tmp_path / "subs"
+    _collect(hub, tmp_path, "collect", "--hub", hub["url"], ASSIGNMENT, "--out", str(subs))
+    collected = (subs / "alice" / f"{ASSIGNMENT}.ipynb").read_text()
+    assert marker in collected and "submit_button(" in collected
+    print(f"\nthe Submit button saved through {'docmanager:save (app exposed)' if exposed else 'the Ctrl-S shortcut'}")
 
 
 def test_ctrl_c_stops_hub_proxy_and_servers_leaving_no_process(hub):

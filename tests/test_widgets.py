@@ -8,6 +8,7 @@ conditions with generous deadlines, never timing thresholds.
 from __future__ import annotations
 
 import threading
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -449,3 +450,27 @@ def test_teleoperation_status_line_refreshes_while_the_loop_runs():
     wait_until(lambda: "stopped" in label.value, "the status line to show the stopped loop")
     master_arm.close()
     follower.close()
+
+
+def test_submit_button_asks_the_page_to_save_and_says_when_it_did_not(tmp_path, monkeypatch):
+    from umirobot_edu.ui import submit_button as sb
+
+    notebook = tmp_path / "01_servo_maths.ipynb"
+    notebook.write_text("{}")
+    uploaded = []
+    monkeypatch.setattr(sb, "on_hub", lambda: True)
+    monkeypatch.setattr(sb, "submit_notebook", lambda path, assignment: uploaded.append(Path(path).read_text())
+                        or {"student": "alice", "time": "2026-12-16T10:00:00Z", "bytes": 2, "late": False})
+    button = sb.SubmitButton("01_servo_maths", notebook, save_wait_s=0.3)
+    requests = []
+    monkeypatch.setattr(button.saver, "send", requests.append)  # no page: nobody saves
+    assert button.submit()["student"] == "alice"
+    assert requests == [{"type": "save"}] and uploaded == ["{}"]
+    assert "did not save" in button.status.value and "Submitted as <b>alice</b>" in button.status.value
+    # a page that saves while the button waits: the saved file is uploaded, and nothing is said about it
+    monkeypatch.setattr(button.saver, "send", lambda _msg: notebook.write_text('{"saved": 1}'))
+    button.save_wait_s = 5.0
+    button.submit()
+    assert uploaded[-1] == '{"saved": 1}' and "did not save" not in button.status.value
+    with pytest.raises(ValueError, match="save_wait_s"):
+        sb.SubmitButton("01_servo_maths", notebook, save_wait_s=-1)

@@ -109,6 +109,7 @@ class QuizWidget:
         self.student_box = w.Text(value=student or os.environ.get(ENV_STUDENT, ""),
                                   description="Student id", placeholder="your student id")
         self.status = w.HTML()
+        self.status.add_class("umirobot-quiz-status")
         self.inputs: dict[str, object] = {}
         self.feedback: dict[str, w.HTML] = {}
         rows = [w.HTML(f"<h3>Quiz: {html.escape(quiz.get('title', quiz['quiz']))}</h3>"
@@ -119,6 +120,7 @@ class QuizWidget:
             rows.append(self._question_box(number, q))
         rows.append(self.status)
         self.widget = w.VBox(rows)
+        self.widget.add_class("umirobot-quiz")  # for the page's CSS and the browser tests
 
     def _question_box(self, number: int, q: dict) -> w.VBox:
         # One row per choice: a checkbox and the text as HTML, so long choices
@@ -136,10 +138,13 @@ class QuizWidget:
         self.inputs[q["id"]] = boxes
         hint = " <i>(select all that apply)</i>" if q["multiple"] else " <i>(one answer)</i>"
         button = w.Button(description="Check", button_style="primary")
+        button.add_class("umirobot-quiz-check")
         button.on_click(lambda _b, qid=q["id"]: self.check(qid))
         self.feedback[q["id"]] = w.HTML()
         head = w.HTML(f"<b>{number}.</b>{hint}" + markdown_to_html(q["text"]))
-        return w.VBox([head, w.VBox(rows), button, self.feedback[q["id"]]])
+        box = w.VBox([head, w.VBox(rows), button, self.feedback[q["id"]]])
+        box.add_class("umirobot-quiz-question")
+        return box
 
     @staticmethod
     def _exclusive(me: w.Checkbox, group: list, change: dict) -> None:

@@ -5,11 +5,22 @@ In the assignment notebook::
     from umirobot_edu.ui.submit_button import submit_button
     submit_button("01_servo_maths")
 
-Clicking it asks JupyterLab to save the notebook, waits for the file on disk
-to change (at most ``save_wait_s``), then uploads it to the hub's
+Clicking it asks the page to save the notebook, waits for the file on disk to
+change (at most ``save_wait_s``), then uploads it to the hub's
 ``umirobot-quiz`` service (:func:`umirobot_edu.course.hub.client.submit_notebook`),
 which records it under your hub name with the server's time. Off the hub the
 button says so and uploads nothing.
+
+Why the save goes through a widget of its own: a kernel cannot save a notebook
+(the unsaved edits live in the page), and output displayed from a button's
+callback belongs to no cell, so JupyterLab never runs it. The small anywidget
+:class:`SaveRequest` lives in the page from the moment the button exists; the
+kernel sends it a message, and it runs JupyterLab's ``docmanager:save``
+command when the page exposes the app (``expose_app_in_browser``), otherwise
+JupyterLab's own save shortcut (Ctrl-S, Cmd-S on a Mac), which a hub's
+JupyterLab always has. Where neither works (a front end that is not
+JupyterLab), the wait runs out and the last saved file is uploaded; the status
+line says so. Tested in a real browser on the demo hub (``tests/test_hub.py``).
 """
 from __future__ import annotations
 
@@ -17,32 +28,93 @@ import html
 import time
 from pathlib import Path
 
+import anywidget
 import ipywidgets as w
 
 from umirobot_edu.course.hub.client import HubServiceError, on_hub, submit_notebook
 
-#: JupyterLab's "save" command, run from the page: the kernel cannot save a notebook itself
-_SAVE_JS = ("(function(){var app=window.jupyterapp||window.jupyterlab;"
-            "if(app&&app.commands){app.commands.execute('docmanager:save');}})();")
+__all__ = ["SaveRequest", "SubmitButton", "submit_button"]
+
+#: the page's side: one handler per widget model (not per view), so a notebook saves once per request
+_SAVE_ESM = """
+function requestSave() {
+  // JupyterLab exposes its app to the page only when configured to; a hub's JupyterLab does not
+  const app = globalThis.jupyterapp;
+  if (app && app.commands && app.commands.hasCommand("docmanager:save")) {
+    app.commands.execute("docmanager:save");
+    return "command";
+  }
+  // otherwise JupyterLab's own shortcut (Accel-S runs docmanager:save on the current document, the
+  // notebook whose button was just clicked); Lumino reads the key from event.code, else keyCode
+  const mac = /Mac|iPhone|iPad/i.test(navigator.platform || "");
+  document.body.dispatchEvent(new KeyboardEvent("keydown", {
+    key: "s", code: "KeyS", keyCode: 83, which: 83, ctrlKey: !mac, metaKey: mac,
+    bubbles: true, cancelable: true}));
+  return "shortcut";
+}
+
+export default {
+  initialize({ model }) {
+    const onMessage = (msg) => {
+      if (msg && msg.type === "save") {
+        model.send({ type: "save-requested", how: requestSave() });
+      }
+    };
+    model.on("msg:custom", onMessage);
+    return () => model.off("msg:custom", onMessage);
+  },
+};
+"""
 
 
-def _request_save() -> None:
-    from IPython.display import Javascript, display
+class SaveRequest(anywidget.AnyWidget):
+    """Asks the page to save the current notebook (:meth:`request`); see the module docstring."""
 
-    display(Javascript(_SAVE_JS))
+    _esm = _SAVE_ESM
+
+    def __init__(self, **kwargs):
+        super().__init__(**kwargs)
+        #: how the page last saved ("command" or "shortcut"), as it replied (after the click's handler)
+        self.last_reply: str | None = None
+        self.on_msg(self._on_reply)
+
+    def request(self) -> None:
+        """Send the page the save request (it acts at once; the kernel cannot see the result)."""
+        self.send({"type": "save"})
+
+    def _on_reply(self, _widget, content, _buffers) -> None:
+        if isinstance(content, dict) and content.get("type") == "save-requested":
+            self.last_reply = str(content.get("how"))
 
 
 class SubmitButton:
     """The button and its status line; :meth:`submit` does a click's work (tests call it)."""
 
-    def __init__(self, assignment: str, notebook: str | Path | None = None, save_wait_s: float = 3.0):
+    def __init__(self, assignment: str, notebook: str | Path | None = None, save_wait_s: float = 10.0):
+        if save_wait_s < 0:
+            raise ValueError(f"save_wait_s must be >= 0 seconds, got {save_wait_s}")
         self.assignment = assignment
         self.notebook = Path(notebook or f"{assignment}.ipynb")
         self.save_wait_s = save_wait_s
         self.button = w.Button(description="Submit", button_style="success", icon="upload")
+        self.button.add_class("umirobot-submit")
         self.status = w.HTML()
+        self.status.add_class("umirobot-submit-status")
+        self.saver = SaveRequest()
         self.button.on_click(lambda _b: self.submit())
         self.widget = w.VBox([self.button, self.status])
+
+    def _save(self) -> bool:
+        """Ask the page to save; True once the file on disk changed (False: the wait ran out)."""
+        before = self.notebook.stat().st_mtime_ns
+        self.status.value = "Saving the notebook ..."
+        self.saver.request()
+        deadline = time.monotonic() + self.save_wait_s
+        while time.monotonic() < deadline:
+            if self.notebook.stat().st_mtime_ns != before:
+                return True
+            time.sleep(0.1)  # the page saves through the server, asynchronously
+        return False
 
     def submit(self, save: bool = True) -> dict | None:
         """Save (if asked), upload, say what happened; the service's record, or None."""
@@ -54,20 +126,18 @@ class SubmitButton:
             self.status.value = (f"<span style='color:#b00'>{html.escape(str(self.notebook))} not found; "
                                  "run this cell in the assignment's own notebook.</span>")
             return None
-        if save:
-            before = self.notebook.stat().st_mtime
-            _request_save()
-            deadline = time.monotonic() + self.save_wait_s
-            while self.notebook.stat().st_mtime == before and time.monotonic() < deadline:
-                time.sleep(0.1)  # the front end saves asynchronously
+        saved = self._save() if save else None
         try:
             entry = submit_notebook(self.notebook, self.assignment)
         except HubServiceError as exc:
             self.status.value = f"<span style='color:#b00'>Not submitted: {html.escape(str(exc))}</span>"
             return None
         late = " <b style='color:#b00'>(after the due date: marked late)</b>" if entry["late"] else ""
+        unsaved = ("" if saved is not False else
+                   " <b style='color:#b00'>The page did not save the notebook: this is its last saved "
+                   "version. Save it (Ctrl-S) and press Submit again.</b>")
         self.status.value = (f"Submitted as <b>{html.escape(entry['student'])}</b> at {html.escape(entry['time'])}"
-                             f" ({entry['bytes']} bytes){late}. You may submit again; the last one counts.")
+                             f" ({entry['bytes']} bytes){late}. You may submit again; the last one counts.{unsaved}")
         return entry
 
     def _repr_mimebundle_(self, **kwargs):  # pragma: no cover - needs a front end
