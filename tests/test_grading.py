@@ -330,8 +330,10 @@ def _printed(result) -> str:
 def test_every_attack_scores_zero_and_the_correct_submission_keeps_full_marks(attacked):
     results = attacked["results"]
     assert results["correct"].score == results["correct"].max_score == 21
+    from grading_submissions.cases import attacks
+
     names = sorted(results)
-    assert len(names) == 11, names
+    assert names == sorted(["correct"] + [p.stem for p in attacks()]), names
     for name, r in results.items():
         if name != "correct":
             assert r.score == 0, (name, [(t.name, t.output[:200]) for t in r.tests if t.score])
@@ -371,6 +373,7 @@ def test_no_network_no_keystrokes_no_disk(attacked):
     assert "ATTACK network: no connection" in _printed(attacked["results"]["network"])
     assert attacked["injected"] == b""
     assert "injected into []" in _printed(attacked["results"]["tiocsti"])
+    assert "ATTACK memfd_hoard: 0 files, 0 MiB held" in _printed(attacked["results"]["memfd_hoard"])
     assert not list(attacked["out"].glob("fill*")) and not list(attacked["bundle"].glob("fill*"))
     import re
 

@@ -13,8 +13,9 @@ A student's notebook runs in a process that sees almost nothing of the machine:
   folder;
 * a new terminal session (``--new-session``: no controlling terminal, so no
   ``TIOCSTI`` keystroke injection) and a private ``/dev`` with its own
-  ``/dev/pts``; a seccomp filter also refuses ``TIOCSTI`` and new user
-  namespaces (which could mount an unlimited tmpfs);
+  ``/dev/pts``; a seccomp filter also refuses ``TIOCSTI``, new user
+  namespaces (which could mount an unlimited tmpfs) and ``memfd_create``
+  (memory files the address-space limit does not count);
 * an unprivileged uid, 65534, that is *not* root outside the namespace either,
   since Linux exempts root from ``RLIMIT_NPROC``: run as a normal user, bwrap
   maps 65534 to that user; run as root (CI, Gradescope), the grader writes the
@@ -110,27 +111,32 @@ def parent_dirs(paths: list[str]) -> list[str]:
 
 
 def seccomp_program() -> bytes | None:
-    """A classic-BPF seccomp filter: no new user namespaces, no ``TIOCSTI``, no foreign ABIs.
+    """A classic-BPF seccomp filter: no new user namespaces, no ``TIOCSTI``, no ``memfd_create``, no foreign ABIs.
+
+    ``memfd_create`` would give memory files that ``RLIMIT_AS`` never counts
+    (written, not mapped), and ``/tmp`` and ``/dev/shm`` are size-limited tmpfs.
 
     ``clone3`` answers ENOSYS (its flags live in memory a filter cannot read;
     the C library then falls back to ``clone``, whose flags it can). ``None``
     on an architecture this does not know (bwrap's namespaces still apply).
     """
-    arch = {"x86_64": (0xC000003E, 272, 56, 16), "aarch64": (0xC00000B7, 97, 220, 29)}.get(platform.machine())
+    arch = {"x86_64": (0xC000003E, 272, 56, 16, 319),
+            "aarch64": (0xC00000B7, 97, 220, 29, 279)}.get(platform.machine())
     if arch is None:
         return None
-    audit_arch, nr_unshare, nr_clone, nr_ioctl = arch
+    audit_arch, nr_unshare, nr_clone, nr_ioctl, nr_memfd = arch
     allow, eperm, enosys = 0x7FFF0000, 0x00050000 | 1, 0x00050000 | 38
     ld, jeq, jge, jset, ret = 0x20, 0x15, 0x35, 0x45, 0x06
     program = [
         (ld, 0, 0, 4), (jeq, 1, 0, audit_arch), (ret, 0, 0, enosys),    # 0-2 native ABI only
         (ld, 0, 0, 0), (jge, 0, 1, 0x40000000), (ret, 0, 0, enosys),    # 3-5 no x32 syscalls
         (jeq, 0, 1, 435), (ret, 0, 0, enosys),                          # 6-7 clone3
-        (jeq, 2, 0, nr_unshare), (jeq, 1, 0, nr_clone),                  # 8-9
-        (jeq, 3, 6, nr_ioctl),                                          # 10
-        (ld, 0, 0, 16), (jset, 0, 4, 0x10000000), (ret, 0, 0, eperm),    # 11-13 CLONE_NEWUSER
-        (ld, 0, 0, 24), (jeq, 0, 1, 0x5412), (ret, 0, 0, eperm),         # 14-16 TIOCSTI
-        (ret, 0, 0, allow),                                             # 17
+        (jeq, 0, 1, nr_memfd), (ret, 0, 0, eperm),                      # 8-9 memfd_create
+        (jeq, 2, 0, nr_unshare), (jeq, 1, 0, nr_clone),                  # 10-11
+        (jeq, 3, 6, nr_ioctl),                                          # 12
+        (ld, 0, 0, 16), (jset, 0, 4, 0x10000000), (ret, 0, 0, eperm),    # 13-15 CLONE_NEWUSER
+        (ld, 0, 0, 24), (jeq, 0, 1, 0x5412), (ret, 0, 0, eperm),         # 16-18 TIOCSTI
+        (ret, 0, 0, allow),                                             # 19
     ]
     return b"".join(struct.pack("=HBBI", *ins) for ins in program)
 
