@@ -411,11 +411,16 @@ def test_grade_refuses_without_namespaces_unless_told_it_is_unsafe(tmp_path, mon
     assert "install it" in capsys.readouterr().err
     from umirobot_edu.course.grading.gradescope import can_run_as
 
-    (result,) = grade(A01, [sub], tmp_path / "out", unsafe_no_sandbox=True, **FAST)
     if os.geteuid() != 0 or can_run_as("nobody"):
+        (result,) = grade(A01, [sub], tmp_path / "out", unsafe_no_sandbox=True, **FAST)
         assert result.score == result.max_score
-    else:  # as root, unsafe mode still runs the code as 'nobody', who cannot start Python here
-        assert result.score == 0
+    else:  # as root, unsafe mode runs the code as 'nobody', who cannot start this Python: refused, not 0s
+        with pytest.raises(isolation.IsolationUnavailable, match="as 'nobody', who cannot start.*score 0"):
+            grade(A01, [sub], tmp_path / "out", unsafe_no_sandbox=True, **FAST)
+        assert not (tmp_path / "out").exists()
+        assert top_cli.main(["grade", str(A01), str(sub), "--out", str(tmp_path / "out"),
+                             "--unsafe-no-sandbox"]) == 2
+        assert "not under /root" in capsys.readouterr().err
 
 
 def test_two_runs_never_write_one_output_folder_at_once(tmp_path):

@@ -39,7 +39,7 @@ import nbformat
 from umirobot_edu.course.safe_files import write_atomic
 
 from .gradebook import rebuild
-from .isolation import IsolationUnavailable, require_isolation
+from .isolation import IsolationUnavailable, require_isolation, require_runs_as
 from .lock import OutputBusy, output_lock
 from .progress import Progress
 from .roster import RosterError, Submission, discover_submissions, load_roster
@@ -182,6 +182,8 @@ def grade(src_dir, submissions, out_dir, jobs: int | None = None, overwrite: boo
     out = Path(out_dir)
     if unsafe_no_sandbox:
         limit_overrides["isolate"] = False
+        if os.geteuid() == 0 and not limit_overrides.get("user"):
+            require_runs_as("nobody")  # what root runs submissions as, without the sandbox
     else:
         require_isolation()  # refuse before anything runs, naming the cause and the fix
     with output_lock(out):  # two runs never write one folder at once

@@ -91,16 +91,9 @@ def find_submission(submission_dir: Path, expected_name: str) -> tuple[Path | No
 
 def can_run_as(user: str) -> bool:
     """Whether ``user`` exists and can start this interpreter and import numpy."""
-    import pwd
-    import subprocess
+    from .isolation import run_as_problem
 
-    try:
-        pwd.getpwnam(user)
-        proc = subprocess.run([sys.executable, "-I", "-c", "import numpy"], user=user, cwd="/",
-                              capture_output=True, timeout=60)
-    except (KeyError, OSError, subprocess.SubprocessError):
-        return False
-    return proc.returncode == 0
+    return run_as_problem(user) is None
 
 
 def _misconfigured(assignment, why: str) -> dict:

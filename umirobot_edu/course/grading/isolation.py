@@ -306,3 +306,35 @@ def require_isolation() -> None:
         raise IsolationUnavailable(
             f"refusing to run untrusted submissions without the namespace sandbox: {problem}. "
             "Only for submissions you trust, pass --unsafe-no-sandbox (grade(..., unsafe_no_sandbox=True)).")
+
+
+
+def run_as_problem(user: str, python: str | None = None) -> str | None:
+    """Why ``user`` cannot start ``python`` and import numpy (root only), or ``None`` if it can."""
+    import pwd
+
+    try:
+        entry = pwd.getpwnam(user)
+        done = subprocess.run([python or sys.executable, "-I", "-c", "import numpy"], user=entry.pw_uid,
+                              group=entry.pw_gid, extra_groups=[], cwd="/", capture_output=True, text=True,
+                              timeout=60)
+    except KeyError:
+        return f"there is no user {user!r}"
+    except (OSError, subprocess.SubprocessError) as exc:
+        return str(exc)
+    return None if done.returncode == 0 else (done.stderr.strip().splitlines() or ["no output"])[-1]
+
+
+def require_runs_as(user: str) -> None:
+    """Raise :class:`IsolationUnavailable` if ``user`` cannot run this Python (see :func:`run_as_problem`).
+
+    Without the sandbox, root runs submissions as ``nobody``; a Python under
+    ``/root`` (pyenv, a venv there) is unreadable to it, and every submission,
+    correct ones too, would crash and score 0.
+    """
+    problem = run_as_problem(user)
+    if problem is not None:
+        raise IsolationUnavailable(
+            f"without the sandbox, root runs every submission as {user!r}, who cannot start {sys.executable} "
+            f"({problem}): every submission would score 0. Install Python where other users can read it "
+            "(not under /root), or run grade as a normal user, or with the sandbox (no --unsafe-no-sandbox).")
