@@ -178,6 +178,33 @@ def test_partial_and_invalid_commands_never_reach_the_arm(board, server):
     assert board.rejected == []
 
 
+def test_a_clients_burst_reaches_the_original_firmware_one_command_per_status_line():
+    from umirobot_edu.arms.firmware_model import ORIGINAL_FIRMWARE
+
+    board = PtyBoard(behaviour=ORIGINAL_FIRMWARE)  # a 64-byte receive buffer that a burst overflows
+    proc = python("-m", "umirobot_edu", "share", board.port, "--tcp-port", "0")
+    err = Lines(proc.stderr)
+    try:
+        url = Lines(proc.stdout).wait_for("serving").split(" on ")[1].split(" ")[0]
+        burst = b"".join(f"{k % 40} {-(k % 40)} 0 0 0 0\n".encode() for k in range(60)) + b"12 -7 3 0 0 0\n"
+        assert len(burst) > 10 * 64
+        with socket.create_connection(("127.0.0.1", port_of(url)), timeout=DEADLINE_S) as sock:
+            sock.sendall(hello(url) + burst)  # a held-up client's backlog, all at once
+            board.wait_for(lambda: board.target == [12, -7, 3, 0, 0, 0], "the burst's last command")
+        line = err.wait_for("client 127.0.0.1")
+        assert "61 commands forwarded, 0 dropped" in line, line
+        superseded = int(re.search(r"(\d+) superseded", line).group(1))
+        assert superseded > 0 and len(board.commands) == 61 - superseded  # one per status line, the latest
+        assert board.firmware.lost_bytes == 0 and board.rejected == []
+        gaps = [b - a for (a, _), (b, _) in zip(board.arrivals, board.arrivals[1:])]
+        assert all(data.count(b"\n") <= 1 for _, data in board.arrivals), "two commands in one write"
+        assert not gaps or min(gaps) > 0.5 * board.period
+    finally:
+        proc.send_signal(signal.SIGTERM)
+        proc.wait(DEADLINE_S)
+        board.close()
+
+
 @pytest.mark.parametrize("address", ["0.0.0.0", "192.168.1.4", "::", "example.org"])
 def test_bind_beyond_loopback_is_refused(board, address):
     """Loopback only: another address is refused before anything listens (SSH brings the far side in)."""

@@ -34,6 +34,10 @@ What the server guarantees
   are forwarded only when they are whole lines of six integers within -90..90
   (:class:`~umirobot_edu.arms.share_guard.CommandFilter`); a client that
   vanishes mid-line cannot leave half a command that would corrupt the next one.
+* **Never a burst.** The arm gets the latest of them, at most one per status
+  line (:class:`~umirobot_edu.arms.share_guard.LatestCommand`, the driver's
+  pacing rule), whatever the client sends: a backlog cannot overflow the
+  original firmware's 64-byte receive buffer.
 * **A vanished client leaves the arm at its last safe target.** The firmware
   keeps its last command; the server sends nothing on a disconnect. A silent
   network (no FIN) is noticed by TCP keep-alive and the send timeout within ~15 s.

@@ -5,14 +5,19 @@
 the server's, so a client is told the real 115200 8N1 and cannot reset the
 UNO (DTR resets it). :class:`CommandFilter` turns the client's data bytes
 into complete, valid command lines; the rest never reaches the firmware.
+:class:`LatestCommand` sends them as the driver does: the latest one, once per
+status line, so no client's burst reaches the firmware.
 """
 from __future__ import annotations
 
+import threading
+
 import serial
 
+from .pacing import CommandPacer
 from .protocol import ProtocolError, decode_command, encode_command
 
-__all__ = ["GuardedPort", "CommandFilter", "MAX_COMMAND_BYTES"]
+__all__ = ["GuardedPort", "CommandFilter", "LatestCommand", "MAX_COMMAND_BYTES"]
 
 #: A command line is ~25 bytes; a longer run without '\n' is garbage.
 MAX_COMMAND_BYTES = 64
@@ -98,3 +103,51 @@ class CommandFilter:
             self.buffer.clear()
             self.dropped += 1
         return out
+
+
+class LatestCommand:
+    """The command the share sends the arm next: the latest valid one a client gave.
+
+    The driver's pacing rule (:class:`~umirobot_edu.arms.pacing.CommandPacer`),
+    applied for every client, whatever it sends: at most one command per status
+    line, the latest, never two within ~11 ms. A burst from a client (another
+    host program, a held-up script) would overflow the original firmware's
+    64-byte receive buffer and put its parser out of step.
+
+    Attributes
+    ----------
+    superseded : int
+        Commands replaced by a newer one before a status line came to send them.
+
+    Examples
+    --------
+    >>> box = LatestCommand()
+    >>> box.offer(b"1 0 0 0 0 0"); box.offer(b"2 0 0 0 0 0")
+    >>> box.take(now=0.0), box.superseded
+    (b'2 0 0 0 0 0', 1)
+    >>> box.take(now=0.0119) is None  # nothing new to send
+    True
+    """
+
+    def __init__(self) -> None:
+        self._lock = threading.Lock()
+        self._pending: bytes | None = None
+        self._pacer = CommandPacer()
+        self.superseded = 0
+
+    def offer(self, line: bytes) -> None:
+        """Make ``line`` (a checked command line) the one to send next; an unsent older one is dropped."""
+        with self._lock:
+            if self._pending is not None:
+                self.superseded += 1
+            self._pending = line
+
+    def take(self, now: float) -> bytes | None:
+        """At a status line received at ``now``: the command to write then, or ``None``."""
+        with self._lock:
+            line = self._pending
+            if line is None or not self._pacer.may_write(now):
+                return None
+            self._pending = None
+            self._pacer.wrote(now)
+            return line

@@ -22,7 +22,7 @@ from serial import rfc2217
 from .protocol import BAUDRATE
 from .rfc2217_filter import TelnetFilter
 from .round_trip import PING_PREFIX, answer_pings
-from .share_guard import CommandFilter, GuardedPort
+from .share_guard import CommandFilter, GuardedPort, LatestCommand
 from .share_token import DENIED_MESSAGE, TokenCheck, TokenRefused, check_token_text, new_token, with_token
 
 __all__ = ["ShareServer", "is_loopback", "DEFAULT_TCP_PORT", "BUSY_MESSAGE", "GUIDE"]
@@ -140,6 +140,7 @@ class ShareServer:
         self.clients_dropped = 0
         self.commands_forwarded = 0
         self.commands_dropped = 0
+        self.outbox = LatestCommand()  # what the arm gets: the latest command, one per status line
         self.telnet_packets_dropped = 0
 
     @property
@@ -320,15 +321,16 @@ class ShareServer:
     def _session(self, connection: _Connection, telnet: TelnetFilter, manager: rfc2217.PortManager,
                  who: str, rest: bytes) -> None:
         commands = CommandFilter()
+        superseded_before = self.outbox.superseded
         data = b""
         try:
             for line in commands.feed(rest):  # what followed the token line
-                self.serial.write(line)
+                self.outbox.offer(line)
             while not self._stopping.is_set():
                 if data:
                     checked = telnet.feed(data)  # TelnetFlood ends this client's session
                     for line in commands.feed(b"".join(manager.filter(checked))):
-                        self.serial.write(line)
+                        self.outbox.offer(line)
                 try:
                     data = connection.sock.recv(1024)
                 except socket.timeout:
@@ -348,8 +350,9 @@ class ShareServer:
                     self._client = None
             _close_socket(connection.sock)
             self.log(f"client {who} disconnected ({commands.forwarded} commands forwarded, "
-                     f"{commands.dropped} dropped, {telnet.dropped_packets} bad telnet packets dropped); "
-                     "the arm holds its last target; ready for a new client")
+                     f"{commands.dropped} dropped, {telnet.dropped_packets} bad telnet packets dropped; "
+                     f"{self.outbox.superseded - superseded_before} superseded by a newer one before the "
+                     "arm's next status line); the arm holds its last target; ready for a new client")
 
     def _refuse(self, connection: _Connection, telnet: TelnetFilter, manager: rfc2217.PortManager,
                 message: bytes) -> None:
@@ -381,6 +384,9 @@ class ShareServer:
                 raise OSError(f"lost the arm's serial port {self.port_name!r}: {exc}") from exc
             if not data:
                 continue
+            command = self.outbox.take(time.monotonic()) if b"\n" in data else None  # a status line ended
+            if command is not None:
+                self.serial.write(command)
             with self._lock:
                 connection = self._client
             if connection is None:
