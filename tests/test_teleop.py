@@ -323,7 +323,7 @@ def test_bad_arguments_are_refused():
 
 
 def test_gripper_open_and_closed_mean_the_same_to_the_master_and_the_viewer():
-    from umirobot_edu.arms.base import GRIPPER_CLOSED_RAD, GRIPPER_OPEN_RAD
+    from umirobot_edu.arms.board import GRIPPER_CLOSED_RAD, GRIPPER_OPEN_RAD
     from umirobot_edu.viz.scene import finger_opening
 
     assert finger_opening(GRIPPER_OPEN_RAD) > finger_opening(GRIPPER_CLOSED_RAD)

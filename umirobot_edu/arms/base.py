@@ -33,9 +33,6 @@ from .board import (
     N_SERVOS,
     SERVO_LIMIT_DEG,
 )
-# Re-exported for the layers above that still import them from here (teleop, ui, lectures);
-# their one definition is arms/board.py, where new code imports them from.
-from .board import FIRMWARE_RATE_HZ, GRIPPER_CLOSED_RAD, GRIPPER_OPEN_RAD  # noqa: F401
 
 
 class ArmError(RuntimeError):
