@@ -18,3 +18,20 @@ def require_tool(available: bool, what: str, install: str) -> None:
     if IN_CI:
         pytest.fail(f"CI must run this test: {message}")
     pytest.skip(message)
+
+
+# -- where the run's time goes: printed at the end of every run (CI's log shows the hub test's time) --
+_FILE_SECONDS: dict[str, float] = {}
+
+
+def pytest_runtest_logreport(report) -> None:
+    path = report.nodeid.split("::", 1)[0]
+    _FILE_SECONDS[path] = _FILE_SECONDS.get(path, 0.0) + report.duration
+
+
+def pytest_terminal_summary(terminalreporter) -> None:
+    slowest = sorted(_FILE_SECONDS.items(), key=lambda item: -item[1])[:12]
+    if slowest and sum(_FILE_SECONDS.values()) > 30:
+        terminalreporter.write_sep("-", "seconds per test file (setup, call and teardown), slowest first")
+        for path, seconds in slowest:
+            terminalreporter.write_line(f"{seconds:8.1f}  {path}")
