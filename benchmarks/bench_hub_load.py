@@ -202,22 +202,23 @@ class KernelSession:
                         timeout=30)
 
 
-def admin_token(url: str, password: str) -> str:
-    """Log in as the demo's admin through the login form (as a browser does) and make an API token."""
+def login(url: str, user: str, password: str, note: str = "load test") -> tuple[requests.Session, str]:
+    """Log in as ``user`` through the hub's login form (as a browser does); the session and a new API token."""
     session = requests.Session()
     page = session.get(f"{url}/hub/login", timeout=10)
     xsrf = session.cookies.get("_xsrf") or re.search(r'name="_xsrf" value="([^"]+)"', page.text).group(1)
-    reply = session.post(f"{url}/hub/login", data={"username": demo.DEMO_ADMIN, "password": password, "_xsrf": xsrf},
+    reply = session.post(f"{url}/hub/login", data={"username": user, "password": password, "_xsrf": xsrf},
                          allow_redirects=False, timeout=10)
     if reply.status_code != 302:
-        raise LoadTestError(f"logging in as {demo.DEMO_ADMIN} gave {reply.status_code}")
+        raise LoadTestError(f"logging in as {user} gave {reply.status_code}: {reply.text[:500]}")
+    # the XSRF token is bound to the new login session: take the one the hub's page now carries
     home = session.get(f"{url}/hub/home", timeout=10)
     xsrf = re.search(r"xsrf_token:\s*['\"]([^'\"]+)", home.text).group(1)
-    made = session.post(f"{url}/hub/api/users/{demo.DEMO_ADMIN}/tokens", json={"note": "load test", "expires_in": 7200},
+    made = session.post(f"{url}/hub/api/users/{user}/tokens", json={"note": note, "expires_in": 7200},
                         headers={"X-XSRFToken": xsrf}, timeout=10)
     if made.status_code != 201:
-        raise LoadTestError(f"making the admin's token gave {made.status_code}: {made.text[:300]}")
-    return made.json()["token"]
+        raise LoadTestError(f"making {user}'s token gave {made.status_code}: {made.text[:300]}")
+    return session, made.json()["token"]
 
 
 def memory_metric() -> str:
@@ -388,7 +389,7 @@ def run_load_test(users: int, seconds: float = 30.0, cache_dir: Path | None = No
                               cache_dir=cache_dir, log=log)
         report["hub_start_s"] = time.monotonic() - t0
         log(f"load: hub up in {report['hub_start_s']:.0f} s at {hub.url}; spawning {users} servers at once ...")
-        token = admin_token(hub.url, hub.password)
+        _, token = login(hub.url, demo.DEMO_ADMIN, hub.password)
         headers = {"Authorization": f"token {token}"}
         port = int(hub.url.rsplit(":", 1)[1])
         start_s = _spawn_all(hub.url, headers, names, spawn_timeout_s)

@@ -1,55 +1,81 @@
 """Helpers the hub tests share: running code in a user's kernel through the hub, and driving JupyterLab
 in a real browser as a student does (menus, keyboard and clicks only: a hub's JupyterLab does not expose
 its application object to the page, so no ``window.jupyterapp``)."""
+import importlib.util
 import io
 import json
 import re
+import socket
+import sys
 import time
-import uuid
+from pathlib import Path
 
-#: headless Chromium with a software WebGL (the viewer's canvas), as in tests/test_lab_e2e.py
-CHROMIUM_ARGS = ["--no-sandbox", "--disable-gpu", "--enable-unsafe-swiftshader", "--disable-quic", "--no-first-run",
-                 "--disable-background-networking", "--disable-component-update", "--disable-sync"]
+from test_lab_e2e import CHROMIUM_ARGS  # noqa: F401  (the flags measured to work here, in one place)
+
+ROOT = Path(__file__).resolve().parents[1]
+
 VIEW = ".umirobot-widget-view"
+
+
+def bench():
+    """``benchmarks/bench_hub_load.py`` as a module: the one hub-over-HTTP client (login, kernels) here."""
+    name = "bench_hub_load"
+    if name not in sys.modules:
+        spec = importlib.util.spec_from_file_location(name, ROOT / "benchmarks" / f"{name}.py")
+        module = importlib.util.module_from_spec(spec)
+        sys.modules[name] = module
+        spec.loader.exec_module(module)
+    return sys.modules[name]
+
+
+def free_port() -> int:
+    """A TCP port free on loopback now (for the hub's own)."""
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def login(hub, user: str):
+    """``user`` logged in with the hub's login form: ``(requests session, new API token)``."""
+    return bench().login(hub["url"], user, hub["password"], note="test")
+
+
+def start_servers(hub, users, timeout_s: float = 120.0, already_running_ok: bool = True) -> dict[str, float]:
+    """Start ``users``' servers at once through the REST API and wait until each is ready.
+
+    Returns each one's start time in seconds; fails with the hub's log when one is not ready in
+    ``timeout_s``. A server already running (400) counts as started, unless ``already_running_ok`` is False.
+    """
+    import requests
+
+    def api(user, method, path):
+        return requests.request(method, f"{hub['url']}{path}", timeout=30,
+                                headers={"Authorization": f"token {hub['tokens'][user]}"})
+
+    started, took = {}, {}
+    for user in users:  # every spawn first, so they run at once
+        started[user] = time.monotonic()
+        reply = api(user, "POST", f"/hub/api/users/{user}/server")
+        allowed = (201, 202, 400) if already_running_ok else (201, 202)
+        assert reply.status_code in allowed, f"starting {user}'s server: {reply.status_code} {reply.text}"
+    deadline = time.monotonic() + timeout_s
+    while len(took) < len(started) and time.monotonic() < deadline:
+        for user in sorted(set(started) - set(took)):
+            if api(user, "GET", f"/hub/api/users/{user}").json().get("servers", {}).get("", {}).get("ready"):
+                took[user] = time.monotonic() - started[user]
+        time.sleep(0.3)
+    assert len(took) == len(started), (f"servers not ready in {timeout_s} s: {set(started) - set(took)}\n"
+                                       + (hub["state"] / "jupyterhub.log").read_text()[-4000:])
+    return took
 
 
 def run_code(hub, user: str, code: str) -> str:
     """Run ``code`` in a new kernel of ``user``'s server (kernels REST API and its WebSocket); its stdout."""
-    import requests
-    import websocket
-
-    token = hub["tokens"][user]
-    headers = {"Authorization": f"token {token}"}
-    kernel = requests.post(f"{hub['url']}/user/{user}/api/kernels", json={"name": "python3"}, headers=headers,
-                           timeout=30)
-    assert kernel.status_code == 201, kernel.text
-    kernel_id = kernel.json()["id"]
-    ws = websocket.create_connection(f"ws://127.0.0.1:{hub['port']}/user/{user}/api/kernels/{kernel_id}/channels",
-                                     header=[f"Authorization: token {token}"], timeout=90)
+    kernel = bench().KernelSession(hub["url"], hub["port"], user, hub["tokens"][user], timeout_s=90)
     try:
-        msg_id = uuid.uuid4().hex
-        ws.send(json.dumps({
-            "header": {"msg_id": msg_id, "username": user, "session": uuid.uuid4().hex,
-                       "msg_type": "execute_request", "version": "5.3"},
-            "parent_header": {}, "metadata": {}, "channel": "shell", "buffers": [],
-            "content": {"code": code, "silent": False, "store_history": False, "user_expressions": {},
-                        "allow_stdin": False, "stop_on_error": True}}))
-        out, deadline = [], time.monotonic() + 90
-        while time.monotonic() < deadline:
-            msg = json.loads(ws.recv())
-            if msg.get("parent_header", {}).get("msg_id") != msg_id:
-                continue
-            kind = msg["header"]["msg_type"]
-            if kind == "stream":
-                out.append(msg["content"]["text"])
-            elif kind == "error":
-                raise AssertionError("\n".join(msg["content"]["traceback"]))
-            elif kind == "status" and msg["content"]["execution_state"] == "idle":
-                break
-        return "".join(out)
+        return kernel.execute(code, timeout_s=90)
     finally:
-        ws.close()
-        requests.delete(f"{hub['url']}/user/{user}/api/kernels/{kernel_id}", headers=headers, timeout=30)
+        kernel.close()
 
 
 #: what listens on TCP in the caller's sandbox, and which processes run there (for "no meshcat server")

@@ -50,14 +50,6 @@ FIGURES: dict[str, float] = {}
 STARTED: list[float] = []  # when the module's first fixture began (its total run time)
 
 
-def _free_port() -> int:
-    import socket
-
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
 @pytest.fixture(scope="module")
 def student_env(tmp_path_factory):
     from umirobot_edu.course.hub import demo
@@ -98,7 +90,7 @@ def test_image_install_steps_give_an_installed_package_and_the_workspace(student
 def hub(student_env, tmp_path_factory):
     _, cache, source = student_env
     state = tmp_path_factory.mktemp("hub-state")
-    port = _free_port()
+    port = hub_support.free_port()
     t0 = time.monotonic()
     proc = subprocess.Popen([sys.executable, "-m", "umirobot_edu", "hub", "--demo", "--port", str(port),
                              "--users", ",".join(USERS), "--state", str(state), "--cache", str(cache),
@@ -141,16 +133,7 @@ def _login(hub, user: str):
     wrong = session.post(f"{hub['url']}/hub/login", data={"username": user, "password": "wrong", "_xsrf": xsrf},
                          allow_redirects=False, timeout=10)
     assert wrong.status_code in (200, 403) and "jupyterhub-session-id" not in wrong.headers.get("set-cookie", "")
-    reply = session.post(f"{hub['url']}/hub/login", data={"username": user, "password": hub["password"],
-                                                          "_xsrf": xsrf}, allow_redirects=False, timeout=10)
-    assert reply.status_code == 302, reply.text[:500]
-    # the XSRF token is bound to the new login session: take the one the hub's page now carries
-    home = session.get(f"{hub['url']}/hub/home", timeout=10)
-    xsrf = re.search(r"xsrf_token:\s*['\"]([^'\"]+)", home.text).group(1)
-    made = session.post(f"{hub['url']}/hub/api/users/{user}/tokens", json={"note": "test", "expires_in": 3600},
-                        headers={"X-XSRFToken": xsrf}, timeout=10)
-    assert made.status_code == 201, made.text
-    return session, made.json()["token"]
+    return hub_support.login(hub, user)
 
 
 def _api(hub, token: str, method: str, path: str, **kwargs):
@@ -165,22 +148,8 @@ def test_two_users_log_in_and_both_servers_start(hub):
 
     for user in USERS:
         hub["sessions"][user], hub["tokens"][user] = _login(hub, user)
-    started = {}
-    for user in USERS:  # both spawns run at once
-        started[user] = time.monotonic()
-        reply = _api(hub, hub["tokens"][user], "POST", f"/hub/api/users/{user}/server")
-        assert reply.status_code in (201, 202), reply.text
-    pending = set(USERS)
-    deadline = time.monotonic() + START_TIMEOUT_S
-    while pending and time.monotonic() < deadline:
-        for user in sorted(pending):
-            model = _api(hub, hub["tokens"][user], "GET", f"/hub/api/users/{user}").json()
-            if model.get("servers", {}).get("", {}).get("ready"):
-                FIGURES[f"{user} server start s"] = time.monotonic() - started[user]
-                pending.discard(user)
-        time.sleep(0.3)
-    assert not pending, f"servers not ready in {START_TIMEOUT_S} s: {pending}\n" + \
-        (hub["state"] / "jupyterhub.log").read_text()[-4000:]
+    took = hub_support.start_servers(hub, USERS, START_TIMEOUT_S, already_running_ok=False)  # both at once
+    FIGURES.update({f"{user} server start s": seconds for user, seconds in took.items()})
     for user in USERS:
         status = _api(hub, hub["tokens"][user], "GET", f"/user/{user}/api/status")
         assert status.status_code == 200, status.text
@@ -321,12 +290,8 @@ def browsers(hub, tmp_path_factory):
         if user not in hub["tokens"]:
             hub["sessions"][user], hub["tokens"][user] = _login(hub, user)
     shots = tmp_path_factory.mktemp("hub-browser")
+    hub_support.start_servers(hub, USERS, START_TIMEOUT_S)  # running already, unless run alone (-k)
     for user in USERS:
-        _api(hub, hub["tokens"][user], "POST", f"/hub/api/users/{user}/server")  # 201/202, or 400: running
-        deadline = time.monotonic() + START_TIMEOUT_S
-        while not _api(hub, hub["tokens"][user], "GET", f"/hub/api/users/{user}").json().get(
-                "servers", {}).get("", {}).get("ready") and time.monotonic() < deadline:
-            time.sleep(0.5)
         hub_support.no_news(hub, user)
     with sync_playwright() as p, contextlib.ExitStack() as stack:
         pages = {}

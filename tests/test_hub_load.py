@@ -14,13 +14,12 @@ bubblewrap); skips without them except in CI. ``pytest -s`` prints the figures.
 """
 from __future__ import annotations
 
-import importlib.util
 import os
-import sys
 from pathlib import Path
 
 import pytest
 
+import hub_support
 from conftest import require_tool
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -28,16 +27,8 @@ USERS = 2
 SECONDS = 8.0
 
 
-def _bench():
-    spec = importlib.util.spec_from_file_location("bench_hub_load", ROOT / "benchmarks" / "bench_hub_load.py")
-    module = importlib.util.module_from_spec(spec)
-    sys.modules[spec.name] = module
-    spec.loader.exec_module(module)
-    return module
-
-
 def test_too_many_users_are_refused_before_anything_starts():
-    bench = _bench()
+    bench = hub_support.bench()
     with pytest.raises(bench.LoadTestError, match="concurrent spawn limit"):
         bench.run_load_test(bench.MAX_USERS + 1, 5)
     with pytest.raises(bench.LoadTestError, match=r"available: at most \d+ users"):
@@ -54,7 +45,7 @@ def test_two_users_run_lecture_12s_loop_with_the_viewer_on_the_hub(tmp_path):
 
     missing = demo.problems()
     require_tool(not missing, "the demo hub's tools (" + "; ".join(missing) + ")", "./course test (as root)")
-    bench = _bench()
+    bench = hub_support.bench()
     cache = os.environ.get("UMIROBOT_HUB_CACHE")  # else the default cache, shared with the other hub tests
     source = copy_source(ROOT, tmp_path / "course")  # one snapshot: the working tree may change meanwhile
     report = bench.run_load_test(USERS, SECONDS, cache_dir=cache, source=source, log=lambda line: None)

@@ -31,6 +31,7 @@ import nbformat
 import pytest
 
 from conftest import require_tool
+import hub_support
 from hub_support import run_code
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -133,14 +134,6 @@ def test_configure_registers_the_service_and_the_students_scope(tmp_path):
 
 
 # ------------------------------------------------------------------ a real hub (slow)
-def _free_port() -> int:
-    import socket
-
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
 @pytest.fixture(scope="module")
 def hub(tmp_path_factory):
     from umirobot_edu.course.hub import demo
@@ -149,7 +142,7 @@ def hub(tmp_path_factory):
     require_tool(not missing, "the demo hub's tools (" + "; ".join(missing) + ")", "./course test (as root)")
     cache = os.environ.get("UMIROBOT_HUB_CACHE")  # else the default cache (~/.cache/umirobot-edu/hub)
     state = tmp_path_factory.mktemp("service-hub")
-    port = _free_port()
+    port = hub_support.free_port()
     past = (datetime.now(timezone.utc) - timedelta(days=1)).isoformat()
     env = dict(os.environ, UMIROBOT_HUB_DUE=f"02_quaternions={past}", UMIROBOT_HUB_MAX_UPLOAD_BYTES=str(MAX_UPLOAD))
     cmd = [sys.executable, "-m", "umirobot_edu", "hub", "--demo", "--port", str(port), "--users", "alice,bob",
@@ -178,7 +171,7 @@ def hub(tmp_path_factory):
     info = {"proc": proc, "url": f"http://127.0.0.1:{port}", "port": port, "password": password, "state": state,
             "tokens": {}}
     for user in ("alice", "bob", "instructor"):
-        info["tokens"][user] = _login(info, user)
+        info["tokens"][user] = hub_support.login(info, user)[1]
     yield info
     if proc.poll() is None:
         proc.send_signal(signal.SIGINT)
@@ -189,23 +182,6 @@ def hub(tmp_path_factory):
     print("\nservice figures: " + ", ".join(f"{k} = {v:.2f}" for k, v in FIGURES.items()))
 
 
-def _login(hub, user: str) -> str:
-    import requests
-
-    session = requests.Session()
-    page = session.get(f"{hub['url']}/hub/login", timeout=10)
-    xsrf = session.cookies.get("_xsrf") or re.search(r'name="_xsrf" value="([^"]+)"', page.text).group(1)
-    reply = session.post(f"{hub['url']}/hub/login", data={"username": user, "password": hub["password"],
-                                                          "_xsrf": xsrf}, allow_redirects=False, timeout=10)
-    assert reply.status_code == 302, reply.text[:500]
-    home = session.get(f"{hub['url']}/hub/home", timeout=10)
-    xsrf = re.search(r"xsrf_token:\s*['\"]([^'\"]+)", home.text).group(1)
-    made = session.post(f"{hub['url']}/hub/api/users/{user}/tokens", json={"note": "test", "expires_in": 3600},
-                        headers={"X-XSRFToken": xsrf}, timeout=10)
-    assert made.status_code == 201, made.text
-    return made.json()["token"]
-
-
 def _call(hub, token: str, method: str, path: str, **kwargs):
     import requests
 
@@ -214,19 +190,7 @@ def _call(hub, token: str, method: str, path: str, **kwargs):
 
 
 def _start_server(hub, user: str) -> None:
-    import requests
-
-    token = hub["tokens"][user]
-    headers = {"Authorization": f"token {token}"}
-    reply = requests.post(f"{hub['url']}/hub/api/users/{user}/server", headers=headers, timeout=30)
-    assert reply.status_code in (201, 202, 400), reply.text  # 400: already running
-    deadline = time.monotonic() + 120
-    while time.monotonic() < deadline:
-        model = requests.get(f"{hub['url']}/hub/api/users/{user}", headers=headers, timeout=10).json()
-        if model.get("servers", {}).get("", {}).get("ready"):
-            return
-        time.sleep(0.3)
-    pytest.fail(f"{user}'s server did not start:\n" + (hub["state"] / "jupyterhub.log").read_text()[-4000:])
+    hub_support.start_servers(hub, [user])
 
 
 def test_hub_serves_the_edition_and_registers_the_service(hub):

@@ -19,14 +19,11 @@ import numpy as np
 import pytest
 
 from conftest import require_tool
+from test_lab_e2e import CHROMIUM_ARGS
 from umirobot_edu import UMIRobot
 from umirobot_edu.viz.drawing import ROOT, set_property
 from umirobot_edu.viz.viewer import Viewer
 
-CHROMIUM_ARGS = [
-    "--no-sandbox", "--disable-gpu", "--enable-unsafe-swiftshader", "--disable-quic", "--no-first-run",
-    "--disable-background-networking", "--disable-component-update", "--disable-sync",
-]
 VIEWPORT = {"width": 800, "height": 600}
 Q1 = np.array([0.0, 0.3, 0.4, 0.0, 0.3])
 Q2 = np.array([1.2, -0.4, 0.9, 0.5, -0.6])
