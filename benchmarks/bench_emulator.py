@@ -22,13 +22,13 @@ import time
 
 import serial
 
-from umirobot_edu.arms.board import (
+from umirobot_edu.arms.firmware.board import (
     BAUDRATE,
     FIRMWARE_LOOP_DELAY_S,
     FIRMWARE_RATE_HZ,
     ORIGINAL_FIRMWARE_RATE_HZ,
 )
-from umirobot_edu.arms.emulator import EmulatedBoard
+from umirobot_edu.arms.firmware.emulator import EmulatedBoard
 
 BAUD = BAUDRATE
 BITS_PER_CHAR = 10  # start + 8 data + stop

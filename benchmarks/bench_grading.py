@@ -21,8 +21,9 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "tests"))
 
 from grading_submissions.cases import ASSIGNMENTS, build_submission, cases_for, parse_case  # noqa: E402
-from umirobot_edu.course.grading.commands import assign, grade  # noqa: E402
-from umirobot_edu.course.grading.runner import Assignment, read_code_cells  # noqa: E402
+
+from umirobot_edu.instructor.grading.commands import assign, grade  # noqa: E402
+from umirobot_edu.instructor.grading.runner import Assignment, read_code_cells  # noqa: E402
 
 
 def main() -> int:

@@ -2,7 +2,7 @@
 
 Run: ``python benchmarks/bench_hub_load.py --users 4 [--users 8 ...] --seconds 30 [--cache DIR] [--json OUT]``
 
-For each N it starts the demo hub (:func:`umirobot_edu.course.hub.demo.start_demo`,
+For each N it starts the demo hub (:func:`umirobot_edu.instructor.hub.demo.start_demo`,
 loopback only) with users ``u01..uNN``, logs in as the demo's admin
 (``DEMO_ADMIN``) through the login form and makes an API token, then
 
@@ -53,8 +53,8 @@ import psutil
 import requests
 import websocket
 
-from umirobot_edu.course.hub import demo, processes
-from umirobot_edu.course.hub.environment import copy_source
+from umirobot_edu.instructor.hub import demo, processes
+from umirobot_edu.instructor.hub.environment import copy_source
 
 ROOT = Path(__file__).resolve().parents[1]
 #: measured here (docs/deploy.md, "Sizing"): one user's sandbox during the loop, and the hub's three processes;
@@ -72,7 +72,7 @@ import numpy as np
 import quadprog
 from IPython.display import display
 from umirobot_edu import UMIRobot, connect
-from umirobot_edu.arms.board import FIRMWARE_RATE_HZ
+from umirobot_edu.arms.firmware.board import FIRMWARE_RATE_HZ
 from umirobot_edu.control import QPController
 from umirobot_edu.viz.viewer import Viewer
 
@@ -277,7 +277,7 @@ def hub_processes(hub_pid: int) -> dict[str, list[psutil.Process]]:
             continue
         if "configurable-http-proxy" in cmd:
             found["proxy"].append(p)
-        elif "umirobot_edu.course.hub.service" in cmd:
+        elif "umirobot_edu.instructor.hub.service" in cmd:
             found["service"].append(p)
     return found
 

@@ -1,7 +1,7 @@
 """A fake UMIRobot board behind a pty, for the teleoperation and remote tests.
 
 The board's behaviour is the library's one firmware model
-(``umirobot_edu.arms.firmware_model``, itself checked against the C++ core in
+(``umirobot_edu.arms.firmware.model``, itself checked against the C++ core in
 test_firmware_core.py): it slews each servo at most one degree per loop toward
 its target, parses what it receives like our firmware and prints a 22.4.x
 status line per loop. This file adds only the transport (the master side of a
@@ -25,7 +25,7 @@ import threading
 import time
 import tty
 
-from umirobot_edu.arms.firmware_model import OUR_FIRMWARE, FirmwareModel
+from umirobot_edu.arms.firmware.model import OUR_FIRMWARE, FirmwareModel
 
 ORIGINAL_COMMAND = re.compile(rb"(-?[0-9]+) (-?[0-9]+) (-?[0-9]+) (-?[0-9]+) (-?[0-9]+) (-?[0-9]+)\n")
 DEADLINE_S = 30.0

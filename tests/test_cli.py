@@ -1,4 +1,9 @@
-"""The CLI dispatcher: every command answers --help; unknown commands are refused."""
+"""The CLI dispatcher: every command answers --help; unknown commands are refused.
+
+These tests ship in the student edition too: there ``cli.commands()`` is the
+students' table alone (``tests/test_release.py`` checks the edition's ``--help``).
+"""
+import importlib.util
 import subprocess
 import sys
 
@@ -7,7 +12,7 @@ import pytest
 from umirobot_edu import cli
 
 
-@pytest.mark.parametrize("command", sorted(cli.COMMANDS))
+@pytest.mark.parametrize("command", sorted(cli.commands()))
 def test_every_command_has_help(command):
     out = subprocess.run([sys.executable, "-m", "umirobot_edu", command, "--help"],
                          capture_output=True, text=True, timeout=60)
@@ -22,8 +27,21 @@ def test_usage_and_unknown_command(capsys):
     assert "unknown command" in capsys.readouterr().err
 
 
-def test_quiz_check_does_not_import_heavy_libraries():
-    code = ("import sys\nfrom umirobot_edu import cli\ncli.main(['quiz', 'check'])\n"
+def test_students_commands_are_in_every_table():
+    assert set(cli.COMMANDS) <= set(cli.commands())
+    assert {"lab", "doctor", "firmware", "board", "share", "quiz"} == set(cli.COMMANDS)
+
+
+def test_the_instructors_commands_come_from_the_instructor_package():
+    if importlib.util.find_spec(cli.INSTRUCTOR) is None:
+        pytest.skip("the student edition: no instructor commands (tests/test_release.py checks its --help)")
+    table = cli.commands()
+    assert {"assign", "grade", "gradebook", "release", "hub", "collect"} <= set(table)
+    assert table["quiz"][0] == "umirobot_edu.instructor.quiz.cli"  # the superset replaces the students' quiz
+
+
+def test_quiz_does_not_import_heavy_libraries():
+    code = ("import sys\nfrom umirobot_edu import cli\ncli.main(['quiz', 'install-key', 'not-a-token'])\n"
             "print('cvxpy' in sys.modules, 'meshcat' in sys.modules)")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
     assert out.stdout.strip().splitlines()[-1] == "False False", out.stdout + out.stderr

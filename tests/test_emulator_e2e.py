@@ -22,9 +22,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 import serial
-
 from conftest import require_tool
-from umirobot_edu.arms import firmware
+
+from umirobot_edu.arms.firmware import build as firmware
 
 APT = "apt-get install -y gcc-avr avr-libc arduino-core-avr simavr libsimavr-dev"
 STATUS = re.compile(rb"^6 ((?:-?\d+ ){6})6 ((?:\d+ ){6})5 ((?:[01] ){5})UMI\r\n$")
@@ -81,7 +81,7 @@ def elf(tmp_path_factory) -> Path:
 
 @pytest.fixture(scope="module")
 def board(elf):
-    from umirobot_edu.arms.emulator import EmulatedBoard
+    from umirobot_edu.arms.firmware.emulator import EmulatedBoard
 
     with EmulatedBoard(elf) as b:
         yield b
@@ -268,7 +268,7 @@ def _wait_gone(pid: int, seconds: float = 10.0) -> bool:
 
 
 def test_a_bad_elf_is_a_clear_error(tmp_path, elf):
-    from umirobot_edu.arms.emulator import EmulatedBoard, EmulatorError
+    from umirobot_edu.arms.firmware.emulator import EmulatedBoard, EmulatorError
 
     with pytest.raises(FileNotFoundError, match="no firmware ELF"):
         EmulatedBoard(tmp_path / "missing.elf")
@@ -279,7 +279,7 @@ def test_a_bad_elf_is_a_clear_error(tmp_path, elf):
 
 
 def test_close_stops_the_harness(elf):
-    from umirobot_edu.arms.emulator import EmulatedBoard, EmulatorError
+    from umirobot_edu.arms.firmware.emulator import EmulatedBoard, EmulatorError
 
     b = EmulatedBoard(elf)
     pid = b.pid
@@ -291,7 +291,7 @@ def test_close_stops_the_harness(elf):
 
 
 def test_a_killed_python_leaves_no_orphan(elf):
-    code = ("import sys, time\nfrom umirobot_edu.arms.emulator import EmulatedBoard\n"
+    code = ("import sys, time\nfrom umirobot_edu.arms.firmware.emulator import EmulatedBoard\n"
             f"b = EmulatedBoard({str(elf)!r})\nprint(b.pid, flush=True)\ntime.sleep(60)\n")
     child = subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE, text=True)
     try:

@@ -10,10 +10,10 @@ import time
 from pathlib import Path
 
 import pytest
-
 from conftest import require_tool
+
 from umirobot_edu import cli
-from umirobot_edu.arms import firmware
+from umirobot_edu.arms.firmware import build as firmware
 
 APT = "apt-get install -y gcc-avr avr-libc arduino-core-avr"
 

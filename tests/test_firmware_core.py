@@ -5,7 +5,7 @@ sanitizers together with three small programs from firmware/host_tests/:
 C++ unit checks, a bounded seeded fuzzer, and a driver that runs the
 firmware loop on a byte stream so its status lines can be compared, loop by
 loop, with an independent Python model of the protocol written here and with
-the library's one firmware model (``umirobot_edu.arms.firmware_model``, which
+the library's one firmware model (``umirobot_edu.arms.firmware.model``, which
 the simulated arm and the tests' fake boards run).
 """
 from __future__ import annotations
@@ -18,9 +18,10 @@ import subprocess
 from pathlib import Path
 
 import pytest
-from hypothesis import given, settings, strategies as st
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
-from umirobot_edu.arms.firmware_model import OUR_FIRMWARE, FirmwareModel
+from umirobot_edu.arms.firmware.model import OUR_FIRMWARE, FirmwareModel
 
 REPO = Path(__file__).resolve().parent.parent
 SKETCH = REPO / "firmware" / "UMIRobot"

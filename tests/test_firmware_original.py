@@ -11,8 +11,12 @@ from __future__ import annotations
 import pytest
 
 from umirobot_edu.arms import connect
-from umirobot_edu.arms.firmware_model import (
-    FIRMWARES, ORIGINAL_FIRMWARE, OUR_FIRMWARE, FirmwareModel, firmware_behaviour,
+from umirobot_edu.arms.firmware.model import (
+    FIRMWARES,
+    ORIGINAL_FIRMWARE,
+    OUR_FIRMWARE,
+    FirmwareModel,
+    firmware_behaviour,
 )
 
 RATE = ORIGINAL_FIRMWARE.rate_hz

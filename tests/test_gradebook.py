@@ -10,14 +10,14 @@ from pathlib import Path
 
 import nbformat
 import pytest
-
 from grading_submissions.cases import ASSIGNMENTS, FAST
+
 from umirobot_edu import cli as top_cli
-from umirobot_edu.course.grading import gradebook as gb
-from umirobot_edu.course.grading.commands import grade
-from umirobot_edu.course.grading.csv_safe import csv_text, safe_cell
-from umirobot_edu.course.grading.progress import Progress, format_duration
-from umirobot_edu.course.grading.roster import RosterError, discover_submissions, load_roster
+from umirobot_edu.instructor.grading import gradebook as gb
+from umirobot_edu.instructor.grading.commands import grade
+from umirobot_edu.instructor.grading.csv_safe import csv_text, safe_cell
+from umirobot_edu.instructor.grading.progress import Progress, format_duration
+from umirobot_edu.instructor.grading.roster import RosterError, discover_submissions, load_roster
 
 A01 = ASSIGNMENTS / "01_servo_maths"
 SOLUTION = A01 / "01_servo_maths.ipynb"

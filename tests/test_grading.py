@@ -12,12 +12,12 @@ from pathlib import Path
 
 import nbformat
 import pytest
-
 from grading_submissions.cases import ASSIGNMENTS, FAST, UNSAFE
+
 from umirobot_edu import cli as top_cli
-from umirobot_edu.course.grading.commands import _stub_solutions, assign, grade
-from umirobot_edu.course.grading.runner import Assignment, AssignmentError
-from umirobot_edu.course.grading.sandbox import Limits, Sandbox, StudentCrash, StudentError, StudentTimeout
+from umirobot_edu.instructor.grading.commands import _stub_solutions, assign, grade
+from umirobot_edu.instructor.grading.runner import Assignment, AssignmentError
+from umirobot_edu.instructor.grading.sandbox import Limits, Sandbox, StudentCrash, StudentError, StudentTimeout
 
 A01 = ASSIGNMENTS / "01_servo_maths"
 
@@ -153,7 +153,7 @@ def test_gradescope_autograder_zip_runs_in_a_copy_of_the_layout(tmp_path):
     with zipfile.ZipFile(written["autograder"]) as zf:
         names = zf.namelist()
         assert {"setup.sh", "run_autograder", "grading/manifest.json", "grading/tests_hidden.py",
-                "package/umirobot_edu/course/grading/commands.py", "package/pyproject.toml"} <= set(names)
+                "package/umirobot_edu/instructor/grading/commands.py", "package/pyproject.toml"} <= set(names)
         zf.extractall(root / "source")
     assert subprocess.run(["bash", "-n", str(root / "source" / "setup.sh")]).returncode == 0
     (root / "submission").mkdir()
@@ -192,7 +192,7 @@ def test_codec_round_trips_what_notebooks_return():
     from hypothesis import strategies as st
     from hypothesis.extra import numpy as hnp
 
-    from umirobot_edu.course.grading.child import decode, dumps, encode
+    from umirobot_edu.instructor.grading.child import decode, dumps, encode
 
     arrays = hnp.arrays(st.sampled_from([np.float64, np.int64, np.bool_]), hnp.array_shapes(max_dims=3, max_side=4))
     leaves = st.one_of(st.none(), st.booleans(), st.integers(-10**12, 10**12), st.floats(allow_nan=False),
@@ -225,7 +225,7 @@ def test_codec_round_trips_what_notebooks_return():
 
 
 def test_gradescope_entry_reports_a_broken_bundle_in_results(tmp_path):
-    from umirobot_edu.course.grading.gradescope import main
+    from umirobot_edu.instructor.grading.gradescope import main
 
     (tmp_path / "source" / "grading").mkdir(parents=True)
     (tmp_path / "submission").mkdir()
@@ -235,8 +235,8 @@ def test_gradescope_entry_reports_a_broken_bundle_in_results(tmp_path):
 
 
 def test_gradescope_without_a_notebook_says_what_to_upload(tmp_path):
-    from umirobot_edu.course.grading.gradescope import main
-    from umirobot_edu.course.grading.commands import write_bundle
+    from umirobot_edu.instructor.grading.commands import write_bundle
+    from umirobot_edu.instructor.grading.gradescope import main
 
     write_bundle(Assignment.load(A01), tmp_path / "source" / "grading")
     (tmp_path / "submission").mkdir()
@@ -399,7 +399,7 @@ def test_fork_and_memory_bombs_stay_within_the_caps(attacked):
 
 # -- refusals, locks, hostile messages, what Gradescope shows -----------------------------------
 def test_grade_refuses_without_namespaces_unless_told_it_is_unsafe(tmp_path, monkeypatch, capsys):
-    from umirobot_edu.course.grading import isolation
+    from umirobot_edu.instructor.grading import isolation
 
     monkeypatch.setattr(isolation, "isolation_problem", lambda: "bubblewrap is not installed; install it")
     sub = tmp_path / "alice.ipynb"
@@ -409,7 +409,7 @@ def test_grade_refuses_without_namespaces_unless_told_it_is_unsafe(tmp_path, mon
     assert not (tmp_path / "out").exists()
     assert top_cli.main(["grade", str(A01), str(sub), "--out", str(tmp_path / "out")]) == 2
     assert "install it" in capsys.readouterr().err
-    from umirobot_edu.course.grading.gradescope import can_run_as
+    from umirobot_edu.instructor.grading.gradescope import can_run_as
 
     if os.geteuid() != 0 or can_run_as("nobody"):
         (result,) = grade(A01, [sub], tmp_path / "out", unsafe_no_sandbox=True, **FAST)
@@ -424,7 +424,7 @@ def test_grade_refuses_without_namespaces_unless_told_it_is_unsafe(tmp_path, mon
 
 
 def test_two_runs_never_write_one_output_folder_at_once(tmp_path):
-    from umirobot_edu.course.grading.lock import OutputBusy, output_lock
+    from umirobot_edu.instructor.grading.lock import OutputBusy, output_lock
 
     sub = tmp_path / "alice.ipynb"
     shutil.copy(A01 / "01_servo_maths.ipynb", sub)
@@ -435,7 +435,7 @@ def test_two_runs_never_write_one_output_folder_at_once(tmp_path):
 
 
 def test_a_grader_failure_costs_one_submission_and_the_gradebook_is_written(tmp_path, monkeypatch):
-    from umirobot_edu.course.grading import commands
+    from umirobot_edu.instructor.grading import commands
 
     real = commands.grade_notebook
 
@@ -456,7 +456,7 @@ def test_a_grader_failure_costs_one_submission_and_the_gradebook_is_written(tmp_
     (b"[" * 100000, "not JSON"), (b"[1, 2]", "a list where"), (b'"text"', "a str where"),
     (b"{not json", "not JSON")])
 def test_malformed_lines_from_the_sandbox_are_refused(line, why):
-    from umirobot_edu.course.grading.messages import BadMessage, parse
+    from umirobot_edu.instructor.grading.messages import BadMessage, parse
 
     with pytest.raises(BadMessage, match=why):
         parse(line)
@@ -471,7 +471,7 @@ def test_malformed_lines_from_the_sandbox_are_refused(line, why):
     ({"op": "ready", "defined": "f"}, "not a list of names"),
     ({"op": "exec"}, "unexpected message")])
 def test_cell_messages_of_the_wrong_shape_are_refused(message, why):
-    from umirobot_edu.course.grading.messages import BadMessage, cell_message
+    from umirobot_edu.instructor.grading.messages import BadMessage, cell_message
 
     with pytest.raises(BadMessage, match=why):
         cell_message(message, {1, 2})
@@ -479,8 +479,8 @@ def test_cell_messages_of_the_wrong_shape_are_refused(message, why):
 
 
 def test_call_replies_and_values_of_the_wrong_shape_are_refused():
-    from umirobot_edu.course.grading.child import decode
-    from umirobot_edu.course.grading.messages import BadMessage, call_reply
+    from umirobot_edu.instructor.grading.child import decode
+    from umirobot_edu.instructor.grading.messages import BadMessage, call_reply
 
     for bad in ({"value": 1}, {"ok": "yes"}, {"ok": True}):
         with pytest.raises(BadMessage):
@@ -496,7 +496,7 @@ def test_call_replies_and_values_of_the_wrong_shape_are_refused():
 
 
 def test_gradescope_output_hides_the_total_and_hidden_tests_while_any_is_hidden(tmp_path):
-    from umirobot_edu.course.grading.runner import SubmissionResult, TestResult
+    from umirobot_edu.instructor.grading.runner import SubmissionResult, TestResult
 
     tests = [TestResult("test_visible_fails", 0, 1, "visible", "expected 1 (<cell 6>, line 6)", "failed"),
              TestResult("test_hidden_fails", 0, 2, "after_published", "nope", "failed")]
@@ -514,8 +514,8 @@ def test_autograder_zip_is_private(tmp_path):
 
 
 def test_gradescope_refuses_to_run_student_code_as_root(tmp_path, monkeypatch):
-    from umirobot_edu.course.grading import gradescope, isolation
-    from umirobot_edu.course.grading.commands import write_bundle
+    from umirobot_edu.instructor.grading import gradescope, isolation
+    from umirobot_edu.instructor.grading.commands import write_bundle
 
     write_bundle(Assignment.load(A01), tmp_path / "source" / "grading")
     (tmp_path / "submission").mkdir()

@@ -8,10 +8,10 @@ import shutil
 
 import nbformat
 import pytest
-
 from grading_submissions.cases import ASSIGNMENTS, FAST, build_submission, cases_for, parse_case
-from umirobot_edu.course.grading.commands import assign, grade
-from umirobot_edu.course.grading.runner import Assignment
+
+from umirobot_edu.instructor.grading.commands import assign, grade
+from umirobot_edu.instructor.grading.runner import Assignment
 
 NAMES = sorted(p.name for p in ASSIGNMENTS.iterdir() if (p / "manifest.json").is_file())
 

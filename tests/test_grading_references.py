@@ -7,10 +7,10 @@ import os
 
 import numpy as np
 import pytest
-
 from grading_submissions.cases import ASSIGNMENTS
+
 from umirobot_edu import UMIRobot
-from umirobot_edu.course.grading.runner import Assignment, Reference
+from umirobot_edu.instructor.grading.runner import Assignment, Reference
 
 RNG_SEED = 20260
 Q = np.random.default_rng(RNG_SEED).uniform(-np.pi / 2, np.pi / 2, size=(6, 5))

@@ -35,13 +35,12 @@ import time
 import uuid
 from pathlib import Path
 
-import pytest
-
 import hub_support
+import pytest
 from conftest import require_tool
 from hub_support import run_code
 
-from umirobot_edu.course.hub.demo import DEMO_ADMIN
+from umirobot_edu.instructor.hub.demo import DEMO_ADMIN
 
 ROOT = Path(__file__).resolve().parents[1]
 USERS = ("alice", "bob")
@@ -52,8 +51,8 @@ STARTED: list[float] = []  # when the module's first fixture began (its total ru
 
 @pytest.fixture(scope="module")
 def student_env(tmp_path_factory):
-    from umirobot_edu.course.hub import demo
-    from umirobot_edu.course.hub.environment import build_environment, copy_source
+    from umirobot_edu.instructor.hub import demo
+    from umirobot_edu.instructor.hub.environment import build_environment, copy_source
 
     missing = demo.problems()
     require_tool(not missing, "the demo hub's tools (" + "; ".join(missing) + ")", "./course test (as root)")

@@ -20,9 +20,9 @@ from pathlib import Path
 import pytest
 import yaml
 
-from umirobot_edu.course.hub import sandbox
-from umirobot_edu.course.hub.processes import alive, descendants, kill_all
-from umirobot_edu.course.hub.workspace import seed_workspace
+from umirobot_edu.course.workspace import seed_workspace
+from umirobot_edu.instructor.hub import sandbox
+from umirobot_edu.instructor.hub.processes import alive, descendants, kill_all
 
 ROOT = Path(__file__).resolve().parents[1]
 DEPLOY = ROOT / "deploy" / "jupyterhub"
@@ -76,7 +76,7 @@ def test_values_yaml_parses_and_uses_only_known_chart_keys():
     assert values["singleuser"]["defaultUrl"] == "/lab/tree/umirobot-course/index.ipynb"
     assert values["hub"]["config"]["JupyterHub"]["authenticator_class"] != "dummy"
     command = values["singleuser"]["lifecycleHooks"]["postStart"]["exec"]["command"]
-    assert command[:3] == ["python", "-m", "umirobot_edu.course.hub.workspace"]
+    assert command[:3] == ["python", "-m", "umirobot_edu.course.workspace"]
     assert command[3] == "/opt/umirobot-course"  # where the Dockerfile's postBuild writes the template
 
 
@@ -141,7 +141,7 @@ def _load_config(monkeypatch, auth: str, **env) -> object:
 def test_machine_config_sets_the_sandbox_spawner_and_a_real_authenticator(fake_env, monkeypatch, auth, expected, env):
     config = _load_config(monkeypatch, auth, **env)
     assert config.JupyterHub.authenticator_class == expected
-    assert config.JupyterHub.spawner_class == "umirobot_edu.course.hub.spawner.BubblewrapSpawner"
+    assert config.JupyterHub.spawner_class == "umirobot_edu.instructor.hub.spawner.BubblewrapSpawner"
     assert config.BubblewrapSpawner.environment_prefix == str(fake_env)
     assert config.Spawner.cmd == [str(fake_env / "bin" / "jupyterhub-singleuser")]
     assert config.JupyterHub.bind_url.startswith("http://127.0.0.1:")
@@ -222,7 +222,7 @@ def test_hub_modules_import_no_robot_package():
                 names = [a.name for a in node.names]
             elif isinstance(node, ast.ImportFrom):
                 module = node.module or ""
-                names = [module if node.level == 0 else "umirobot_edu.course.hub." + module]
+                names = [module if node.level == 0 else "umirobot_edu.instructor.hub." + module]
                 if node.level >= 3:
                     names = ["umirobot_edu." + module]
             for name in names:

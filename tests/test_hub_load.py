@@ -17,9 +17,8 @@ from __future__ import annotations
 import os
 from pathlib import Path
 
-import pytest
-
 import hub_support
+import pytest
 from conftest import require_tool
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -40,8 +39,8 @@ def test_too_many_users_are_refused_before_anything_starts():
 def test_two_users_run_lecture_12s_loop_with_the_viewer_on_the_hub(tmp_path):
     import psutil
 
-    from umirobot_edu.course.hub import demo
-    from umirobot_edu.course.hub.environment import copy_source
+    from umirobot_edu.instructor.hub import demo
+    from umirobot_edu.instructor.hub.environment import copy_source
 
     missing = demo.problems()
     require_tool(not missing, "the demo hub's tools (" + "; ".join(missing) + ")", "./course test (as root)")

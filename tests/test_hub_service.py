@@ -1,6 +1,6 @@
 """The ``umirobot-quiz`` hub service: attempts and uploads under the hub's identity.
 
-Fast part: the store on its own (:mod:`umirobot_edu.course.hub.service_store`):
+Fast part: the store on its own (:mod:`umirobot_edu.instructor.hub.service_store`):
 a body naming another student is refused, the server's signature verifies
 with ``quiz grade --server-key``, oversize uploads 413, late marks.
 
@@ -27,11 +27,10 @@ import time
 from datetime import datetime, timedelta, timezone
 from pathlib import Path
 
+import hub_support
 import nbformat
 import pytest
-
 from conftest import require_tool
-import hub_support
 from hub_support import run_code
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -44,7 +43,7 @@ FIGURES: dict[str, float] = {}
 # ------------------------------------------------------------------ the store alone (fast)
 @pytest.fixture
 def store(tmp_path):
-    from umirobot_edu.course.hub.service_store import Store
+    from umirobot_edu.instructor.hub.service_store import Store
 
     past = (datetime.now(timezone.utc) - timedelta(days=1)).isoformat()
     return Store.from_course(tmp_path / "data", ROOT, due=f"02_quaternions={past}", max_upload_bytes=MAX_UPLOAD)
@@ -57,7 +56,7 @@ def _quiz():
 
 
 def test_store_records_under_the_callers_name_and_refuses_another(store):
-    from umirobot_edu.course.hub.service_store import RequestError
+    from umirobot_edu.instructor.hub.service_store import RequestError
 
     q = _quiz().questions[1]
     with pytest.raises(RequestError) as err:
@@ -78,7 +77,7 @@ def test_store_records_under_the_callers_name_and_refuses_another(store):
 
 
 def test_server_signed_responses_grade_as_vouched_for(store, tmp_path):
-    from umirobot_edu.course.quiz.cli import cli
+    from umirobot_edu.instructor.quiz.cli import cli
 
     q = _quiz().questions[1]
     store.record_attempt("alice", {"quiz": QUIZ, "question": q.id, "choices": list(q.correct_letters)})
@@ -101,7 +100,7 @@ def test_server_signed_responses_grade_as_vouched_for(store, tmp_path):
 
 
 def test_store_uploads_oversize_late_and_not_notebooks(store):
-    from umirobot_edu.course.hub.service_store import RequestError
+    from umirobot_edu.instructor.hub.service_store import RequestError
 
     nb = (ROOT / "assignments" / ASSIGNMENT / f"{ASSIGNMENT}.ipynb").read_bytes()
     entry = store.save_upload("alice", ASSIGNMENT, nb)
@@ -122,7 +121,7 @@ def test_store_uploads_oversize_late_and_not_notebooks(store):
 def test_configure_registers_the_service_and_the_students_scope(tmp_path):
     from traitlets.config import Config
 
-    from umirobot_edu.course.hub.config import HubSettings, configure
+    from umirobot_edu.instructor.hub.config import HubSettings, configure
 
     c = Config()
     configure(c, HubSettings("http://127.0.0.1:9000", tmp_path, tmp_path, tmp_path, None, "chp",
@@ -136,7 +135,7 @@ def test_configure_registers_the_service_and_the_students_scope(tmp_path):
 # ------------------------------------------------------------------ a real hub (slow)
 @pytest.fixture(scope="module")
 def hub(tmp_path_factory):
-    from umirobot_edu.course.hub import demo
+    from umirobot_edu.instructor.hub import demo
 
     missing = demo.problems()
     require_tool(not missing, "the demo hub's tools (" + "; ".join(missing) + ")", "./course test (as root)")
@@ -260,7 +259,7 @@ def test_end_to_end_submit_collect_grade_gradebook(hub, tmp_path):
         "    from umirobot_edu.ui.quiz_widget import show_quiz\n"
         "    from umirobot_edu.ui.submit_button import SubmitButton\n"
         "except Exception as exc:  # the ui package failed to import in the installed edition\n"
-        "    from umirobot_edu.course.hub.client import post_attempt, submit_notebook\n"
+        "    from umirobot_edu.course.hub_client import post_attempt, submit_notebook\n"
         f"    r = post_attempt({QUIZ!r}, {q0.id!r}, {list(q0.correct_letters)!r})\n"
         f"    e = submit_notebook('mine.ipynb', {ASSIGNMENT!r})\n"
         "    print(json.dumps({'hub': True, 'ok': r['correct'], 'student': r['student'], 'widget_error': repr(exc),\n"
@@ -284,7 +283,7 @@ def test_end_to_end_submit_collect_grade_gradebook(hub, tmp_path):
     # bob submits the student version (stubs) from his server with the client, and one late assignment
     bob_code = (
         "import json, os\n"
-        "from umirobot_edu.course.hub.client import submit_notebook\n"
+        "from umirobot_edu.course.hub_client import submit_notebook\n"
         f"nb = os.path.expanduser('~/umirobot-course/assignments/{ASSIGNMENT}/{ASSIGNMENT}.ipynb')\n"
         f"a = submit_notebook(nb, {ASSIGNMENT!r})\n"
         "b = submit_notebook(os.path.expanduser('~/umirobot-course/assignments/02_quaternions/02_quaternions.ipynb'),"

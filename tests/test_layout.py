@@ -2,13 +2,17 @@
 
 Every import in the package is read from the source (function-level imports
 included) and checked against the layers: a subpackage imports only the ones
-below it, nothing cycles, ipywidgets lives only in ``ui/``, no module imports
-another module's private name, and hand-written modules stay small.
+below it, nothing cycles, the students' library never imports the instructor's
+tools, ipywidgets lives only in ``ui/``, no module imports another module's
+private name, and a module is as long as its concept needs (a warning above
+:data:`WARN_LINES`, a failure above :data:`MAX_LINES`).
 """
 from __future__ import annotations
 
 import ast
+import importlib
 import re
+import warnings
 from pathlib import Path
 
 import pytest
@@ -26,12 +30,17 @@ ALLOWED: dict[str, set[str]] = {
     "viz": {"maths", "course.safe_files"},
     "ui": {"maths", "control", "arms", "teleop", "viz", "course"},
     "course": set(),
+    "instructor": {"course"},
 }
+#: the second product: only the CLI names it (by string, to add its commands where it is installed)
+INSTRUCTOR = "instructor"
 #: third-party packages only one layer may import
 ONLY_IN = {"ipywidgets": "ui", "anywidget": "ui"}
-#: generated modules are exempt from the size ceiling (a test checks they are up to date)
+#: generated modules are exempt from the size rule (a test checks they are up to date)
 GENERATED = {"umirobot_edu.maths._generated"}
-MAX_LINES = 450
+#: a module longer than this gets a warning (is it two concepts?); longer than MAX_LINES fails
+WARN_LINES = 600
+MAX_LINES = 900
 
 
 def module_name(path: Path) -> str:
@@ -165,10 +174,31 @@ def test_no_private_name_imported_across_modules():
     assert not bad, "private names are a module's own; make them public or move the code: " + "; ".join(bad)
 
 
-def test_modules_stay_small():
-    big = {m: n for m, p in MODULES.items() if m not in GENERATED
-           and (n := len(p.read_text().splitlines())) > MAX_LINES}
-    assert not big, f"modules over {MAX_LINES} lines (split them by responsibility): {big}"
+def test_no_student_module_imports_the_instructors_tools():
+    bad = [f"{m}:{line} imports {target}" for m in MODULES if layer(m) != INSTRUCTOR
+           for line, target, _ in edges_of(m) if layer(target) == INSTRUCTOR]
+    assert not bad, ("the students' library must work without umirobot_edu.instructor (the edition does not ship it); "
+                     "move the code down into the students' side, or plug it in from above: " + "; ".join(bad))
+
+
+def test_the_boundary_test_sees_a_function_level_import(tmp_path, monkeypatch):
+    # the check above must not be blind to an import inside a function (how the launcher once reached grading)
+    fake = tmp_path / "umirobot_edu" / "course" / "leaky.py"
+    fake.parent.mkdir(parents=True)
+    fake.write_text("def f():\n    from umirobot_edu.instructor.grading import commands\n")
+    monkeypatch.setitem(MODULES, "umirobot_edu.course.leaky", fake)
+    assert [t for _, t, _ in edges_of("umirobot_edu.course.leaky")] == ["umirobot_edu.instructor.grading.commands"]
+    with pytest.raises(AssertionError, match="course.leaky:2 imports umirobot_edu.instructor"):
+        test_no_student_module_imports_the_instructors_tools()
+
+
+def test_modules_are_as_long_as_their_concept_needs():
+    sizes = {m: len(p.read_text().splitlines()) for m, p in MODULES.items() if m not in GENERATED}
+    for m, n in sorted(sizes.items()):
+        if WARN_LINES < n <= MAX_LINES:
+            warnings.warn(f"{m} has {n} lines (over {WARN_LINES}): is it one concept?", stacklevel=1)
+    big = {m: n for m, n in sizes.items() if n > MAX_LINES}
+    assert not big, f"modules over {MAX_LINES} lines (split them by concept): {big}"
 
 
 def test_architecture_doc_matches_the_tree():
@@ -186,6 +216,43 @@ def test_architecture_doc_matches_the_tree():
     assert not missing, f"docs/architecture.md does not say what these modules own: {missing}"
 
 
+def dotted_names(text: str) -> set[str]:
+    """Every backticked ``layer.module[.name]`` (or ``umirobot_edu.``...) in a text."""
+    layers = "|".join(ALLOWED)
+    return set(re.findall(rf"`((?:{NAME}\.)?(?:{layers})(?:\.[A-Za-z_][A-Za-z_0-9]*)+)(?:\(\))?`", text))
+
+
+def resolve(dotted: str) -> bool:
+    """Whether ``layer.module.attribute...`` names a module of the package, or something in one."""
+    parts = (dotted if dotted.startswith(NAME + ".") else f"{NAME}.{dotted}").split(".")
+    for cut in range(len(parts), 1, -1):
+        module = ".".join(parts[:cut])
+        if module in MODULES:
+            obj = importlib.import_module(module)
+            try:
+                for attr in parts[cut:]:
+                    obj = getattr(obj, attr)
+            except AttributeError:
+                return False
+            return True
+    return False
+
+
+def test_every_dotted_name_in_the_architecture_doc_exists():
+    doc = (ROOT / "docs" / "architecture.md").read_text()
+    names = dotted_names(doc)
+    assert len(names) >= 10, f"the map names too few modules to be a map: {sorted(names)}"
+    wrong = sorted(n for n in names if not resolve(n))
+    assert not wrong, f"docs/architecture.md names what does not exist: {wrong}"
+
+
+def test_the_dotted_name_check_can_fail():
+    assert resolve("maths.quaternion.hamilton_product") and resolve("arms.serial.driver.SerialArm")
+    assert not resolve("maths.quaternion.no_such_function") and not resolve("arms.serial_arm")
+    assert dotted_names("see `arms.serial_arm` and `course.launcher.sync_workspace()`") == {
+        "arms.serial_arm", "course.launcher.sync_workspace"}
+
+
 def test_nothing_cites_a_file_outside_the_repository():
     pattern = re.compile(r"shared/docs|umirobot-facts|the facts page", re.I)
     hits = []
@@ -198,14 +265,3 @@ def test_nothing_cites_a_file_outside_the_repository():
                     if pattern.search(text):
                         hits.append(f"{p.relative_to(ROOT)}:{n}")
     assert not hits, f"cite docs/robot-facts.md instead: {hits[:20]}"
-
-
-def test_old_flat_paths_name_their_new_home():
-    import importlib
-
-    import umirobot_edu
-
-    for old, new in umirobot_edu.MOVED.items():
-        with pytest.raises(ImportError, match=re.escape(f"umirobot_edu.{new}")):
-            importlib.import_module(f"umirobot_edu.{old}")
-        assert f"{NAME}.{new}" in MODULES, f"MOVED names {new}, which does not exist"

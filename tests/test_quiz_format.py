@@ -5,8 +5,8 @@ from pathlib import Path
 
 import pytest
 
-from umirobot_edu.course.quiz import cli as quiz_cli
 from umirobot_edu.course.quiz import format as qz
+from umirobot_edu.instructor.quiz import cli as quiz_cli
 
 REPO = Path(__file__).resolve().parents[1]
 QUIZ_DIR = REPO / "quizzes"
@@ -193,4 +193,4 @@ def test_the_format_imports_none_of_its_siblings():
         elif isinstance(node, ast.Import):
             imported |= {alias.name.rpartition(".")[2] for alias in node.names}
     assert not imported & siblings, f"format imports {sorted(imported & siblings)}"
-    assert not hasattr(qz, "cli"), "the CLI lives in umirobot_edu.course.quiz.cli"
+    assert not hasattr(qz, "cli"), "the CLI lives in umirobot_edu.instructor.quiz.cli"

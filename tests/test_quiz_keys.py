@@ -11,11 +11,12 @@ from pathlib import Path
 
 import pytest
 
-from umirobot_edu.course.quiz import cli as quiz_cli
 from umirobot_edu.course.quiz import format as qz
-from umirobot_edu.course.quiz import grade as qg
 from umirobot_edu.course.quiz import keys as qk
 from umirobot_edu.course.quiz import student as qs
+from umirobot_edu.instructor.quiz import cli as quiz_cli
+from umirobot_edu.instructor.quiz import grade as qg
+from umirobot_edu.instructor.quiz import keys as ik
 
 REPO = Path(__file__).resolve().parents[1]
 QUIZ_PATH = REPO / "quizzes" / "02_servo_motors.md"
@@ -39,8 +40,8 @@ def issued(tmp_path):
     roster.write_text("student_id,email,name\nalice,a@x.org,Alice\nBob,b@x.org,Bob\ncarol,c@x.org,Carol\n",
                       encoding="utf-8")
     keys_csv = tmp_path / "keys.csv"
-    assert qk.issue_keys(roster, keys_csv) == (3, 0)
-    return {"roster": roster, "csv": keys_csv, "keys": qk.load_keys(keys_csv)}
+    assert ik.issue_keys(roster, keys_csv) == (3, 0)
+    return {"roster": roster, "csv": keys_csv, "keys": ik.load_keys(keys_csv)}
 
 
 def wrong_of(q):
@@ -106,8 +107,8 @@ def test_keys_are_private_kept_on_reissue_and_installed_with_one_command(tmp_pat
     assert len(set(issued["keys"].values())) == 3
     with issued["roster"].open("a", encoding="utf-8") as fh:
         fh.write("dan,d@x.org,Dan\n")
-    assert qk.issue_keys(issued["roster"], issued["csv"]) == (1, 3)
-    again = qk.load_keys(issued["csv"])
+    assert ik.issue_keys(issued["roster"], issued["csv"]) == (1, 3)
+    again = ik.load_keys(issued["csv"])
     assert {k: again[k] for k in issued["keys"]} == issued["keys"]  # nobody's key changed
     row = next(r for r in csv.DictReader(io.StringIO(issued["csv"].read_text())) if r["student_id"] == "Bob")
     command = row["install_command"].split()
@@ -126,7 +127,7 @@ def test_roster_ids_that_fold_together_are_refused(tmp_path):
     roster = tmp_path / "roster.csv"
     roster.write_text("student_id\nAlice\n alice\n", encoding="utf-8")
     with pytest.raises(ValueError, match="same as 'Alice'"):
-        qk.issue_keys(roster, tmp_path / "keys.csv")
+        ik.issue_keys(roster, tmp_path / "keys.csv")
     assert not (tmp_path / "keys.csv").exists()
 
 

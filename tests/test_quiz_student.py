@@ -9,9 +9,9 @@ from pathlib import Path
 
 import pytest
 
-from umirobot_edu.course.quiz import cli as quiz_cli
 from umirobot_edu.course.quiz import format as qz
 from umirobot_edu.course.quiz import student as qs
+from umirobot_edu.instructor.quiz import cli as quiz_cli
 
 REPO = Path(__file__).resolve().parents[1]
 QUIZ_DIR = REPO / "quizzes"

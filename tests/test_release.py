@@ -29,9 +29,9 @@ import pytest
 
 from umirobot_edu import cli
 from umirobot_edu.course import launcher
-from umirobot_edu.course.release import NotAnEdition, ReleaseLeak, build_edition
-from umirobot_edu.course.release_content import INSTRUCTOR_TESTS, MARKER, STUDENT_ASSIGNMENT, STUDENT_TESTS
-from umirobot_edu.course.release_secrets import history_blobs, instructor_secrets, scan
+from umirobot_edu.instructor.release.content import INSTRUCTOR_TESTS, MARKER, STUDENT_ASSIGNMENT, STUDENT_TESTS
+from umirobot_edu.instructor.release.edition import NotAnEdition, ReleaseLeak, build_edition
+from umirobot_edu.instructor.release.scan import history_blobs, instructor_secrets, scan
 
 ROOT = Path(__file__).resolve().parents[1]
 FAST_SUBSET = "02_servo_motors or test_every_link_of_the_index_resolves"
@@ -69,7 +69,7 @@ def test_every_test_file_is_either_the_students_or_the_instructors():
     found = {p.name for p in (ROOT / "tests").glob("test_*.py")}
     unlisted = found - set(STUDENT_TESTS) - set(INSTRUCTOR_TESTS)
     assert not unlisted, (f"{sorted(unlisted)}: add each to STUDENT_TESTS (ships in the edition) or "
-                          "INSTRUCTOR_TESTS in umirobot_edu/course/release_content.py")
+                          "INSTRUCTOR_TESTS in umirobot_edu/instructor/release/content.py")
     assert not set(STUDENT_TESTS) & set(INSTRUCTOR_TESTS)
 
 
@@ -236,13 +236,92 @@ def test_cli_check_searches_the_history(edition, capsys):
 
 
 def test_a_leak_stops_the_release_before_any_commit(tmp_path, monkeypatch):
-    from umirobot_edu.course import release, release_docs
+    from umirobot_edu.instructor.release import docs as release_docs
+    from umirobot_edu.instructor.release import edition as release
 
     secret = next(k for k, v in instructor_secrets(ROOT).lines.items() if "tests_hidden" in v)
     monkeypatch.setattr(release_docs, "QUIZZES_README", f"oops\n{secret}\n")
     with pytest.raises(ReleaseLeak, match="quizzes/README.md"):
         release.build_edition(tmp_path / "ed", ROOT)
     assert not (tmp_path / "ed").exists()
+
+
+# -- the edition is the students' library only ---------------------------------------------------
+INSTRUCTOR_COMMANDS = {"assign", "grade", "gradebook", "release", "hub", "collect"}
+
+
+def _edition_python(edition: Path, *args: str, cwd: Path | None = None) -> subprocess.CompletedProcess:
+    """Run Python on the edition's library alone: the edition first, our packages' folder after it, no .pth files.
+
+    ``-S`` keeps ``site`` from running this repository's editable-install hook, which
+    would find ``umirobot_edu.instructor`` in this tree for a package the edition lacks.
+    """
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(edition), sysconfig.get_paths()["purelib"]])}
+    return subprocess.run([sys.executable, "-S", *args], capture_output=True, text=True, env=env,
+                          cwd=cwd or edition, timeout=120)
+
+
+def test_the_edition_ships_no_instructor_module(edition):
+    paths = set(git(edition, "ls-tree", "-r", "--name-only", "HEAD").splitlines())
+    assert "umirobot_edu/course/launcher.py" in paths and "umirobot_edu/arms/serial/driver.py" in paths
+    assert not [p for p in paths if p.startswith("umirobot_edu/instructor")]
+    assert "umirobot_edu.instructor" not in (edition / "pyproject.toml").read_text()
+    assert "umirobot_edu.student_versions" in (ROOT / "pyproject.toml").read_text()  # the table it dropped
+
+
+def test_the_editions_help_lists_student_commands_only(edition):
+    which = _edition_python(edition, "-c", "import umirobot_edu; print(umirobot_edu.__file__)")
+    assert which.stdout.strip() == str(edition / "umirobot_edu" / "__init__.py"), which.stderr
+    out = _edition_python(edition, "-m", "umirobot_edu", "--help")
+    assert out.returncode == 0, out.stderr
+    listed = set(re.findall(r"^  (\S+) ", out.stdout, re.M))
+    assert listed == set(cli.COMMANDS), out.stdout
+    assert not listed & INSTRUCTOR_COMMANDS
+    quiz = _edition_python(edition, "-m", "umirobot_edu", "quiz", "--help")
+    assert quiz.returncode == 0 and "install-key" in quiz.stdout, quiz.stderr
+    assert not re.search(r"\b(check|grade|export|keys|collect)\b", quiz.stdout.split("positional arguments")[-1])
+    refused = _edition_python(edition, "-m", "umirobot_edu", "grade", "--help")
+    assert refused.returncode == 2 and "unknown command 'grade'" in refused.stderr
+
+
+def test_the_instructors_help_lists_both_products():
+    out = subprocess.run([sys.executable, "-m", "umirobot_edu", "--help"], capture_output=True, text=True,
+                         timeout=120, cwd=ROOT)
+    listed = set(re.findall(r"^  (\S+) ", out.stdout, re.M))
+    assert set(cli.COMMANDS) | INSTRUCTOR_COMMANDS == listed, out.stdout
+
+
+def test_the_editions_wheel_holds_no_instructor_module(edition, tmp_path):
+    import zipfile
+
+    source = tmp_path / "source"  # a copy: building writes build/ and *.egg-info/ beside the sources
+    subprocess.run(["git", "clone", "-q", str(edition), str(source)], check=True)
+    out = tmp_path / "dist"
+    # the PEP 517 hook itself, with this environment's setuptools: no build isolation, nothing downloaded
+    build = subprocess.run([sys.executable, "-c", "import sys, setuptools.build_meta as b; "
+                            "print(b.build_wheel(sys.argv[1]))", str(out)],
+                           capture_output=True, text=True, cwd=source, timeout=300)
+    assert build.returncode == 0, build.stderr[-3000:]
+    wheel = out / build.stdout.strip().splitlines()[-1]
+    names = zipfile.ZipFile(wheel).namelist()
+    assert "umirobot_edu/course/launcher.py" in names and "umirobot_edu/arms/serial/driver.py" in names
+    assert not [n for n in names if n.startswith("umirobot_edu/instructor")]
+    entry_points = next(n for n in names if n.endswith(".dist-info/entry_points.txt"))
+    text = zipfile.ZipFile(wheel).read(entry_points).decode()
+    assert "umirobot_edu.viewer_transports" in text and "instructor" not in text
+
+
+def test_edition_pyproject_drops_only_the_instructors_tables():
+    from umirobot_edu.instructor.release.content import EditionContentError, edition_pyproject
+
+    text = (ROOT / "pyproject.toml").read_text()
+    out = edition_pyproject(text)
+    assert "umirobot_edu.instructor" not in out
+    dropped = set(text.splitlines()) - set(out.splitlines())
+    assert any(line.startswith("[project.entry-points") for line in dropped)
+    assert all("[project]" != line for line in dropped) and 'name = "umirobot-edu"' in out
+    with pytest.raises(EditionContentError, match="outside a table of its own"):
+        edition_pyproject('# see umirobot_edu.instructor\n[project]\nname = "x"\n')
 
 
 # -- the edition's own ./course test ---------------------------------------------------------------

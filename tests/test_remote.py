@@ -18,16 +18,16 @@ import threading
 
 import numpy as np
 import pytest
+from fake_board import PtyBoard
 from hypothesis import given, settings
 from hypothesis import strategies as st
-
-from fake_board import PtyBoard
 from waiting import wait_until
+
 from umirobot_edu.arms import connect
 from umirobot_edu.arms.base import ArmError
-from umirobot_edu.arms.remote import BUSY_MESSAGE, is_loopback
-from umirobot_edu.arms.share_guard import CommandFilter
-from umirobot_edu.arms.share_token import split_token, token_line
+from umirobot_edu.arms.remote.cli import BUSY_MESSAGE, is_loopback
+from umirobot_edu.arms.remote.guard import CommandFilter
+from umirobot_edu.arms.remote.token import split_token, token_line
 
 DEADLINE_S = 60
 
@@ -179,7 +179,7 @@ def test_partial_and_invalid_commands_never_reach_the_arm(board, server):
 
 
 def test_a_clients_burst_reaches_the_original_firmware_one_command_per_status_line():
-    from umirobot_edu.arms.firmware_model import ORIGINAL_FIRMWARE
+    from umirobot_edu.arms.firmware.model import ORIGINAL_FIRMWARE
 
     board = PtyBoard(behaviour=ORIGINAL_FIRMWARE)  # a 64-byte receive buffer that a burst overflows
     proc = python("-m", "umirobot_edu", "share", board.port, "--tcp-port", "0")
@@ -212,7 +212,7 @@ def test_bind_beyond_loopback_is_refused(board, address):
     out, err = proc.communicate(timeout=DEADLINE_S)
     assert proc.returncode == 2 and "serving" not in out
     assert "--bind must be a loopback address" in err and "SSH tunnel" in err
-    from umirobot_edu.arms.share_server import ShareServer
+    from umirobot_edu.arms.remote.server import ShareServer
 
     with pytest.raises(ValueError, match="loopback only"):
         ShareServer(board.port, tcp_port=0, bind=address)
@@ -284,7 +284,7 @@ def test_command_filter_and_loopback_check():
 def test_help_points_at_the_one_ssh_guide():
     from pathlib import Path
 
-    from umirobot_edu.arms.remote import GUIDE
+    from umirobot_edu.arms.remote.cli import GUIDE
 
     proc = python("-m", "umirobot_edu", "share", "--help")
     out, _ = proc.communicate(timeout=DEADLINE_S)
@@ -371,8 +371,8 @@ def test_an_option_flood_drops_that_client_only(board, server):
 
 
 def test_an_exception_in_a_session_drops_that_client_only(board, monkeypatch):
-    from umirobot_edu.arms import share_server
-    from umirobot_edu.arms.share_server import ShareServer
+    from umirobot_edu.arms.remote import server as share_server
+    from umirobot_edu.arms.remote.server import ShareServer
 
     class Exploding(CommandFilter):
         def feed(self, data):
@@ -419,7 +419,7 @@ class Sink:
 def test_valid_packets_pass_unchanged_and_bad_ones_not_at_all():
     from serial import rfc2217
 
-    from umirobot_edu.arms.rfc2217_filter import TelnetFilter, validate_com_port_option
+    from umirobot_edu.arms.remote.rfc2217_filter import TelnetFilter, validate_com_port_option
 
     good = [sub(44, 1, 0, 1, 0xC2, 0), sub(44, 2, 8), sub(44, 3, 1), sub(44, 4, 1), sub(44, 5, 1),
             sub(44, 7), sub(44, 12, 3), sub(44, 11, 255, 255), bytes([IAC, WILL, 44])]
@@ -445,8 +445,8 @@ def test_valid_packets_pass_unchanged_and_bad_ones_not_at_all():
 def test_port_manager_never_raises_on_filtered_garbage(noise, packets):
     from serial import rfc2217
 
-    from umirobot_edu.arms.rfc2217_filter import TelnetFilter
-    from umirobot_edu.arms.share_guard import GuardedPort
+    from umirobot_edu.arms.remote.guard import GuardedPort
+    from umirobot_edu.arms.remote.rfc2217_filter import TelnetFilter
 
     manager = rfc2217.PortManager(GuardedPort(FakePort()), Sink())
     f = TelnetFilter(clock=lambda: 0.0)
@@ -455,15 +455,15 @@ def test_port_manager_never_raises_on_filtered_garbage(noise, packets):
         for i in range(0, len(stream), 7):
             list(manager.filter(f.feed(stream[i:i + 7])))
     except Exception as exc:  # only a flood may end it, and that is the server's cue to drop the client
-        from umirobot_edu.arms.rfc2217_filter import TelnetFlood
+        from umirobot_edu.arms.remote.rfc2217_filter import TelnetFlood
 
         assert isinstance(exc, TelnetFlood), repr(exc)
 
 
 # -- round trips -------------------------------------------------------------------------------
 def test_round_trip_s_of_a_shared_arm_and_none_for_a_local_one(board):
-    from umirobot_edu.arms.round_trip import RoundTripProbe, share_address
-    from umirobot_edu.arms.share_server import ShareServer
+    from umirobot_edu.arms.remote.round_trip import RoundTripProbe, share_address
+    from umirobot_edu.arms.remote.server import ShareServer
 
     local_board = PtyBoard()
     with ShareServer(board.port, tcp_port=0) as srv:
@@ -496,8 +496,8 @@ def test_round_trip_s_of_a_shared_arm_and_none_for_a_local_one(board):
 
 
 def test_a_bad_probe_line_closes_the_probe_only(board):
-    from umirobot_edu.arms.round_trip import RoundTripProbe
-    from umirobot_edu.arms.share_server import ShareServer
+    from umirobot_edu.arms.remote.round_trip import RoundTripProbe
+    from umirobot_edu.arms.remote.server import ShareServer
 
     logs = []
     with ShareServer(board.port, tcp_port=0, log=logs.append) as srv:
@@ -525,8 +525,8 @@ def test_a_bad_probe_line_closes_the_probe_only(board):
 
 # -- only its owner: the token ------------------------------------------------------------------
 def test_a_client_without_the_token_is_denied_and_the_next_one_served(board):
-    from umirobot_edu.arms.share_server import ShareServer
-    from umirobot_edu.arms.share_token import DENIED_MESSAGE
+    from umirobot_edu.arms.remote.server import ShareServer
+    from umirobot_edu.arms.remote.token import DENIED_MESSAGE
 
     logs = []
     with ShareServer(board.port, tcp_port=0, log=logs.append, token="owner-secret-1234") as srv:
@@ -560,7 +560,7 @@ def test_a_client_without_the_token_is_denied_and_the_next_one_served(board):
 
 
 def test_token_urls_and_bad_tokens():
-    from umirobot_edu.arms.share_token import TokenCheck, TokenRefused, new_token, with_token
+    from umirobot_edu.arms.remote.token import TokenCheck, TokenRefused, new_token, with_token
 
     assert split_token("rfc2217://127.0.0.1:2217?token=abcdefgh12") == ("rfc2217://127.0.0.1:2217", "abcdefgh12")
     assert split_token("rfc2217://h:1?logging=debug&token=abcdefgh12") == ("rfc2217://h:1?logging=debug",

@@ -1,7 +1,7 @@
 """The serial driver against fake boards written here: a pty pair and a loopback TCP socket.
 
 The fake board runs the library's one firmware model
-(``umirobot_edu.arms.firmware_model``, checked against the C++ core in
+(``umirobot_edu.arms.firmware.model``, checked against the C++ core in
 test_firmware_core.py) and adds only the transports. What the driver sends is
 checked by a probe written from docs/robot-facts.md#serial-protocol,
 independently of the library: a command must have the original firmware's
@@ -28,16 +28,16 @@ import pytest
 import serial
 import serial.rfc2217
 import serial.tools.list_ports
-
-from umirobot_edu.arms import serial_arm as serial_arm_module
-from umirobot_edu.arms import connect
-from umirobot_edu.arms.base import ArmDisconnected, ArmError
-from umirobot_edu.arms.board import FIRMWARE_RATE_HZ
-from umirobot_edu.arms.firmware_model import OUR_FIRMWARE, OUR_FIRMWARE_OLD_STATUS, FirmwareModel
-from umirobot_edu.arms.ports import find_unos, list_serial_ports
-from umirobot_edu.arms.serial_arm import SerialArm
 from fake_board import ORIGINAL_COMMAND  # the original command shape (docs/robot-facts.md)
 from waiting import wait_until
+
+from umirobot_edu.arms import connect
+from umirobot_edu.arms.base import ArmDisconnected, ArmError
+from umirobot_edu.arms.firmware.board import FIRMWARE_RATE_HZ
+from umirobot_edu.arms.firmware.model import OUR_FIRMWARE, OUR_FIRMWARE_OLD_STATUS, FirmwareModel
+from umirobot_edu.arms.serial import driver as serial_arm_module
+from umirobot_edu.arms.serial.driver import SerialArm
+from umirobot_edu.arms.serial.ports import find_unos, list_serial_ports
 
 # pyserial 3.5's rfc2217 client still calls Thread.setDaemon/setName
 pytestmark = pytest.mark.filterwarnings("ignore:set(Daemon|Name)\\(\\) is deprecated:DeprecationWarning")

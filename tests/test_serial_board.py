@@ -18,13 +18,13 @@ import numpy as np
 import pytest
 import serial.tools.list_ports
 from serial.tools.list_ports_common import ListPortInfo
-
-from umirobot_edu.arms.base import ArmDisconnected, ArmError
-from umirobot_edu.arms.serial_arm import SerialArm
-from umirobot_edu.arms.serial_link import ArmWarning
-from umirobot_edu.arms.usb_identity import UsbIdentity, find_same_board
 from test_serial_arm import FakeFirmware, PtyBoard
 from waiting import wait_until
+
+from umirobot_edu.arms.base import ArmDisconnected, ArmError
+from umirobot_edu.arms.serial.driver import SerialArm
+from umirobot_edu.arms.serial.link import ArmWarning
+from umirobot_edu.arms.serial.usb_identity import UsbIdentity, find_same_board
 
 DEADLINE_S = 30.0
 

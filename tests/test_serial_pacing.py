@@ -19,13 +19,13 @@ import warnings
 
 import numpy as np
 import pytest
-
-from umirobot_edu.arms.firmware_model import ORIGINAL_FIRMWARE
-from umirobot_edu.arms.pacing import MIN_WRITE_INTERVAL_S, RESYNC_PAUSE_S, CommandPacer, FollowMonitor
-from umirobot_edu.arms.serial_arm import SerialArm
-from umirobot_edu.arms.serial_link import ArmWarning, LinkSupervisor
 from fake_board import PtyBoard
 from waiting import wait_until
+
+from umirobot_edu.arms.firmware.model import ORIGINAL_FIRMWARE
+from umirobot_edu.arms.serial.driver import SerialArm
+from umirobot_edu.arms.serial.link import ArmWarning, LinkSupervisor
+from umirobot_edu.arms.serial.pacing import MIN_WRITE_INTERVAL_S, RESYNC_PAUSE_S, CommandPacer, FollowMonitor
 
 DEADLINE_S = 60.0
 

@@ -16,18 +16,18 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from waiting import wait_until
 
 from umirobot_edu.arms.base import ArmDisconnected, ArmError
-from umirobot_edu.arms.shared import SharedArm, SharedArmHost, lock_path, segment_name
+from umirobot_edu.arms.shared.host import SharedArm, SharedArmHost, lock_path, segment_name
 from umirobot_edu.arms.sim import SimulatedArm
-from waiting import wait_until
 
 DEADLINE_S = 60
 
 HOST = textwrap.dedent("""
     import sys
     from umirobot_edu.arms.sim import SimulatedArm
-    from umirobot_edu.arms.shared import SharedArmHost
+    from umirobot_edu.arms.shared.host import SharedArmHost
     arm = SimulatedArm(potentiometers=[0.5, 1.0, 1.5, 2.0, 2.5, 3.0])
     host = SharedArmHost(arm, name=sys.argv[1])
     print("READY", flush=True)
@@ -42,7 +42,7 @@ HOST = textwrap.dedent("""
 
 WRITER = textwrap.dedent("""
     import sys, numpy as np
-    from umirobot_edu.arms.shared import SharedArm
+    from umirobot_edu.arms.shared.host import SharedArm
     arm = SharedArm.attach(sys.argv[1])
     arm.set_targets(np.radians([20, 0, 0, 0, 0]), 0.0)
     print("WRITER", flush=True)
@@ -193,7 +193,7 @@ class Poke:
     def __init__(self, name):
         from multiprocessing import shared_memory
 
-        from umirobot_edu.arms.shared_segment import N_SLOTS, open_existing
+        from umirobot_edu.arms.shared.segment import N_SLOTS, open_existing
 
         self.shm = open_existing(segment_name(name))
         self.v = np.ndarray((N_SLOTS,), dtype=np.float64, buffer=self.shm.buf)
@@ -230,7 +230,7 @@ def test_attach_to_nothing_says_how_to_start_one(name):
 
 
 def test_an_owner_frozen_mid_update_is_reported_as_disconnected(name, host):
-    from umirobot_edu.arms.shared import STATE_SEQ
+    from umirobot_edu.arms.shared.host import STATE_SEQ
 
     arm = SharedArm.attach(name, stale_after_s=0.5)
     arm.read()
@@ -250,7 +250,7 @@ def test_an_owner_frozen_mid_update_is_reported_as_disconnected(name, host):
 
 
 def test_a_writer_killed_mid_update_does_not_freeze_later_writers(name):
-    from umirobot_edu.arms.shared_writer import W_SEQ, W_TARGET
+    from umirobot_edu.arms.shared.writer import W_SEQ, W_TARGET
 
     sim = SimulatedArm(realtime=False)
     with SharedArmHost(sim, name=name) as owner:
@@ -280,7 +280,7 @@ def test_a_writer_killed_mid_update_does_not_freeze_later_writers(name):
     ("MAGIC", 1.0), ("LAYOUT", 1.0), ("WRITER_PID", float("nan")), ("ERROR_SEQ", float("inf")),
 ])
 def test_garbage_in_any_field_is_an_arm_error(name, field, value):
-    from umirobot_edu.arms import shared
+    from umirobot_edu.arms.shared import host as shared
 
     sim = SimulatedArm(realtime=False)
     with SharedArmHost(sim, name=name) as owner:
@@ -311,13 +311,13 @@ def test_a_readers_stray_write_cannot_move_the_arm(name):
             assert reader._shm._mm is not None
             with pytest.raises(TypeError):
                 ctypes.c_char.from_buffer(reader._shm._mm)  # no writable pointer into it can be made
-        from umirobot_edu.arms.shared import HEARTBEAT
+        from umirobot_edu.arms.shared.host import HEARTBEAT
         beat = float(reader._v[HEARTBEAT])
         wait_until(lambda: float(reader._v[HEARTBEAT]) > beat, "a few more rounds of the owner")
         assert owner.targets_applied == before == 0 and sim.target_degrees is None  # nothing was ever sent
         # the targets are not in the owner's segment at all: even a program of the same user writing
         # there (no protection against it, as documented) finds no target slot to move the arm with
-        from umirobot_edu.arms import shared_segment
+        from umirobot_edu.arms.shared import segment as shared_segment
         assert not hasattr(shared_segment, "TARGET") and not hasattr(shared_segment, "TARGET_SEQ")
         reader.close()
     sim.close()
@@ -325,7 +325,7 @@ def test_a_readers_stray_write_cannot_move_the_arm(name):
 
 KILLED_WRITER = textwrap.dedent("""
     import sys, numpy as np
-    from umirobot_edu.arms.shared import SharedArm
+    from umirobot_edu.arms.shared.host import SharedArm
     arm = SharedArm.attach(sys.argv[1])
     k = 0
     print("WRITING", flush=True)

@@ -14,12 +14,12 @@ import weakref
 
 import numpy as np
 import pytest
+from waiting import wait_until
 
 from umirobot_edu.arms import connect
 from umirobot_edu.arms.base import ArmError, ArmState, Inputs, Stepping
-from umirobot_edu.arms.board import FIRMWARE_RATE_HZ
+from umirobot_edu.arms.firmware.board import FIRMWARE_RATE_HZ
 from umirobot_edu.arms.sim import SimulatedArm
-from waiting import wait_until
 
 DEADLINE_S = 15.0
 

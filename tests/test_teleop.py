@@ -6,8 +6,8 @@ import types
 
 import numpy as np
 import pytest
-
 from fake_board import PtyBoard
+
 from umirobot_edu.arms import connect
 from umirobot_edu.arms.base import Arm, ArmError, ArmState, Inputs, Stepping
 from umirobot_edu.arms.sim import SimulatedArm
@@ -277,7 +277,7 @@ def test_real_master_with_real_follower(board):
 
 
 def test_remote_follower_shows_round_trip_latency(board):
-    from umirobot_edu.arms.remote import ShareServer
+    from umirobot_edu.arms.remote.cli import ShareServer
 
     follower_board = PtyBoard()
     server = ShareServer(follower_board.port, tcp_port=0).start()
@@ -323,7 +323,7 @@ def test_bad_arguments_are_refused():
 
 
 def test_gripper_open_and_closed_mean_the_same_to_the_master_and_the_viewer():
-    from umirobot_edu.arms.board import GRIPPER_CLOSED_RAD, GRIPPER_OPEN_RAD
+    from umirobot_edu.arms.firmware.board import GRIPPER_CLOSED_RAD, GRIPPER_OPEN_RAD
     from umirobot_edu.viz.scene import finger_opening
 
     assert finger_opening(GRIPPER_OPEN_RAD) > finger_opening(GRIPPER_CLOSED_RAD)

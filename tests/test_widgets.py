@@ -12,12 +12,12 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from waiting import wait_until
 
 from umirobot_edu import UMIRobot
 from umirobot_edu.arms.base import Arm, ArmError, ArmState, Inputs
 from umirobot_edu.arms.sim import SimulatedArm
 from umirobot_edu.ui.panel import ControlPanel, EmergencyStopActive
-from waiting import wait_until
 
 
 class RecordingViewer:
@@ -377,7 +377,7 @@ def test_calibration_tab_follows_the_connection(tmp_path):
 
 
 def test_the_emulated_uno_is_offered_only_where_it_can_run():
-    from umirobot_edu.arms.emulator import missing_requirements
+    from umirobot_edu.arms.firmware.emulator import missing_requirements
     from umirobot_edu.ui.connection import available_targets
 
     targets = [value for _, value in available_targets()]

@@ -14,14 +14,16 @@ The library is layered; each subpackage imports only the ones below it
 ``teleop``     calibration, masters, the teleoperation loop, recordings
 ``viz``        the meshcat viewer and its scene
 ``ui``         every ipywidgets piece: panel, calibration, quiz, status
-``course``     launcher, self-checks, safe files, grading, quizzes
+``course``     the student's side of the course: launcher, self-checks, quiz files
 =============  ==============================================================
+
+The instructor's tools (grading, the student edition, quiz keys and grades, the
+hub) are ``umirobot_edu.instructor``, which none of the above imports and the
+student edition does not ship.
 """
 from __future__ import annotations
 
 import importlib
-import importlib.abc
-import sys
 
 from .arms import Arm, ArmDisconnected, ArmError, ArmState, connect
 from .maths import DHTable, Pose, SerialManipulator, UMIRobot
@@ -41,37 +43,6 @@ __all__ = [
     "Arm", "ArmDisconnected", "ArmError", "ArmState", "connect",
     "DHTable", "Pose", "SerialManipulator", "UMIRobot", *_LAZY,
 ]
-
-#: the flat modules of version 0.1 and where they live now
-MOVED = {
-    "quaternion": "maths.quaternion", "kinematics": "maths.umirobot", "kinematics_codegen": "maths.codegen",
-    "_kinematics_generated": "maths._generated", "control_cvxpy": "control.qp_cvxpy",
-    "arm": "arms", "sim": "arms.sim", "serial_arm": "arms.serial_arm", "protocol": "arms.protocol",
-    "emulator": "arms.emulator", "firmware": "arms.firmware", "shared_arm": "arms.shared",
-    "remote": "arms.remote", "calibration": "teleop.calibration", "calibration_widget": "ui.calibration_widget",
-    "recording": "teleop.recording", "viz_scene": "viz.scene", "viz_server": "viz.server",
-    "widgets": "ui.panel", "quiz_widget": "ui.quiz_widget", "selfcheck": "course.selfcheck",
-    "safe_files": "course.safe_files", "grading": "course.grading", "grading_runner": "course.grading.runner",
-    "grading_sandbox": "course.grading.sandbox", "grading_child": "course.grading.child",
-    "grading_checks": "course.grading.checks", "grading_gradescope": "course.grading.gradescope",
-    "quiz": "course.quiz", "quiz_student": "course.quiz.student", "quiz_grade": "course.quiz.grade",
-    "quiz_export": "course.quiz.export",
-}
-
-
-class _MovedModuleFinder(importlib.abc.MetaPathFinder):
-    """Turn an import of an old flat path into an ImportError naming the new one (no shims)."""
-
-    def find_spec(self, fullname, path=None, target=None):
-        prefix, _, rest = fullname.partition(".")
-        if prefix == __name__ and rest in MOVED:
-            raise ImportError(f"{fullname} moved to {__name__}.{MOVED[rest]} in version 0.2: "
-                              f"import from there (or the public names in 'umirobot_edu')", name=fullname)
-        return None
-
-
-if not any(isinstance(f, _MovedModuleFinder) for f in sys.meta_path):
-    sys.meta_path.insert(0, _MovedModuleFinder())
 
 
 def __getattr__(name: str):

@@ -1,11 +1,11 @@
 """Hidden tests of assignment 01 (run by the grader, never shipped to students).
 
 Each test gets ``student`` and ``ref`` (the instructor solution), both running
-in their own processes, and a seeded ``rng``; see umirobot_edu.course.grading.checks.
+in their own processes, and a seeded ``rng``; see umirobot_edu.instructor.grading.checks.
 """
 import numpy as np
 
-from umirobot_edu.course.grading.checks import Failure, as_array, expect, expect_close, fmt
+from umirobot_edu.instructor.grading.checks import Failure, as_array, expect, expect_close, fmt
 
 P_MIN, P_MAX = 544.0, 2400.0
 

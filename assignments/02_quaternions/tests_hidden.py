@@ -1,7 +1,7 @@
 """Hidden tests of assignment 02 (run by the grader, never shipped to students)."""
 import numpy as np
 
-from umirobot_edu.course.grading.checks import as_array, expect, expect_close, fmt
+from umirobot_edu.instructor.grading.checks import as_array, expect, expect_close, fmt
 
 
 def _unit(rng, n=None):

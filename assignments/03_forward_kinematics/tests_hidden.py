@@ -5,7 +5,7 @@ rely on the instructor's formula; ``ref`` is the instructor solution.
 """
 import numpy as np
 
-from umirobot_edu.course.grading.checks import as_array, expect, expect_close, expect_close_up_to_sign, fmt
+from umirobot_edu.instructor.grading.checks import as_array, expect, expect_close, expect_close_up_to_sign, fmt
 
 LIMIT = np.pi / 2
 

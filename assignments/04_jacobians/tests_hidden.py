@@ -5,7 +5,7 @@ functions (the student's process only ever sees joint angles).
 """
 import numpy as np
 
-from umirobot_edu.course.grading.checks import as_array, expect, expect_close, finite_difference, fmt
+from umirobot_edu.instructor.grading.checks import as_array, expect, expect_close, finite_difference, fmt
 
 LIMIT = np.pi / 2
 

@@ -5,7 +5,7 @@ each q the grader sends; the pose is evaluated by the reference process.
 """
 import numpy as np
 
-from umirobot_edu.course.grading.checks import as_array, expect, expect_close, finite_difference, fmt
+from umirobot_edu.instructor.grading.checks import as_array, expect, expect_close, finite_difference, fmt
 
 LIMIT = np.pi / 2
 

@@ -6,7 +6,7 @@ not element by element.
 """
 import numpy as np
 
-from umirobot_edu.course.grading.checks import Failure, as_array, expect, fmt
+from umirobot_edu.instructor.grading.checks import Failure, as_array, expect, fmt
 
 LIMIT = np.pi / 2
 ALPHA, LAM, ETA = 0.999, 0.01, 4.0

@@ -1,6 +1,6 @@
 """JupyterHub for a class on one Linux machine (see docs/deploy.md; never run against a real class here).
 
-What it sets up (the shared part is ``umirobot_edu.course.hub.config.configure``):
+What it sets up (the shared part is ``umirobot_edu.instructor.hub.config.configure``):
 
 * JupyterHub with configurable-http-proxy on ``UMIROBOT_HUB_URL`` (default
   ``http://127.0.0.1:8000``: put a TLS reverse proxy such as Caddy or nginx in
@@ -11,7 +11,7 @@ What it sets up (the shared part is ``umirobot_edu.course.hub.config.configure``
   namespace), running the students' environment ``UMIROBOT_HUB_ENV`` built
   from the student edition with
   ``umirobot-edu hub --build-env --source EDITION --cache /srv/umirobot-hub/env``;
-* ``umirobot-quiz``, the quiz and assignment service (``umirobot_edu.course.hub.service``):
+* ``umirobot-quiz``, the quiz and assignment service (``umirobot_edu.instructor.hub.service``):
   students' quiz attempts and notebook uploads are recorded under their hub
   name with the server's time; it reads the answer keys from the instructor's
   course folder ``UMIROBOT_HUB_COURSE`` (never served to students), keeps its
@@ -30,8 +30,8 @@ import os
 import sys
 from pathlib import Path
 
-from umirobot_edu.course.hub.config import HubSettings, configure, find_proxy
-from umirobot_edu.course.hub.environment import StudentEnvironment
+from umirobot_edu.instructor.hub.config import HubSettings, configure, find_proxy
+from umirobot_edu.instructor.hub.environment import StudentEnvironment
 
 c = get_config()  # noqa: F821 (JupyterHub provides get_config)
 

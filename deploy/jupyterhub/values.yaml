@@ -36,7 +36,7 @@ singleuser:
   lifecycleHooks:
     postStart:
       exec:
-        command: [python, -m, umirobot_edu.course.hub.workspace, /opt/umirobot-course, /home/jovyan/umirobot-course]
+        command: [python, -m, umirobot_edu.course.workspace, /opt/umirobot-course, /home/jovyan/umirobot-course]
   cpu:
     guarantee: 0.5    # half a core: one student's live control loop with the view (docs/deploy.md, Sizing)
     limit: 1

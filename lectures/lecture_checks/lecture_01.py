@@ -54,7 +54,7 @@ def base_after_stop_deg() -> int:
 
 
 def _rate_hz() -> float:
-    from umirobot_edu.arms.board import FIRMWARE_RATE_HZ
+    from umirobot_edu.arms.firmware.board import FIRMWARE_RATE_HZ
 
     return FIRMWARE_RATE_HZ
 

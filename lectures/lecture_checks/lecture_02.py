@@ -10,7 +10,7 @@ import math
 
 import numpy as np
 
-from umirobot_edu.arms.board import (
+from umirobot_edu.arms.firmware.board import (
     FIRMWARE_RATE_HZ, ORIGINAL_FIRMWARE_RATE_HZ, PULSE_MAX_US, PULSE_MIN_US, pulse_width_us,
 )
 from umirobot_edu.course.selfcheck import Exercise, Mistake

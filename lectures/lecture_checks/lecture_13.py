@@ -2,7 +2,7 @@
 
 The master's ranges are the lecture's (section 1); the firmware's loop rate and
 its one degree per loop are the firmware's (docs/robot-facts.md,
-``umirobot_edu.arms.board``).
+``umirobot_edu.arms.firmware.board``).
 """
 from __future__ import annotations
 
@@ -10,7 +10,7 @@ import math
 
 import numpy as np
 
-from umirobot_edu.arms.board import FIRMWARE_RATE_HZ, ORIGINAL_FIRMWARE_RATE_HZ
+from umirobot_edu.arms.firmware.board import FIRMWARE_RATE_HZ, ORIGINAL_FIRMWARE_RATE_HZ
 from umirobot_edu.course.selfcheck import Exercise, Mistake
 
 __all__ = ["EXERCISES", "EXAMPLE_INPUTS", "RANGE_M", "KNOBS"]

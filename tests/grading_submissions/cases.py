@@ -9,9 +9,9 @@ from pathlib import Path
 import nbformat
 import pytest
 
-from umirobot_edu.course.grading.commands import student_notebook
-from umirobot_edu.course.grading.isolation import isolation_problem
-from umirobot_edu.course.grading.runner import Assignment
+from umirobot_edu.instructor.grading.commands import student_notebook
+from umirobot_edu.instructor.grading.isolation import isolation_problem
+from umirobot_edu.instructor.grading.runner import Assignment
 
 ROOT = Path(__file__).resolve().parents[2]
 ASSIGNMENTS = ROOT / "assignments"

@@ -5,7 +5,7 @@ this package is written against :class:`Arm` and its capabilities.
 """
 from __future__ import annotations
 
-from .base import Arm, ArmDisconnected, ArmError, ArmState
+from umirobot_edu.arms.base import Arm, ArmDisconnected, ArmError, ArmState
 
 __all__ = ["Arm", "ArmDisconnected", "ArmError", "ArmState", "connect"]
 
@@ -29,21 +29,21 @@ def connect(target: str = "sim", **options) -> Arm:
     if not isinstance(target, str) or not target:
         raise ValueError(f"connect() needs a target string such as 'sim' or '/dev/ttyACM0', got {target!r}")
     if target == "sim":
-        from .sim import SimulatedArm
+        from umirobot_edu.arms.sim import SimulatedArm
 
         return SimulatedArm(**options)
     if target == "emulated":
-        from .emulator import connect_emulated
+        from umirobot_edu.arms.firmware.emulator import connect_emulated
 
         return connect_emulated(**options)
     if "token" in options:
-        from .share_token import with_token
+        from umirobot_edu.arms.remote.token import with_token
 
         token = options.pop("token")
         if not target.startswith("rfc2217://"):
             raise ValueError(f"token= is for an 'rfc2217://HOST:PORT' share, not {target!r}")
         if token is not None:
             target = with_token(target, token)
-    from .serial_arm import SerialArm
+    from umirobot_edu.arms.serial.driver import SerialArm
 
     return SerialArm(target, **options)

@@ -23,7 +23,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .board import (
+from umirobot_edu.arms.firmware.board import (
     ADC_MAX_COUNTS,
     ADC_REFERENCE_V,
     JOINT_LIMIT_RAD,

@@ -29,8 +29,14 @@ import numbers
 import re
 from dataclasses import dataclass
 
-from .board import ADC_MAX_COUNTS, N_DIGITAL_INPUTS, N_POTENTIOMETERS, N_SERVOS, SERVO_LIMIT_DEG
-from .board import BAUDRATE  # noqa: F401  (part of the protocol; defined in board.py)
+from umirobot_edu.arms.firmware.board import (
+    ADC_MAX_COUNTS,
+    BAUDRATE,  # noqa: F401  (part of the protocol; defined in board.py)
+    N_DIGITAL_INPUTS,
+    N_POTENTIOMETERS,
+    N_SERVOS,
+    SERVO_LIMIT_DEG,
+)
 
 VERSION_CURRENT = "22.4"
 VERSION_OLD = "21.4"

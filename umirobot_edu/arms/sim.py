@@ -3,7 +3,7 @@
 Each firmware loop (~84 per second, ``board.FIRMWARE_RATE_HZ``) the board moves
 every servo at most one degree toward its target, reads its inputs and prints
 one status line. :class:`SimulatedArm` runs the one model of that loop,
-:class:`~umirobot_edu.arms.firmware_model.FirmwareModel`, on integer degrees:
+:class:`~umirobot_edu.arms.firmware.model.FirmwareModel`, on integer degrees:
 
 .. math::
 
@@ -30,7 +30,7 @@ that still runs the original UMIRobot firmware: ~75 loops a second, and every
 target goes to its parser as the bytes of a command line, the latest one right
 after each status line, as the serial driver sends it (its quirks:
 ``docs/robot-facts.md#original-firmware-quirks``; the model:
-:data:`~umirobot_edu.arms.firmware_model.ORIGINAL_FIRMWARE`).
+:data:`~umirobot_edu.arms.firmware.model.ORIGINAL_FIRMWARE`).
 
 The potentiometers (volts) and digital inputs are set from code through
 ``arm.inputs`` (the :class:`~umirobot_edu.arms.base.Inputs` capability, e.g.
@@ -49,10 +49,16 @@ import weakref
 
 import numpy as np
 
-from .base import Arm, ArmError, ArmState, Inputs, Stepping
-from .board import ADC_MAX_COUNTS, ADC_REFERENCE_V, N_DIGITAL_INPUTS, N_POTENTIOMETERS, N_SERVOS
-from .firmware_model import OUR_FIRMWARE, FirmwareBehaviour, FirmwareModel, firmware_behaviour
-from .protocol import encode_command
+from umirobot_edu.arms.base import Arm, ArmError, ArmState, Inputs, Stepping
+from umirobot_edu.arms.firmware.board import (
+    ADC_MAX_COUNTS,
+    ADC_REFERENCE_V,
+    N_DIGITAL_INPUTS,
+    N_POTENTIOMETERS,
+    N_SERVOS,
+)
+from umirobot_edu.arms.firmware.model import OUR_FIRMWARE, FirmwareBehaviour, FirmwareModel, firmware_behaviour
+from umirobot_edu.arms.protocol import encode_command
 
 #: Pots at mid-travel until told otherwise (what a centred master reads).
 DEFAULT_POT_VOLTS = ADC_REFERENCE_V / 2

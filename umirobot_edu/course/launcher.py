@@ -32,10 +32,11 @@ import sys
 import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Callable
 
 import nbformat
 
-from .safe_files import write_atomic
+from umirobot_edu.course.safe_files import write_atomic
 
 MANIFEST = ".umirobot-course.json"
 INDEX = "index.ipynb"
@@ -98,6 +99,28 @@ class SyncReport:
         return "\n".join(lines)
 
 
+#: where the instructor's tools plug in the writer of an assignment's student version (pyproject's
+#: ``[project.entry-points]``): the students' library never imports the instructor's, and the
+#: student edition, which ships no instructor module, declares no such entry point
+STUDENT_VERSION_GROUP = "umirobot_edu.student_versions"
+
+
+def student_version_maker() -> Callable[[Path, Path], Path] | None:
+    """``make(assignment_dir, out_dir) -> folder``, the instructor's writer of a student version, if installed.
+
+    ``folder`` holds exactly the files a student gets for that assignment. ``None``
+    where the instructor's tools are not installed (the student edition); then an
+    instructor's assignment folder is not installed at all, never as it is.
+    """
+    entry = next(iter(importlib.metadata.entry_points(group=STUDENT_VERSION_GROUP)), None)
+    if entry is None:
+        return None
+    try:
+        return entry.load()
+    except ImportError:  # an entry point left by an older install whose module is gone
+        return None
+
+
 def _course_files(root: Path, staging: Path) -> dict[str, Path]:
     """Workspace-relative path -> the file to install, for everything students receive."""
     files: dict[str, Path] = {}
@@ -112,11 +135,12 @@ def _course_files(root: Path, staging: Path) -> dict[str, Path]:
     # assignments: only the student version (no solutions, no hidden tests)
     assignments = root / "assignments"
     if assignments.is_dir():
-        from umirobot_edu.course.grading import commands as grading
-
-        for src in sorted(p for p in assignments.iterdir() if (p / "manifest.json").is_file()):
-            out = staging / "assignments" / src.name
-            student = Path(grading.assign(src, out)["student"]).parent  # never the grading bundle
+        # an instructor's folder (manifest.json: solutions, hidden tests) is never copied as it is; the
+        # instructor's tools, when installed, write its student version (an edition has none of these)
+        make_student_version = student_version_maker()
+        instructor_sources = sorted(p for p in assignments.iterdir() if (p / "manifest.json").is_file())
+        for src in instructor_sources if make_student_version else []:
+            student = make_student_version(src, staging / "assignments" / src.name)
             for f in sorted(student.rglob("*")):
                 if f.is_file():
                     files[f"assignments/{src.name}/{f.relative_to(student).as_posix()}"] = f

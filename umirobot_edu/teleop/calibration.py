@@ -51,7 +51,7 @@ from pathlib import Path
 
 import numpy as np
 
-from umirobot_edu.arms.board import ADC_REFERENCE_V, N_JOINTS, N_POTENTIOMETERS
+from umirobot_edu.arms.firmware.board import ADC_REFERENCE_V, N_JOINTS, N_POTENTIOMETERS
 from umirobot_edu.course.safe_files import write_bytes_safely
 from umirobot_edu.maths.description import GRIPPER_LIMIT_RAD, JOINT_LIMIT_RAD
 

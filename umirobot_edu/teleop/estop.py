@@ -43,7 +43,7 @@ from typing import Callable
 import numpy as np
 
 from umirobot_edu.arms.base import ArmState
-from umirobot_edu.arms.board import N_DIGITAL_INPUTS
+from umirobot_edu.arms.firmware.board import N_DIGITAL_INPUTS
 
 __all__ = ["EmergencyStop", "EmergencyStopPressed"]
 

@@ -23,7 +23,8 @@ from abc import ABC, abstractmethod
 import numpy as np
 
 from umirobot_edu.arms.base import ArmState
-from umirobot_edu.arms.board import GRIPPER_CLOSED_RAD, GRIPPER_OPEN_RAD, N_DIGITAL_INPUTS, N_JOINTS
+from umirobot_edu.arms.firmware.board import GRIPPER_CLOSED_RAD, GRIPPER_OPEN_RAD, N_DIGITAL_INPUTS, N_JOINTS
+
 from .calibration import Calibration
 from .limits import GRIPPER_LIMIT_RAD, TABLE_GUARD_Z_M, guard_table
 

@@ -31,7 +31,7 @@ from pathlib import Path
 import numpy as np
 
 from umirobot_edu.arms.base import ArmState
-from umirobot_edu.arms.board import N_JOINTS, N_POTENTIOMETERS
+from umirobot_edu.arms.firmware.board import N_JOINTS, N_POTENTIOMETERS
 from umirobot_edu.course.safe_files import write_bytes_safely
 
 __all__ = ["Recording", "Recorder", "load_recording", "resample", "replay", "RecordingError"]

@@ -23,7 +23,8 @@ import threading
 import numpy as np
 
 from umirobot_edu.arms.base import ArmState
-from umirobot_edu.arms.board import ADC_REFERENCE_V, N_POTENTIOMETERS
+from umirobot_edu.arms.firmware.board import ADC_REFERENCE_V, N_POTENTIOMETERS
+
 from .calibration import CHANNEL_LIMITS_RAD, CHANNEL_NAMES, Calibration, CalibrationError, ChannelCalibration
 
 __all__ = ["CalibrationSweep", "running_median", "DEFAULT_MIN_SPAN_V", "DEFAULT_WINDOW", "DEFAULT_PERCENTILE",

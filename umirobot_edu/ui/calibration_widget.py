@@ -20,7 +20,7 @@ import ipywidgets as w
 import numpy as np
 
 from umirobot_edu.arms.base import Arm
-from umirobot_edu.arms.board import N_POTENTIOMETERS
+from umirobot_edu.arms.firmware.board import N_POTENTIOMETERS
 from umirobot_edu.teleop.calibration import CHANNEL_NAMES, DEFAULT_FILENAME, Calibration, CalibrationError
 from umirobot_edu.teleop.sweep import DEFAULT_MIN_SPAN_V, CalibrationSweep
 

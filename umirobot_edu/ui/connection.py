@@ -16,18 +16,18 @@ def available_targets() -> list[tuple[str, str]]:
     """``(label, target)`` pairs for ``connect(target)``: the simulated arm, the emulated UNO, the serial ports.
 
     The emulated UNO is offered only when this computer has what it needs
-    (simavr and the AVR toolchain, :func:`umirobot_edu.arms.emulator.missing_requirements`).
+    (simavr and the AVR toolchain, :func:`umirobot_edu.arms.firmware.emulator.missing_requirements`).
     """
     options = [("Simulated arm", "sim")]
     try:
-        from umirobot_edu.arms.emulator import missing_requirements
+        from umirobot_edu.arms.firmware.emulator import missing_requirements
 
         if missing_requirements() is None:
             options.append(("Emulated UNO (simavr)", "emulated"))
     except Exception:  # a check that fails must never break the panel; the simulated arm still works
         pass
     try:
-        from umirobot_edu.arms.serial_arm import list_serial_ports
+        from umirobot_edu.arms.serial.driver import list_serial_ports
 
         ports = list_serial_ports()
     except Exception:  # listing ports must never break the panel either

@@ -11,7 +11,7 @@ import html
 import ipywidgets as widgets
 
 from umirobot_edu.arms.base import Arm, Inputs
-from umirobot_edu.arms.board import ADC_REFERENCE_V, DIGITAL_INPUT_PINS
+from umirobot_edu.arms.firmware.board import ADC_REFERENCE_V, DIGITAL_INPUT_PINS
 
 __all__ = ["SimulatedInputs"]
 

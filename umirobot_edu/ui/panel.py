@@ -41,9 +41,10 @@ import numpy as np
 
 from umirobot_edu.arms import connect
 from umirobot_edu.arms.base import Arm, ArmError
-from umirobot_edu.arms.board import N_JOINTS, SERVO_LIMIT_DEG
+from umirobot_edu.arms.firmware.board import N_JOINTS, SERVO_LIMIT_DEG
 from umirobot_edu.teleop.estop import EmergencyStop
 from umirobot_edu.teleop.limits import TABLE_GUARD_Z_M
+
 from .calibration_widget import CalibrationWidget
 from .connection import ConnectionPicker, available_targets
 from .estop import StopControls

@@ -17,7 +17,7 @@ question is the one graded; after that you may try again to see the explanation.
 
 On a JupyterHub with the course's ``umirobot-quiz`` service
 (``$JUPYTERHUB_API_TOKEN`` and ``$JUPYTERHUB_SERVICE_PREFIX`` set, see
-:mod:`umirobot_edu.course.hub.client`), every check is also sent to the
+:mod:`umirobot_edu.course.hub_client`), every check is also sent to the
 service, which records it under your hub name with its own clock and signs
 it: that copy is the one your instructor grades. The local file stays as your record.
 """
@@ -29,12 +29,21 @@ from pathlib import Path
 
 import ipywidgets as w
 
-from umirobot_edu.course.hub.client import HubServiceError, on_hub, post_attempt
-from umirobot_edu.course.quiz.export import inline_html, markdown_to_html
+from umirobot_edu.course.hub_client import HubServiceError, on_hub, post_attempt
 from umirobot_edu.course.quiz.keys import find_key
-from umirobot_edu.course.quiz.student import (STUDENT_SUFFIX, answer_hash, attempt_order, load_student_quiz,
-                           new_attempt, read_attempts, response_path, save_responses,
-                           student_version, unseal)
+from umirobot_edu.course.quiz.markdown import inline_html, markdown_to_html
+from umirobot_edu.course.quiz.student import (
+    STUDENT_SUFFIX,
+    answer_hash,
+    attempt_order,
+    load_student_quiz,
+    new_attempt,
+    read_attempts,
+    response_path,
+    save_responses,
+    student_version,
+    unseal,
+)
 
 #: Environment variables the course launcher may set.
 ENV_QUIZ_DIR = "UMIROBOT_EDU_QUIZ_DIR"

@@ -4,7 +4,7 @@ from __future__ import annotations
 import ipywidgets as widgets
 
 from umirobot_edu.arms.base import ArmState
-from umirobot_edu.arms.board import ADC_REFERENCE_V, N_DIGITAL_INPUTS, N_POTENTIOMETERS
+from umirobot_edu.arms.firmware.board import ADC_REFERENCE_V, N_DIGITAL_INPUTS, N_POTENTIOMETERS
 
 __all__ = ["InputReadouts"]
 

@@ -12,7 +12,7 @@ from typing import Callable
 import ipywidgets as widgets
 import numpy as np
 
-from umirobot_edu.arms.board import N_JOINTS, N_SERVOS, SERVO_LIMIT_DEG
+from umirobot_edu.arms.firmware.board import N_JOINTS, N_SERVOS, SERVO_LIMIT_DEG
 
 __all__ = ["ServoSliders"]
 

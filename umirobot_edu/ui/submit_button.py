@@ -7,7 +7,7 @@ In the assignment notebook::
 
 Clicking it asks the page to save the notebook, waits for the file on disk to
 change (at most ``save_wait_s``), then uploads it to the hub's
-``umirobot-quiz`` service (:func:`umirobot_edu.course.hub.client.submit_notebook`),
+``umirobot-quiz`` service (:func:`umirobot_edu.course.hub_client.submit_notebook`),
 which records it under your hub name with the server's time. Off the hub the
 button says so and uploads nothing.
 
@@ -31,7 +31,7 @@ from pathlib import Path
 import anywidget
 import ipywidgets as w
 
-from umirobot_edu.course.hub.client import HubServiceError, on_hub, submit_notebook
+from umirobot_edu.course.hub_client import HubServiceError, on_hub, submit_notebook
 
 __all__ = ["SaveRequest", "SubmitButton", "submit_button"]
 

@@ -2,7 +2,7 @@
 # Build context: the root of the student edition (never the instructor's repository):
 #   cd EDITION && docker build -f deploy/jupyterhub/image/Dockerfile -t REGISTRY/umirobot-course:TAG .
 # The same three steps (apt.txt, requirements.txt + the package, postBuild) build the demo hub's
-# environment (umirobot_edu/course/hub/environment.py) and are run in CI; this file itself never was.
+# environment (umirobot_edu/instructor/hub/environment.py) and are run in CI; this file itself never was.
 FROM quay.io/jupyter/base-notebook:python-3.11
 
 USER root

@@ -44,9 +44,10 @@ score is the sum, floored at 0. A single-answer question is therefore 1 or 0.
 
 This module imports none of its siblings; they import it. The rest of the
 quiz tooling: :mod:`.student` (student files with salted hashes, response
-files), :mod:`.grade` (CSV grades and statistics), :mod:`.export` (Moodle XML,
-GIFT), :mod:`.cli` (``umirobot-edu quiz ...``) and
-:mod:`umirobot_edu.ui.quiz_widget` (the notebook widget).
+files), :mod:`umirobot_edu.ui.quiz_widget` (the notebook widget) and, the
+instructor's, :mod:`umirobot_edu.instructor.quiz.grade` (CSV grades and
+statistics), :mod:`umirobot_edu.instructor.quiz.export` (Moodle XML, GIFT)
+and :mod:`umirobot_edu.instructor.quiz.cli` (``umirobot-edu quiz ...``).
 """
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""Binding quiz responses to their student: ids, file names, keys, and the HMAC chain.
+"""Binding quiz responses to their student: ids, file names, keys, and the HMAC chain (the students' side).
 
 * **Ids and file names.** A student id is compared once normalised (NFKC, case
   and whitespace folded: ``" Alice  B "`` is ``"alice b"``). The response file
@@ -13,7 +13,8 @@
   it, ``""`` for the first) and ``mac`` = HMAC-SHA256 under the student's key of
   the quiz, the normalised id, the attempt and ``prev``; the file ends with a
   seal (count and last MAC, also under the key). ``quiz grade --keys keys.csv``
-  counts the attempts up to the first one that fails, and names what failed.
+  counts the attempts up to the first one that fails, and names what failed
+  (issuing and verifying are the instructor's: :mod:`umirobot_edu.instructor.quiz.keys`).
 
 What this proves, and what not: another student cannot write a file that
 verifies under your key, and a hand edit, a removed or reordered attempt is
@@ -26,22 +27,17 @@ from __future__ import annotations
 
 import base64
 import binascii
-import csv
 import hashlib
 import hmac
-import io
 import json
 import os
-import secrets
-from dataclasses import dataclass, field
+import unicodedata
 from pathlib import Path
 
-from umirobot_edu.course.grading.csv_safe import csv_text
-from umirobot_edu.course.grading.roster import load_roster, normalise_id
 from umirobot_edu.course.safe_files import write_atomic
 
-__all__ = ["normalise_id", "file_stem", "issue_keys", "load_keys", "install_key", "find_key", "key_token",
-           "parse_token", "sign_new", "verify_chain", "Verification", "KeyFileError", "ENV_KEY_DIR"]
+__all__ = ["normalise_id", "file_stem", "install_key", "find_key", "key_token",
+           "parse_token", "sign_new", "attempt_mac", "seal_mac", "KeyFileError", "ENV_KEY_DIR"]
 
 TOKEN_PREFIX = "uqk1"
 ENV_KEY_DIR = "UMIROBOT_EDU_QUIZ_KEYS"
@@ -51,6 +47,12 @@ _KEEP = set("abcdefghijklmnopqrstuvwxyz0123456789-")
 
 class KeyFileError(ValueError):
     """A key token or keys file is malformed; ``str()`` says what was expected."""
+
+
+def normalise_id(student_id: str) -> str:
+    """A student id with case and whitespace folded: NFKC, casefold, runs of spaces to one."""
+    text = unicodedata.normalize("NFKC", str(student_id))
+    return " ".join(text.casefold().split())
 
 
 def file_stem(student_id: str) -> str:
@@ -84,45 +86,6 @@ def parse_token(token: str) -> tuple[str, bytes]:
         raise KeyFileError(f"not a quiz key: expected '{TOKEN_PREFIX}.<id>.<hex key>' as your instructor "
                            "sent it (copy the whole line)") from None
     return sid, key
-
-
-def issue_keys(roster_path: str | Path, keys_path: str | Path) -> tuple[int, int]:
-    """Give every roster student without a key a new one; write ``keys_path`` (0600).
-
-    Returns ``(new, kept)``. Keys already in ``keys_path`` are kept: re-issuing
-    would orphan the students' chains.
-    """
-    roster = load_roster(roster_path)
-    existing = load_keys(keys_path) if Path(keys_path).is_file() else {}
-    rows = [["student_id", "email", "name", "token", "install_command"]]
-    new = kept = 0
-    for e in roster.entries:
-        norm = normalise_id(e.student_id)
-        file_stem(e.student_id)  # refuse ids that cannot name a file
-        if norm in existing:
-            key, kept = existing[norm], kept + 1
-        else:
-            key, new = secrets.token_bytes(32), new + 1
-        token = key_token(e.student_id, key)
-        rows.append([e.student_id, e.email, e.name, token, f"umirobot-edu quiz install-key {token}"])
-    write_atomic(keys_path, csv_text(rows))
-    return new, kept
-
-
-def load_keys(keys_path: str | Path) -> dict[str, bytes]:
-    """``{normalised id: key}`` from a ``keys.csv`` written by :func:`issue_keys`."""
-    p = Path(keys_path)
-    try:
-        reader = csv.DictReader(io.StringIO(p.read_text(encoding="utf-8-sig")))
-        keys = {}
-        for row in reader:
-            sid, key = parse_token((row.get("token") or "").lstrip("'"))
-            keys[sid] = key
-    except (OSError, UnicodeDecodeError) as exc:
-        raise KeyFileError(f"{p}: cannot read the keys file ({exc})") from None
-    except KeyFileError as exc:
-        raise KeyFileError(f"{p}: {exc}") from None
-    return keys
 
 
 def _key_dir(key_dir: str | Path | None) -> Path:
@@ -177,50 +140,3 @@ def sign_new(key: bytes, quiz: str, student_id: str, on_disk: list[dict], new: l
         a["mac"] = head = attempt_mac(key, quiz, student_id, a, head)
         signed.append(a)
     return signed, {"count": len(signed), "head": head, "mac": seal_mac(key, quiz, student_id, len(signed), head)}
-
-
-@dataclass
-class Verification:
-    counted: int  # attempts in the verified prefix
-    verified: str  # "key", "server" or "FAILED"
-    notes: list[str] = field(default_factory=list)
-
-
-def verify_chain(data: dict, quiz: str, key: bytes | None, server_key: bytes | None = None) -> Verification:
-    """Check a response file's chain; count attempts up to the first that fails.
-
-    A file signed by the server is checked with ``server_key``; any other with
-    the student's ``key``. Each failure is named: a missing key, an edited
-    attempt, a removed or reordered one, a cut-off end.
-    """
-    student, attempts = data.get("student", ""), data.get("attempts") or []
-    by_server = data.get("signer") == "server"
-    use = server_key if by_server else key
-    if use is None:
-        why = ("signed by the server, but no --server-key was given" if by_server
-               else f"no key was issued for {student!r} (not in keys.csv)")
-        return Verification(0, "FAILED", [f"not counted: {why}"])
-    head = ""
-    for i, a in enumerate(attempts):
-        if not isinstance(a, dict) or not isinstance(a.get("mac"), str):
-            return _broken(i, len(attempts), "is not signed")
-        if a.get("prev") != head:
-            what = ("the first attempt was removed, or the attempts reordered" if i == 0
-                    else "an attempt was removed or reordered before it")
-            return _broken(i, len(attempts), f"does not follow the one before ({what})")
-        if not hmac.compare_digest(a["mac"], attempt_mac(use, quiz, student, a, head)):
-            return _broken(i, len(attempts), "was edited, or signed with another student's key (forged)")
-        head = a["mac"]
-    seal = data.get("chain") if isinstance(data.get("chain"), dict) else {}
-    expected = seal_mac(use, quiz, student, len(attempts), head)
-    if seal.get("count") != len(attempts) or not hmac.compare_digest(str(seal.get("mac", "")), expected):
-        return Verification(len(attempts), "FAILED",
-                            ["the file's seal does not match: attempts were removed from its end"])
-    return Verification(len(attempts), "server" if by_server else "key",
-                        ["vouched for by the server"] if by_server else [])
-
-
-def _broken(i: int, total: int, what: str) -> Verification:
-    later = total - i - 1
-    rest = f"; it and {later} later attempt(s) not counted" if later else "; not counted"
-    return Verification(i, "FAILED", [f"attempt {i + 1} {what}{rest}"])

@@ -33,10 +33,9 @@ from dataclasses import dataclass, field
 from datetime import datetime, timezone
 from pathlib import Path
 
+from umirobot_edu.course.quiz.format import Quiz, load_quizzes
+from umirobot_edu.course.quiz.keys import file_stem, normalise_id, sign_new
 from umirobot_edu.course.safe_files import write_atomic
-
-from .format import Quiz, load_quizzes
-from .keys import file_stem, normalise_id, sign_new
 
 STUDENT_FORMAT = "umirobot-edu-quiz-student"
 RESPONSE_FORMAT = "umirobot-edu-quiz-responses"

@@ -1,0 +1,313 @@
+"""Graded assignments: write the student version, grade a batch, feed Gradescope.
+
+``umirobot-edu assign assignments/01_servo_maths --out DIR`` writes
+
+* ``DIR/student/01_servo_maths.ipynb``: the notebook students get; every
+  ``### BEGIN SOLUTION`` ... ``### END SOLUTION`` region is replaced by a stub
+  raising ``NotImplementedError``, cells tagged ``instructor-only`` are
+  removed, outputs cleared; the hidden tests are not in it;
+* ``DIR/grading/``: the instructor's grading bundle (manifest, instructor
+  notebook, hidden tests), readable only by its owner;
+* ``DIR/01_servo_maths_autograder.zip``: the Gradescope autograder
+  (``setup.sh``, ``run_autograder``, the bundle and this package).
+
+``umirobot-edu grade assignments/01_servo_maths a.ipynb b.ipynb --out DIR``
+grades each notebook (or each student folder of an LMS download, see
+:mod:`.roster`) in its own sandboxed process (see
+:mod:`umirobot_edu.instructor.grading.sandbox`) and writes ``DIR/results/<name>.json``
+(Gradescope's ``results.json`` format), each written atomically
+(``course.safe_files.write_atomic``) and readable only by its owner (0600:
+they hold students' marks). Existing results are never overwritten unless
+``--overwrite`` is given. The gradebook, its Moodle and Canvas exports,
+feedback files and statistics are then rebuilt from *all* of ``DIR/results``
+(:mod:`.gradebook`), so regrading a few submissions keeps the other rows.
+"""
+from __future__ import annotations
+
+import argparse
+import ast
+import json
+import os
+import re
+import shutil
+import sys
+from concurrent.futures import ThreadPoolExecutor
+from pathlib import Path
+
+import nbformat
+
+from umirobot_edu.course.safe_files import write_atomic
+from umirobot_edu.instructor.grading.gradebook import rebuild
+from umirobot_edu.instructor.grading.isolation import IsolationUnavailable, require_isolation, require_runs_as
+from umirobot_edu.instructor.grading.lock import OutputBusy, output_lock
+from umirobot_edu.instructor.grading.progress import Progress
+from umirobot_edu.instructor.grading.roster import RosterError, Submission, discover_submissions, load_roster
+from umirobot_edu.instructor.grading.rows import RECORD_KEY, short_notes
+from umirobot_edu.instructor.grading.runner import (
+    Assignment,
+    AssignmentError,
+    Reference,
+    SubmissionResult,
+    crashed_result,
+    grade_notebook,
+)
+
+BEGIN, END = "### BEGIN SOLUTION", "### END SOLUTION"
+STUDENT_TEXT = "your code here"
+
+__all__ = ["assign", "grade", "student_notebook", "cli", "AssignmentError"]
+
+
+# -- the student version ----------------------------------------------------------------
+def _stub_solutions(source: str, where: str) -> str:
+    """Replace each solution region by ``raise NotImplementedError`` at its indentation."""
+    out, inside, indent, function = [], False, "", None
+    for lineno, line in enumerate(source.splitlines(), 1):
+        stripped = line.strip()
+        match = re.match(r"\s*(?:async\s+)?def\s+(\w+)\s*\(", line)
+        if match and not inside:
+            function = match.group(1)
+        if stripped == BEGIN:
+            if inside:
+                raise AssignmentError(f"{where}, line {lineno}: {BEGIN} inside another solution region")
+            inside, indent = True, line[: len(line) - len(line.lstrip())]
+            what = f"{function}: " if function else ""
+            out.append(f"{indent}# {STUDENT_TEXT}")
+            out.append(f'{indent}raise NotImplementedError("{what}replace this line with your code")')
+        elif stripped == END:
+            if not inside:
+                raise AssignmentError(f"{where}, line {lineno}: {END} without {BEGIN}")
+            inside = False
+        elif stripped.startswith("###") and "SOLUTION" in stripped.upper():
+            raise AssignmentError(f"{where}, line {lineno}: malformed marker {stripped!r} "
+                                  f"(write exactly {BEGIN!r} / {END!r})")
+        elif not inside:
+            out.append(line)
+    if inside:
+        raise AssignmentError(f"{where}: {BEGIN} is never closed by {END}")
+    return "\n".join(out)
+
+
+def student_notebook(assignment: Assignment) -> nbformat.NotebookNode:
+    """The student version of the instructor notebook (see the module docstring)."""
+    nb = nbformat.read(str(assignment.notebook), as_version=4)
+    cells = []
+    for index, cell in enumerate(nb.cells):
+        tags = set(cell.get("metadata", {}).get("tags", []))
+        if "instructor-only" in tags:
+            continue
+        where = f"{assignment.notebook.name}, cell {index}"
+        if cell.cell_type == "code":
+            cell.source = _stub_solutions(cell.source, where)
+            cell.outputs, cell.execution_count = [], None
+        elif BEGIN in cell.source:
+            raise AssignmentError(f"{where}: solution markers are only supported in code cells")
+        cells.append(cell)
+    nb.cells = cells
+    defined = set()
+    for cell in cells:
+        if cell.cell_type != "code":
+            continue
+        try:
+            tree = ast.parse("\n".join(l for l in cell.source.splitlines() if not l.lstrip().startswith(("%", "!"))))
+        except SyntaxError as exc:
+            raise AssignmentError(f"the student version of {assignment.notebook.name} has a syntax error: "
+                                  f"{exc}") from None
+        defined |= {n.name for n in ast.walk(tree) if isinstance(n, ast.FunctionDef)}
+    missing = set(assignment.functions) - defined
+    if missing:
+        raise AssignmentError(f"the student version does not define {sorted(missing)}: keep each graded "
+                              "function's def line outside its solution region")
+    nbformat.validate(nb)
+    return nb
+
+
+def assign(src_dir, out_dir, force: bool = False) -> dict[str, Path]:
+    """Write the student notebook, the grading bundle and the Gradescope zip into ``out_dir``.
+
+    Returns the paths written: ``{"student": ..., "bundle": ..., "autograder": ...}``.
+    Refuses (``FileExistsError``) to replace existing files unless ``force``.
+    """
+    from umirobot_edu.instructor.grading.gradescope import build_autograder_zip
+
+    assignment = Assignment.load(src_dir)
+    assignment.load_test_functions()  # fail now, not at grading time, on a broken test file
+    out = Path(out_dir)
+    student_path = out / "student" / assignment.notebook.name
+    bundle = out / "grading"
+    zip_path = out / f"{assignment.name}_autograder.zip"
+    existing = [p for p in (student_path, bundle, zip_path) if p.exists()]
+    if existing and not force:
+        raise FileExistsError("refusing to overwrite " + ", ".join(map(str, existing)) +
+                              " (pass --force, or choose another --out)")
+    nb = student_notebook(assignment)
+    student_path.parent.mkdir(parents=True, exist_ok=True)
+    nbformat.write(nb, str(student_path))
+    if bundle.exists():
+        shutil.rmtree(bundle)
+    write_bundle(assignment, bundle)
+    build_autograder_zip(bundle, zip_path)
+    return {"student": student_path, "bundle": bundle, "autograder": zip_path}
+
+
+def student_folder(src_dir: str | Path, out_dir: str | Path) -> Path:
+    """Write assignment ``src_dir``'s student version under ``out_dir``; the folder that holds only it.
+
+    The course launcher's plug (entry point ``umirobot_edu.student_versions``):
+    a workspace synced from the instructor's repository gets exactly what
+    :func:`assign` hands students, never the grading bundle or the zip beside it.
+    """
+    return Path(assign(src_dir, out_dir)["student"]).parent
+
+
+def write_bundle(assignment: Assignment, bundle: Path) -> None:
+    """Copy what grading needs (manifest, instructor notebook, hidden tests) into ``bundle``."""
+    bundle.mkdir(parents=True)
+    os.chmod(bundle, 0o700)  # holds the solutions
+    for path in (assignment.root / "manifest.json", assignment.notebook, assignment.tests_path):
+        shutil.copy2(path, bundle / path.name)
+
+
+# -- batch grading ----------------------------------------------------------------------
+def grade(src_dir, submissions, out_dir, jobs: int | None = None, overwrite: bool = False,
+          progress=None, unsafe_no_sandbox: bool = False, roster=None, bom: bool = False,
+          **limit_overrides) -> list[SubmissionResult]:
+    """Grade notebooks; write ``results/<name>.json`` per submission, then rebuild the gradebook.
+
+    ``submissions`` are notebooks or folders (a student's folder, or an LMS
+    download of one folder per student; see :func:`.roster.discover_submissions`).
+    Each submission runs in the namespace sandbox (``grading.isolation``);
+    where namespaces are unavailable this raises ``IsolationUnavailable``
+    unless ``unsafe_no_sandbox`` (only for submissions you trust). A run holds
+    ``OUT/.grade.lock`` (``OutputBusy`` if another run has it).
+
+    ``progress`` is called with each finished ``SubmissionResult``; if it has
+    a ``started(name)`` method, that is called as each submission starts.
+    ``roster`` (a ``roster.csv`` path) maps submissions to students and is kept
+    as ``OUT/roster.csv``; ``bom`` writes the CSVs as UTF-8 with BOM.
+    ``limit_overrides`` may set ``test_timeout``, ``submission_timeout``,
+    ``cell_timeout`` (seconds) for this run. Raises ``FileExistsError`` before
+    grading anything if a result would be overwritten and ``overwrite`` is
+    false (the gradebook is derived: it is always rebuilt).
+    """
+    assignment = Assignment.load(src_dir)
+    tests = assignment.load_test_functions()
+    found = discover_submissions(submissions, expected=assignment.notebook.name)
+    if roster is not None:
+        load_roster(roster)  # a malformed roster fails before anything runs
+    out = Path(out_dir)
+    if unsafe_no_sandbox:
+        limit_overrides["isolate"] = False
+        if os.geteuid() == 0 and not limit_overrides.get("user"):
+            require_runs_as("nobody")  # what root runs submissions as, without the sandbox
+    else:
+        require_isolation()  # refuse before anything runs, naming the cause and the fix
+    with output_lock(out):  # two runs never write one folder at once
+        return _grade_locked(assignment, tests, found, out, jobs, overwrite, progress, limit_overrides,
+                             roster, bom)
+
+
+def _grade_locked(assignment, tests, found: list[Submission], out: Path, jobs, overwrite, progress,
+                  limit_overrides, roster=None, bom=False) -> list[SubmissionResult]:
+    results_dir = out / "results"
+    targets = [results_dir / f"{s.name}.json" for s in found]
+    existing = [t for t in targets if t.exists()]
+    if existing and not overwrite:
+        raise FileExistsError(f"refusing to overwrite {len(existing)} existing file(s) in {out}, e.g. "
+                              f"{existing[0]} (pass --overwrite, or choose another --out)")
+    results_dir.mkdir(parents=True, exist_ok=True)
+    os.chmod(results_dir, 0o700)
+    reference = Reference(assignment)
+    done: dict[str, SubmissionResult] = {}
+    try:
+        def one(sub: Submission):
+            if progress is not None and hasattr(progress, "started"):
+                progress.started(sub.name)
+            try:  # whatever goes wrong costs this submission only: the batch always finishes
+                if sub.problem:
+                    res = crashed_result(assignment, sub.path, sub.name, sub.problem)
+                else:
+                    res = grade_notebook(assignment, sub.path, reference, tests=tests, name=sub.name,
+                                         **limit_overrides)
+            except Exception as exc:
+                res = crashed_result(assignment, sub.path, sub.name, f"the grader failed on this submission: "
+                                     f"{type(exc).__name__}: {exc}")
+            try:
+                write_json(results_dir / f"{sub.name}.json", result_record(assignment, res))
+            except Exception as exc:
+                res.notes.append(f"its results file could not be written: {type(exc).__name__}: {exc}")
+            done[sub.name] = res
+            if progress:
+                progress(res)
+            return res
+
+        workers = max(1, jobs or min(2, os.cpu_count() or 1))
+        with ThreadPoolExecutor(max_workers=workers) as pool:
+            list(pool.map(one, found))
+    finally:
+        reference.close()
+        # the gradebook is always written, from every result in the folder (other runs' rows kept)
+        rebuild(out, title=assignment.title, bom=bom, roster_path=roster)
+    return [done[s.name] for s in found]
+
+
+def result_record(assignment: Assignment, res: SubmissionResult) -> dict:
+    """``results.json`` of one submission, with our record (file, short notes) in ``extra_data``."""
+    data = res.to_gradescope()
+    outputs = [t.output for t in res.tests]
+    data["extra_data"] = {RECORD_KEY: {"submission": res.name, "file": res.path, "assignment": assignment.title,
+                                       "notes": short_notes(res.notes, outputs, res.path)}}
+    return data
+
+
+def write_json(path: Path, data: dict) -> None:
+    """Write one submission's ``results.json`` atomically, readable only by its owner (0600)."""
+    write_atomic(path, json.dumps(data, indent=2))
+
+
+# -- command line -----------------------------------------------------------------------
+def cli(command: str, argv: list[str]) -> int:
+    parser = argparse.ArgumentParser(prog=f"umirobot-edu {command}")
+    parser.add_argument("assignment", help="the assignment directory (instructor source or grading bundle)")
+    if command == "assign":
+        parser.add_argument("--out", required=True, help="directory to write into")
+        parser.add_argument("--force", action="store_true", help="replace files from an earlier run")
+    else:
+        parser.add_argument("submissions", nargs="+",
+                            help="submitted notebooks (.ipynb), student folders, or an LMS download folder")
+        parser.add_argument("--out", required=True, help="directory for results/ and gradebook.csv")
+        parser.add_argument("--jobs", type=int, default=None, help="submissions graded at once (default 2)")
+        parser.add_argument("--overwrite", action="store_true", help="replace results of an earlier run")
+        parser.add_argument("--test-timeout", type=float, default=None, help="seconds per test (manifest default)")
+        parser.add_argument("--unsafe-no-sandbox", action="store_true",
+                            help="run submissions without the namespace sandbox (only ones you trust)")
+        parser.add_argument("--roster", default=None,
+                            help="roster.csv mapping files or folders to student ids and emails")
+        parser.add_argument("--bom", action="store_true", help="write the CSVs as UTF-8 with BOM (Excel)")
+    args = parser.parse_args(argv)
+    try:
+        if command == "assign":
+            paths = assign(args.assignment, args.out, force=args.force)
+            for what, path in paths.items():
+                print(f"{what:>10}: {path}")
+            return 0
+        overrides = {"test_timeout": args.test_timeout} if args.test_timeout else {}
+
+        total = len(discover_submissions(args.submissions))
+        bar = Progress(total)
+
+        class Show:  # the progress bar, and one line per finished submission
+            started = staticmethod(bar.started)
+
+            def __call__(self, res: SubmissionResult) -> None:
+                bar.finished(res.name, f"{res.name}: {res.score:g} / {res.max_score:g}  ({res.seconds:.1f} s)")
+
+        results = grade(args.assignment, args.submissions, args.out, jobs=args.jobs,
+                        overwrite=args.overwrite, progress=Show(), unsafe_no_sandbox=args.unsafe_no_sandbox,
+                        roster=args.roster, bom=args.bom, **overrides)
+        print(f"graded {len(results)} submission(s); gradebook: {Path(args.out) / 'gradebook.csv'}")
+        return 0
+    except (AssignmentError, FileExistsError, FileNotFoundError, ValueError, IsolationUnavailable,
+            OutputBusy, RosterError) as exc:
+        print(f"umirobot-edu {command}: {exc}", file=sys.stderr)
+        return 2

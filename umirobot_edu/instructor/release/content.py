@@ -1,0 +1,209 @@
+"""What the student edition holds: the files of one release, written into a clean staging folder.
+
+Everything is chosen by an allow-list (never "the repository minus the
+secrets"): the library, the lectures with their exercise catalogues, the
+firmware sources, the docs, the students' tests (:data:`STUDENT_TESTS`), the
+image's install files (so a JupyterHub can be built from the edition), and,
+made by the course's own machinery, the student version of each assignment
+(:func:`..grading.commands.student_notebook`: no solution region, no
+instructor-only cell, outputs cleared) and each quiz's student file
+(:func:`umirobot_edu.course.quiz.student.write_student_quizzes`: no key in clear). The hidden
+tests, the manifests (seed, hidden test names and weights), the grading
+bundles, the autograder zips and the quiz sources never enter the staging
+folder.
+"""
+from __future__ import annotations
+
+import json
+import shutil
+from pathlib import Path
+
+import nbformat
+
+from umirobot_edu.instructor.release import docs
+
+#: the marker that makes a folder an edition: ``repo`` refuses any other folder
+MARKER = ".umirobot-edition.json"
+EDITION_FORMAT = "umirobot-edu-student-edition"
+#: the public description of an assignment in the edition (the launcher reads it)
+STUDENT_ASSIGNMENT = "assignment.json"
+STUDENT_ASSIGNMENT_FORMAT = "umirobot-edu-assignment-student"
+
+#: the library's tests that make sense for students: they need no solution, no hidden test,
+#: no quiz source and no deployment secret (grading, quiz, hub and layout tests stay here)
+STUDENT_TESTS = (
+    "test_quaternion.py", "test_kinematics.py", "test_urdf.py",
+    "test_control.py", "test_control_cvxpy.py", "test_control_fast.py", "test_control_limits.py",
+    "test_arm.py", "test_sim.py", "test_protocol.py", "test_serial_arm.py", "test_serial_pacing.py",
+    "test_shared_arm.py", "test_remote.py", "test_emulator_e2e.py",
+    "test_firmware_core.py", "test_firmware_avr.py",
+    "test_calibration.py", "test_teleop.py", "test_recording.py",
+    "test_viz.py", "test_viz_browser.py", "test_widgets.py", "test_lab_e2e.py",
+    "test_selfcheck.py", "test_course.py", "test_cli.py",
+    "test_estop.py", "test_serial_board.py", "test_firmware_original.py", "test_widget_view.py",
+)
+#: the tests that stay here: they grade with the solutions, read the quiz sources or the
+#: instructor tree, or build the edition (tests/test_release.py checks every test file is in one list)
+INSTRUCTOR_TESTS = (
+    "test_grading.py", "test_grading_assignments.py", "test_grading_references.py", "test_gradebook.py",
+    "test_quiz_format.py", "test_quiz_student.py", "test_quiz_grade.py", "test_quiz_export.py",
+    "test_quiz_keys.py", "test_lectures.py", "test_layout.py", "test_hub.py", "test_hub_deploy.py", "test_hub_service.py",
+    "test_hub_load.py", "test_release.py",
+)
+#: what those tests import from beside them
+TEST_HELPERS = ("conftest.py", "fake_board.py", "waiting.py")
+
+#: top-level files copied as they are (``README.md`` is the edition's own, see :mod:`.docs`;
+#: ``pyproject.toml`` loses its instructor tables, see :func:`edition_pyproject`)
+TOP_FILES = ("course", "pyproject.toml", "LICENSE", ".gitignore")
+#: folders copied whole (with these suffixes), never their build output or caches
+TREES: dict[str, tuple[str, ...]] = {
+    "umirobot_edu": (".py", ".json", ".typed", ".js"),
+    "firmware": (".ino", ".cpp", ".c", ".h", ".md"),
+    "docs": (".md", ".png", ".svg"),
+    "deploy/jupyterhub/image": ("",),  # requirements.txt, apt.txt, postBuild, Dockerfile
+}
+#: the instructor's package: in no edition, whatever it holds (the students' library never imports it)
+INSTRUCTOR_PACKAGE = "umirobot_edu/instructor"
+#: never copied, whatever their suffix: build output and caches
+SKIPPED_PARTS = {"__pycache__", "build", ".ipynb_checkpoints", ".pytest_cache", ".hypothesis"}
+#: the lectures' own files beside the notebooks (figures, meshes, data)
+LECTURE_ASSETS = {".ipynb", ".stl", ".png", ".svg", ".md", ".csv", ".json"}
+
+
+class EditionContentError(RuntimeError):
+    """The instructor tree lacks something the edition needs; ``str()`` names it."""
+
+
+def _copy(src: Path, dst: Path) -> None:
+    dst.parent.mkdir(parents=True, exist_ok=True)
+    shutil.copy2(src, dst)  # keeps the executable bit of ./course and postBuild
+
+
+def _copy_tree(root: Path, rel: str, suffixes: tuple[str, ...], staging: Path) -> list[str]:
+    base = root / rel
+    if not base.is_dir():
+        raise EditionContentError(f"{base} is missing: the edition needs it")
+    written = []
+    for path in sorted(base.rglob("*")):
+        parts = set(path.relative_to(root).parts)
+        if not path.is_file() or parts & SKIPPED_PARTS or any(p.endswith(".egg-info") for p in parts):
+            continue
+        if suffixes != ("",) and path.suffix not in suffixes:
+            continue
+        target = path.relative_to(root).as_posix()
+        if target == INSTRUCTOR_PACKAGE or target.startswith(INSTRUCTOR_PACKAGE + "/"):
+            continue
+        _copy(path, staging / target)
+        written.append(target)
+    return written
+
+
+def edition_pyproject(text: str) -> str:
+    """The instructor's ``pyproject.toml`` without its tables that name the instructor's package.
+
+    The edition installs the same distribution, minus ``umirobot_edu.instructor``:
+    an entry point naming it (the launcher's plug for student versions) would
+    point at a module the edition does not have. Raises
+    :class:`EditionContentError` if the package is still named outside such a table.
+    """
+    kept, dropping = [], False
+    tables: list[list[str]] = [[]]
+    for line in text.splitlines(keepends=True):
+        if line.startswith("["):
+            tables.append([])
+        tables[-1].append(line)
+    for table in tables:
+        dropping = table and table[0].startswith("[") and any("umirobot_edu.instructor" in x for x in table)
+        if not dropping:
+            kept += table
+    out = "".join(kept).rstrip("\n") + "\n"
+    if "umirobot_edu.instructor" in out:
+        raise EditionContentError("pyproject.toml names umirobot_edu.instructor outside a table of its own; "
+                                  "the edition cannot drop it: move it into a table of its own")
+    return out
+
+
+def _lectures(root: Path, staging: Path) -> list[str]:
+    written = []
+    for path in sorted((root / "lectures").glob("*")):
+        if path.is_file() and path.suffix in LECTURE_ASSETS:
+            nb_rel = f"lectures/{path.name}"
+            if path.suffix == ".ipynb":
+                # shipped without outputs, whatever the instructor's copy holds
+                nb = nbformat.read(str(path), as_version=4)
+                for cell in nb.cells:
+                    if cell.cell_type == "code":
+                        cell.outputs, cell.execution_count = [], None
+                (staging / "lectures").mkdir(parents=True, exist_ok=True)
+                nbformat.write(nb, str(staging / nb_rel))
+            else:
+                _copy(path, staging / nb_rel)
+            written.append(nb_rel)
+    # the exercises' catalogues: every lecture does `from lecture_checks import check`
+    return written + _copy_tree(root, "lectures/lecture_checks", (".py",), staging)
+
+
+def _assignments(root: Path, staging: Path) -> list[str]:
+    """Each assignment's student notebook and its public description (never the manifest)."""
+    from umirobot_edu.instructor.grading.commands import student_notebook
+    from umirobot_edu.instructor.grading.runner import Assignment
+
+    written = []
+    sources = sorted(p for p in (root / "assignments").iterdir() if (p / "manifest.json").is_file())
+    for src in sources:
+        assignment = Assignment.load(src)
+        folder = staging / "assignments" / src.name
+        folder.mkdir(parents=True)
+        nbformat.write(student_notebook(assignment), str(folder / assignment.notebook.name))
+        public = {"format": STUDENT_ASSIGNMENT_FORMAT, "name": assignment.name, "title": assignment.title,
+                  "notebook": assignment.notebook.name, "functions": assignment.functions,
+                  "forbidden_imports": assignment.forbidden_imports}
+        (folder / STUDENT_ASSIGNMENT).write_text(json.dumps(public, indent=1) + "\n")
+        written += [f"assignments/{src.name}/{assignment.notebook.name}", f"assignments/{src.name}/{STUDENT_ASSIGNMENT}"]
+    (staging / "assignments" / "README.md").write_text(docs.ASSIGNMENTS_README)
+    return written + ["assignments/README.md"]
+
+
+def _quizzes(root: Path, staging: Path) -> list[str]:
+    from umirobot_edu.course.quiz.student import write_student_quizzes
+
+    report = write_student_quizzes(root / "quizzes", staging / "quizzes")
+    (staging / "quizzes" / "README.md").write_text(docs.QUIZZES_README)
+    return sorted(p.relative_to(staging).as_posix() for p in report.written) + ["quizzes/README.md"]
+
+
+def _tests(root: Path, staging: Path) -> list[str]:
+    missing = [n for n in STUDENT_TESTS + TEST_HELPERS if not (root / "tests" / n).is_file()]
+    if missing:
+        raise EditionContentError(f"the students' tests {missing} are not in {root / 'tests'}; "
+                                  "update STUDENT_TESTS in umirobot_edu/instructor/release/content.py")
+    for name in STUDENT_TESTS + TEST_HELPERS:
+        _copy(root / "tests" / name, staging / "tests" / name)
+    return [f"tests/{n}" for n in STUDENT_TESTS + TEST_HELPERS]
+
+
+def stage_edition(root: Path, staging: Path, release: dict) -> list[str]:
+    """Write one release of the edition into the empty folder ``staging``; return its files.
+
+    ``release`` is the marker's content (``repo`` numbers releases).
+    """
+    root, staging = Path(root), Path(staging)
+    if any(staging.iterdir()):
+        raise EditionContentError(f"the staging folder {staging} is not empty")
+    written = []
+    for name in TOP_FILES:
+        if not (root / name).is_file():
+            raise EditionContentError(f"{root / name} is missing: the edition needs it")
+        _copy(root / name, staging / name)
+        written.append(name)
+    (staging / "pyproject.toml").write_text(edition_pyproject((root / "pyproject.toml").read_text()))
+    (staging / "README.md").write_text(docs.EDITION_README)
+    written.append("README.md")
+    for rel, suffixes in TREES.items():
+        written += _copy_tree(root, rel, suffixes, staging)
+    written += _lectures(root, staging) + _assignments(root, staging) + _quizzes(root, staging)
+    written += _tests(root, staging)
+    (staging / MARKER).write_text(json.dumps({"format": EDITION_FORMAT, **release}, indent=1) + "\n")
+    written.append(MARKER)
+    return sorted(written)
