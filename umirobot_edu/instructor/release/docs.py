@@ -66,6 +66,7 @@ with connect("sim") as arm:           # or connect("/dev/ttyACM0") for the real 
 | `firmware build` / `firmware flash --port PORT` | build the UNO firmware with avr-gcc; upload it with avrdude (see `firmware/README.md`) |
 | `board --emulate` | run the firmware on an emulated UNO (simavr) |
 | `share PORT` | serve an arm to one remote client over RFC 2217 (see `docs/remote-teleoperation.md`) |
+| `quiz install-key TOKEN` | install the quiz key your instructor sent you: your quiz answers are then signed as yours |
 
 ## Layout
 
