@@ -99,6 +99,21 @@ def test_real_course_gives_students_no_solutions_or_answer_keys(tmp_path):
     assert set(manifest["files"]) == set(report.added)
 
 
+def test_without_the_instructors_tools_no_assignment_source_is_installed(tmp_path, monkeypatch):
+    # the students' library alone (the edition) never copies an instructor's assignment folder as it is
+    root = tmp_path / "course"
+    make_course(root, {"01_welcome_and_the_kit.ipynb": "v1"})
+    source = root / "assignments" / "01_servo_maths"
+    source.mkdir(parents=True)
+    (source / "manifest.json").write_text("{}")
+    (source / "tests_hidden.py").write_text("def test_secret(student, ref, rng):\n    pass\n")
+    (source / "01_servo_maths.ipynb").write_text('{"cells": ["### BEGIN SOLUTION"]}')
+    monkeypatch.setattr(course, "student_version_maker", lambda: None)
+    report = course.sync_workspace(tmp_path / "ws", root)
+    assert not [f for f in report.added if f.startswith("assignments/")]
+    assert not (tmp_path / "ws" / "assignments").exists()
+
+
 def test_doctor_reports_versions_and_ports(capsys):
     checks = course.doctor_checks(start_viewer=False)
     names = [c[0] for c in checks]
