@@ -249,3 +249,12 @@ def test_cli_export(tmp_path, capsys):
     bad = tmp_path / "02_bad.md"
     bad.write_text("# x\n", encoding="utf-8")
     assert quiz_cli.cli("quiz", ["export", "--format", "gift", str(bad)]) == 1
+
+
+def test_the_quiz_markdown_renderers_worked_examples_hold():
+    import doctest
+
+    from umirobot_edu.course.quiz import markdown
+
+    result = doctest.testmod(markdown)
+    assert result.attempted >= 2 and result.failed == 0
