@@ -114,6 +114,19 @@ def test_without_the_instructors_tools_no_assignment_source_is_installed(tmp_pat
     assert not (tmp_path / "ws" / "assignments").exists()
 
 
+def test_a_stale_instructor_entry_point_does_not_break_the_launcher(monkeypatch):
+    # an edition installed into a venv that once held the instructor's tools keeps their metadata
+    class Stale:
+        name = "assignments"
+
+        def load(self):
+            raise ModuleNotFoundError("No module named 'umirobot_edu.instructor'")
+
+    monkeypatch.setattr(course.importlib.metadata, "entry_points",
+                        lambda group: [Stale()] if group == course.STUDENT_VERSION_GROUP else [])
+    assert course.student_version_maker() is None
+
+
 def test_doctor_reports_versions_and_ports(capsys):
     checks = course.doctor_checks(start_viewer=False)
     names = [c[0] for c in checks]

@@ -265,3 +265,34 @@ def test_nothing_cites_a_file_outside_the_repository():
                     if pattern.search(text):
                         hits.append(f"{p.relative_to(ROOT)}:{n}")
     assert not hits, f"cite docs/robot-facts.md instead: {hits[:20]}"
+
+
+
+def canonical(name: str) -> str:
+    return re.sub(r"[-_.]+", "-", name).lower()
+
+
+def declared_distributions() -> set[str]:
+    """Every distribution pyproject.toml names: the dependencies and every extra (normalised names)."""
+    text = (ROOT / "pyproject.toml").read_text()
+    block = re.search(r"^dependencies = \[(.*?)^\]", text, re.M | re.S).group(1)
+    extras = text[text.index("[project.optional-dependencies]"):text.index("[project.scripts]")]
+    names = re.findall(r'^\s*"([A-Za-z0-9_.-]+)', block + extras, re.M)
+    return {canonical(n) for n in names} - {"umirobot-edu"}
+
+
+def test_every_third_party_import_is_declared():
+    import sys
+    from importlib.metadata import packages_distributions
+
+    owners = packages_distributions()
+    imported = {}
+    for m in MODULES:
+        for line, target, _ in imports_of(m):
+            top = target.split(".")[0]
+            if top and top != NAME and top not in sys.stdlib_module_names and top != "__future__":
+                imported.setdefault(top, f"{m}:{line}")
+    declared = declared_distributions()
+    undeclared = {top: where for top, where in imported.items()
+                  if not {canonical(d) for d in owners.get(top, [top])} & declared}
+    assert not undeclared, f"imported but not declared in pyproject.toml (import -> first use): {undeclared}"

@@ -53,9 +53,10 @@ INSTRUCTOR_TESTS = (
 #: what those tests import from beside them
 TEST_HELPERS = ("conftest.py", "fake_board.py", "waiting.py")
 
-#: top-level files copied as they are (``README.md`` is the edition's own, see :mod:`.docs`;
-#: ``pyproject.toml`` loses its instructor tables, see :func:`edition_pyproject`)
-TOP_FILES = ("course", "pyproject.toml", "LICENSE", ".gitignore")
+#: top-level files copied as they are; ``README.md`` is the edition's own (see :mod:`.docs`) and
+#: ``pyproject.toml`` is written without its instructor tables (:func:`edition_pyproject`)
+TOP_FILES = ("course", "LICENSE", ".gitignore")
+WRITTEN_TOP_FILES = ("pyproject.toml",)
 #: folders copied whole (with these suffixes), never their build output or caches
 TREES: dict[str, tuple[str, ...]] = {
     "umirobot_edu": (".py", ".json", ".typed", ".js"),
@@ -63,8 +64,9 @@ TREES: dict[str, tuple[str, ...]] = {
     "docs": (".md", ".png", ".svg"),
     "deploy/jupyterhub/image": ("",),  # requirements.txt, apt.txt, postBuild, Dockerfile
 }
-#: the instructor's package: in no edition, whatever it holds (the students' library never imports it)
-INSTRUCTOR_PACKAGE = "umirobot_edu/instructor"
+#: the instructor's package (this module's grandparent): in no edition, whatever it holds
+INSTRUCTOR_MODULE = __name__.rsplit(".", 2)[0]
+INSTRUCTOR_PACKAGE = INSTRUCTOR_MODULE.replace(".", "/")
 #: never copied, whatever their suffix: build output and caches
 SKIPPED_PARTS = {"__pycache__", "build", ".ipynb_checkpoints", ".pytest_cache", ".hypothesis"}
 #: the lectures' own files beside the notebooks (figures, meshes, data)
@@ -92,7 +94,7 @@ def _copy_tree(root: Path, rel: str, suffixes: tuple[str, ...], staging: Path) -
         if suffixes != ("",) and path.suffix not in suffixes:
             continue
         target = path.relative_to(root).as_posix()
-        if target == INSTRUCTOR_PACKAGE or target.startswith(INSTRUCTOR_PACKAGE + "/"):
+        if target.startswith(INSTRUCTOR_PACKAGE + "/"):
             continue
         _copy(path, staging / target)
         written.append(target)
@@ -107,19 +109,16 @@ def edition_pyproject(text: str) -> str:
     point at a module the edition does not have. Raises
     :class:`EditionContentError` if the package is still named outside such a table.
     """
-    kept, dropping = [], False
-    tables: list[list[str]] = [[]]
+    tables: list[list[str]] = [[]]  # the lines before the first header, then one list per [table]
     for line in text.splitlines(keepends=True):
         if line.startswith("["):
             tables.append([])
         tables[-1].append(line)
-    for table in tables:
-        dropping = table and table[0].startswith("[") and any("umirobot_edu.instructor" in x for x in table)
-        if not dropping:
-            kept += table
+    kept = [line for i, table in enumerate(tables) if i == 0 or not any(INSTRUCTOR_MODULE in x for x in table)
+            for line in table]
     out = "".join(kept).rstrip("\n") + "\n"
-    if "umirobot_edu.instructor" in out:
-        raise EditionContentError("pyproject.toml names umirobot_edu.instructor outside a table of its own; "
+    if INSTRUCTOR_MODULE in out:
+        raise EditionContentError(f"pyproject.toml names {INSTRUCTOR_MODULE} outside a table of its own; "
                                   "the edition cannot drop it: move it into a table of its own")
     return out
 
@@ -191,13 +190,13 @@ def stage_edition(root: Path, staging: Path, release: dict) -> list[str]:
     root, staging = Path(root), Path(staging)
     if any(staging.iterdir()):
         raise EditionContentError(f"the staging folder {staging} is not empty")
-    written = []
+    missing = [root / name for name in TOP_FILES + WRITTEN_TOP_FILES if not (root / name).is_file()]
+    if missing:
+        raise EditionContentError(f"{missing[0]} is missing: the edition needs it")
     for name in TOP_FILES:
-        if not (root / name).is_file():
-            raise EditionContentError(f"{root / name} is missing: the edition needs it")
         _copy(root / name, staging / name)
-        written.append(name)
     (staging / "pyproject.toml").write_text(edition_pyproject((root / "pyproject.toml").read_text()))
+    written = [*TOP_FILES, *WRITTEN_TOP_FILES]
     (staging / "README.md").write_text(docs.EDITION_README)
     written.append("README.md")
     for rel, suffixes in TREES.items():
