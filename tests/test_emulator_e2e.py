@@ -239,13 +239,21 @@ def test_board_rejects_bad_inputs_clearly(board):
 
 
 def test_the_harness_never_runs_ahead_of_the_wall_clock(board):
-    """Real-time pacing: the simulated clock may fall behind on a loaded machine, never ahead."""
-    before = time.monotonic()
-    sim0, _ = board.times()
+    """Real-time pacing: the simulated clock may fall behind on a loaded machine, never ahead.
+
+    Measured from a reset, where the harness restarts its pacing. Increments over an arbitrary
+    window prove nothing: a harness that was late when the window opened catches up by design
+    (up to 0.25 s, ``throttle`` in ``firmware/emulator/umirobot_sim.c``), which a loaded machine
+    once turned into a failure of 8 ms here.
+    """
+    before_reset = time.monotonic()
+    board.reset()  # the pacing's origin: simulated and wall-clock seconds both count from here
+    sim_at_reset, _ = board.times()  # at least the cycle count the reset recorded
     time.sleep(0.5)
-    sim1, _ = board.times()
-    wall = time.monotonic() - before
-    assert 0 < sim1 - sim0 <= wall + 0.005
+    sim, harness_wall = board.times()  # the harness's own seconds since the reset
+    real = time.monotonic() - before_reset
+    assert 0 < harness_wall <= real  # CLOCK_MONOTONIC, less any lateness the harness gave up on
+    assert 0 < sim - sim_at_reset <= harness_wall + 0.005
 
 
 def _gone(pid: int) -> bool:
