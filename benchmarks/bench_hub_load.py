@@ -389,7 +389,7 @@ def run_load_test(users: int, seconds: float = 30.0, cache_dir: Path | None = No
                               cache_dir=cache_dir, log=log)
         report["hub_start_s"] = time.monotonic() - t0
         log(f"load: hub up in {report['hub_start_s']:.0f} s at {hub.url}; spawning {users} servers at once ...")
-        _, token = login(hub.url, demo.DEMO_ADMIN, hub.password)
+        _, token = login(hub.url, demo.DEMO_ADMIN, hub.admin_password)
         headers = {"Authorization": f"token {token}"}
         port = int(hub.url.rsplit(":", 1)[1])
         start_s = _spawn_all(hub.url, headers, names, spawn_timeout_s)

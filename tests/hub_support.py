@@ -17,9 +17,9 @@ ROOT = Path(__file__).resolve().parents[1]
 VIEW = ".umirobot-widget-view"
 
 
-def bench():
-    """``benchmarks/bench_hub_load.py`` as a module: the one hub-over-HTTP client (login, kernels) here."""
-    name = "bench_hub_load"
+def bench(name: str = "bench_hub_load"):
+    """``benchmarks/NAME.py`` as a module: by default the one hub-over-HTTP client (login, kernels) here;
+    ``bench_hub_service`` serves the quiz service in a thread (``serve_in_thread``)."""
     if name not in sys.modules:
         spec = importlib.util.spec_from_file_location(name, ROOT / "benchmarks" / f"{name}.py")
         module = importlib.util.module_from_spec(spec)

@@ -364,8 +364,8 @@ def test_forged_channel_messages_count_as_the_submission_crashing(attacked):
         notes = _printed(results[name])
         assert "the process sent" in notes or "oversized" in notes, (name, notes[:1500])
     crashed = [t.output for t in results["forged_deep_nesting"].tests if t.name == "test_counts_to_volts"]
-    # a reply nested 200 deep is refused as a return value: that test fails, nothing else
-    assert crashed and "nested more than 64 levels" in crashed[0], crashed
+    # a reply nested 200 deep is refused before it is parsed: that test fails, nothing else
+    assert crashed and "nested 201 levels deep" in crashed[0], crashed
 
 
 def test_no_network_no_keystrokes_no_disk(attacked):
@@ -435,16 +435,16 @@ def test_two_runs_never_write_one_output_folder_at_once(tmp_path):
 
 
 def test_a_grader_failure_costs_one_submission_and_the_gradebook_is_written(tmp_path, monkeypatch):
-    from umirobot_edu.instructor.grading import commands
+    from umirobot_edu.instructor.grading.workers import GradingWorker
 
-    real = commands.grade_notebook
+    real = GradingWorker.grade
 
-    def flaky(assignment, path, *args, **kwargs):
+    def flaky(self, path, *args, **kwargs):
         if Path(path).stem == "bob":
             raise RecursionError("maximum recursion depth exceeded")
-        return real(assignment, path, *args, **kwargs)
+        return real(self, path, *args, **kwargs)
 
-    monkeypatch.setattr(commands, "grade_notebook", flaky)
+    monkeypatch.setattr(GradingWorker, "grade", flaky)
     for name in ("alice", "bob"):
         shutil.copy(A01 / "01_servo_maths.ipynb", tmp_path / f"{name}.ipynb")
     alice, bob = grade(A01, [tmp_path / "alice.ipynb", tmp_path / "bob.ipynb"], tmp_path / "out", **FAST)

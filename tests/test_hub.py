@@ -95,22 +95,24 @@ def hub(student_env, tmp_path_factory):
                              "--users", ",".join(USERS), "--state", str(state), "--cache", str(cache),
                              "--source", str(source)],
                             stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, cwd=ROOT)
-    lines, password = [], None
+    lines, password, admin_password = [], None, None
     deadline = time.monotonic() + 600
-    while password is None and time.monotonic() < deadline:
+    while admin_password is None and time.monotonic() < deadline:  # the admin's line comes last
         line = proc.stdout.readline()
         if not line:
             break
         lines.append(line)
-        match = re.search(r"password:\s+(\S+)", line)
-        password = match.group(1) if match else None
-    if password is None:
+        # "  password: THE STUDENTS'" and, on a line of its own, "  admin password: THE ADMIN'S"
+        students, admin = re.match(r"\s*password:\s+(\S+)", line), re.match(r"\s*admin password:\s+(\S+)", line)
+        password = students.group(1) if students else password
+        admin_password = admin.group(1) if admin else admin_password
+    if password is None or admin_password is None:
         proc.kill()
         log = state / "jupyterhub.log"
         pytest.fail("the demo hub did not start:\n" + "".join(lines) + (log.read_text()[-4000:] if log.exists() else ""))
     FIGURES["hub start s"] = time.monotonic() - t0
     info = {"proc": proc, "url": f"http://127.0.0.1:{port}", "port": port, "password": password,
-            "state": state, "sessions": {}, "tokens": {}}
+            "admin_password": admin_password, "state": state, "sessions": {}, "tokens": {}}
     yield info
     if proc.poll() is None:
         proc.send_signal(signal.SIGINT)
@@ -132,6 +134,11 @@ def _login(hub, user: str):
     wrong = session.post(f"{hub['url']}/hub/login", data={"username": user, "password": "wrong", "_xsrf": xsrf},
                          allow_redirects=False, timeout=10)
     assert wrong.status_code in (200, 403) and "jupyterhub-session-id" not in wrong.headers.get("set-cookie", "")
+    if user == DEMO_ADMIN:  # the admin's token opens every student's answers: the students' password is refused
+        shared = session.post(f"{hub['url']}/hub/login", allow_redirects=False, timeout=10,
+                              data={"username": user, "password": hub["password"], "_xsrf": xsrf})
+        assert shared.status_code in (200, 403) and "jupyterhub-session-id" not in shared.headers.get("set-cookie", "")
+        return hub_support.login(dict(hub, password=hub["admin_password"]), user)
     return hub_support.login(hub, user)
 
 

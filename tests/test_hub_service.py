@@ -148,16 +148,19 @@ def hub(tmp_path_factory):
            "--state", str(state)] + (["--cache", cache] if cache else [])
     t0 = time.monotonic()
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, cwd=ROOT, env=env)
-    lines, password = [], None
+    lines, password, admin_password = [], None, None
     deadline = time.monotonic() + 900
-    while password is None and time.monotonic() < deadline:
+    while admin_password is None and time.monotonic() < deadline:
         line = proc.stdout.readline()
         if not line:
             break
         lines.append(line)
-        match = re.search(r"password:\s+(\S+)", line)
-        password = match.group(1) if match else None
-    if password is None:
+        match = re.search(r"^\s*(admin )?password:\s+(\S+)", line)
+        if match and match.group(1):
+            admin_password = match.group(2)  # the admin's own, on its own line after the students'
+        elif match:
+            password = match.group(2)
+    if password is None or admin_password is None:
         # SIGINT first: the launcher then stops the hub, its proxy and the managed service (a kill orphans them)
         proc.send_signal(signal.SIGINT)
         try:
@@ -169,8 +172,9 @@ def hub(tmp_path_factory):
     FIGURES["hub start (edition release + env) s"] = time.monotonic() - t0
     info = {"proc": proc, "url": f"http://127.0.0.1:{port}", "port": port, "password": password, "state": state,
             "tokens": {}}
-    for user in ("alice", "bob", "instructor"):
+    for user in ("alice", "bob"):
         info["tokens"][user] = hub_support.login(info, user)[1]
+    info["tokens"]["instructor"] = hub_support.login(dict(info, password=admin_password), "instructor")[1]
     yield info
     if proc.poll() is None:
         proc.send_signal(signal.SIGINT)

@@ -502,7 +502,7 @@ def test_a_bad_probe_line_closes_the_probe_only(board):
     logs = []
     with ShareServer(board.port, tcp_port=0, log=logs.append) as srv:
         with socket.create_connection(srv.address, timeout=DEADLINE_S) as sock:
-            sock.sendall(b"UMIROBOT-PING 1\nUMIROBOT-PING x\n")
+            sock.sendall(b"UMIROBOT-PROBE " + srv.token.encode() + b"\nUMIROBOT-PING 1\nUMIROBOT-PING x\n")
             sock.settimeout(DEADLINE_S)
             got = b""
             while True:
@@ -518,9 +518,75 @@ def test_a_bad_probe_line_closes_the_probe_only(board):
     with socket.socket() as silent:
         silent.bind(("127.0.0.1", 0))
         silent.listen(1)
-        probe = RoundTripProbe(f"rfc2217://127.0.0.1:{silent.getsockname()[1]}", timeout_s=0.2)
+        probe = RoundTripProbe(f"rfc2217://127.0.0.1:{silent.getsockname()[1]}?token=abcdefgh12", timeout_s=0.2)
         assert probe.measure() is None
         probe.close()
+
+
+# -- peers on the same machine cannot lock the owner out (issue 23) ------------------------------
+def _held_until_closed(sock: socket.socket) -> bytes:
+    """Everything the share sends ``sock`` until it closes it (the test's DEADLINE_S at most)."""
+    sock.settimeout(DEADLINE_S)
+    got = b""
+    while chunk := sock.recv(4096):
+        got += chunk
+    return got
+
+
+def test_tokenless_pingers_and_silent_peers_never_take_the_owners_connection(board):
+    from umirobot_edu.arms.remote.round_trip import PING_DENIED, RoundTripProbe
+    from umirobot_edu.arms.remote.server import AUTH_S, MAX_PENDING, ShareServer
+
+    with ShareServer(board.port, tcp_port=0, log=lambda _: None) as srv:
+        # 8 old-style pingers (no token) and more silent peers than the unauthenticated pool holds
+        pingers = []
+        for i in range(8):
+            pingers.append(socket.create_connection(srv.address, timeout=DEADLINE_S))
+            pingers[-1].sendall(b"UMIROBOT-PING %d\n" % i)
+        silent = [socket.create_connection(srv.address, timeout=DEADLINE_S) for _ in range(MAX_PENDING + 4)]
+        try:
+            # the owner connects three times while the peers keep reconnecting: served every time
+            for degrees in (5, 6, 7):
+                arm = connect(srv.url, reset_wait=5.0)
+                try:
+                    arm.set_targets(np.radians([0, 0, 0, degrees, 0]), 0.0)
+                    board.wait_for(lambda: board.target == [0, 0, 0, degrees, 0, 0], "the owner's command")
+                    assert RoundTripProbe(srv.url).measure() is not None  # the owner's own probe is answered
+                finally:
+                    arm.close()
+                silent.append(socket.create_connection(srv.address, timeout=DEADLINE_S))
+            assert srv.clients_served == 3 and board.commands  # no peer's byte reached the arm
+            # every pinger was told DENIED and closed; no silent peer outlived its 2 s (or was made room for)
+            for sock in pingers:
+                assert _held_until_closed(sock) == PING_DENIED
+            for sock in silent:
+                assert b"22." not in _held_until_closed(sock)  # closed, never shown a status line
+            assert srv.probes_denied == 8 and srv.connections_evicted >= 4
+            assert AUTH_S <= 2.0
+        finally:
+            for sock in pingers + silent:
+                sock.close()
+
+
+def test_a_silent_connection_is_refused_two_seconds_after_it_connected(board):
+    """Refused (told DENIED) at AUTH_S; then it is only the first connection closed to make room for a new one."""
+    import time
+
+    from umirobot_edu.arms.remote.server import AUTH_S, ShareServer
+    from umirobot_edu.arms.remote.token import DENIED_MESSAGE
+
+    with ShareServer(board.port, tcp_port=0, log=lambda _: None) as srv:
+        with socket.create_connection(srv.address, timeout=DEADLINE_S) as sock:
+            start = time.monotonic()
+            sock.settimeout(DEADLINE_S)
+            got = b""
+            while DENIED_MESSAGE.strip() not in got and (chunk := sock.recv(4096)):
+                got += chunk
+            waited = time.monotonic() - start
+        assert DENIED_MESSAGE.strip() in got
+        # not before its 2 s (it might be a slow tunnel); not long after (the machine may be busy)
+        assert AUTH_S - 0.1 <= waited < AUTH_S + 10.0, waited
+        wait_until(lambda: srv.clients_denied == 1, "the silent peer counted as denied")
 
 
 # -- only its owner: the token ------------------------------------------------------------------

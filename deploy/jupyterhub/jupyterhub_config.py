@@ -17,7 +17,9 @@ What it sets up (the shared part is ``umirobot_edu.instructor.hub.config.configu
   course folder ``UMIROBOT_HUB_COURSE`` (never served to students), keeps its
   data and its signing key in ``UMIROBOT_HUB_STATE/quiz-service``, marks uploads
   late after ``UMIROBOT_HUB_DUE`` (``01_servo_maths=2027-03-01T23:59+01:00,...``)
-  and refuses uploads over ``UMIROBOT_HUB_MAX_UPLOAD_BYTES`` (default 5 MB);
+  and refuses uploads over ``UMIROBOT_HUB_MAX_UPLOAD_BYTES`` (default 5 MB); per-user quotas
+  (``UMIROBOT_HUB_QUOTAS``, e.g. ``attempts_per_minute=30,uploads_per_hour=12``; defaults in
+  docs/deploy.md) answer a flood with 429;
 * the authenticator chosen by ``UMIROBOT_HUB_AUTH``: ``native`` (default),
   ``oauth`` or ``lti13``; see the blocks below. The demo's dummy authenticator
   (one shared password) is never an option here.
@@ -49,6 +51,7 @@ configure(c, HubSettings(
     service_port=int(os.environ.get("UMIROBOT_HUB_SERVICE_PORT", "8002")),
     service_due=os.environ.get("UMIROBOT_HUB_DUE", ""),
     service_max_upload_bytes=int(os.environ.get("UMIROBOT_HUB_MAX_UPLOAD_BYTES", "5000000")),
+    service_quotas=os.environ.get("UMIROBOT_HUB_QUOTAS", ""),
 ))
 
 # Who teaches: hub admins can see every server and stop it.

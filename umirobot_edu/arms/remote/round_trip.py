@@ -1,8 +1,11 @@
 """The network round trip to a shared arm (``umirobot-edu share``), as the operator feels it.
 
 A :class:`RoundTripProbe` opens its own small TCP connection to the share's
-port and times one line, ``UMIROBOT-PING n``, that the share answers at once
-with ``UMIROBOT-PONG n``. Through an SSH tunnel the probe's connection is one
+port, presents the share's token on it (``UMIROBOT-PROBE <token>``, its first
+line), and times one line, ``UMIROBOT-PING n``, that the share answers at once
+with ``UMIROBOT-PONG n``. Without the token the share answers
+:data:`PING_DENIED` and closes the connection: a peer that does not hold the
+token cannot keep a connection to the share open (issue 23). Through an SSH tunnel the probe's connection is one
 more channel of the same SSH session, so it crosses the same networks as the
 arm's commands and status lines; the firmware's loop time is not in it. It
 uses no RFC 2217 and no pyserial internals, and it never touches the arm's
@@ -11,7 +14,9 @@ is not one). A server that is not an umirobot-edu share (ser2net, ...) does
 not answer: the round trip is then unknown (``None``).
 
 :meth:`SerialArm.round_trip_s() <umirobot_edu.arms.base.Arm.round_trip_s>` starts one
-probe per ``rfc2217://`` arm on its first call (:func:`probe_for_arm`).
+probe per ``rfc2217://`` arm on its first call (:func:`probe_for_arm`), with
+the token of the arm's URL; a probe whose URL carries no token does not ping
+(its round trip is ``None``).
 """
 from __future__ import annotations
 
@@ -23,11 +28,17 @@ import time
 import urllib.parse
 import weakref
 
+from umirobot_edu.arms.remote.token import split_token, token_line
+
 __all__ = ["RoundTripProbe", "probe_for_arm", "round_trip_probe", "share_address", "PING_PREFIX", "PONG_PREFIX",
-           "MAX_PING_BYTES", "answer_pings", "PROBE_IDLE_S"]
+           "PROBE_PREFIX", "PING_DENIED", "MAX_PING_BYTES", "answer_pings", "PROBE_IDLE_S"]
 
 PING_PREFIX = b"UMIROBOT-PING "
 PONG_PREFIX = b"UMIROBOT-PONG "
+#: A probe's first line: this prefix, the share's token, "\n" (:func:`~umirobot_edu.arms.remote.token.token_line`).
+PROBE_PREFIX = b"UMIROBOT-PROBE "
+#: What the share answers a probe without the right token, before closing its connection.
+PING_DENIED = b"DENIED: round trips to this umirobot-edu share need its token (UMIROBOT-PROBE <token> first)\n"
 #: A probe connection that sends no ping for this long is closed by the share.
 PROBE_IDLE_S = 30.0
 #: A ping line is the prefix, up to 20 digits and "\n"; anything longer is not one.
@@ -58,7 +69,9 @@ class RoundTripProbe:
     Parameters
     ----------
     url : str
-        The share's ``rfc2217://host:port`` URL (the one the arm was opened on).
+        The share's ``rfc2217://host:port?token=...`` URL (the one the arm was
+        opened on). Without a token the probe never connects: every
+        :meth:`measure` is ``None``.
     interval_s : float
         Seconds between pings of the background thread (:meth:`start`).
     timeout_s : float
@@ -70,6 +83,7 @@ class RoundTripProbe:
     def __init__(self, url: str, interval_s: float = 1.0, timeout_s: float = 2.0, samples: int = 5) -> None:
         self.url = str(url)
         self.address = share_address(self.url)
+        self._token = split_token(self.url)[1]  # presented first on each connection; None: no pinging
         if not (interval_s > 0 and timeout_s > 0 and samples >= 1):
             raise ValueError(f"interval_s and timeout_s must be > 0 and samples >= 1, got "
                              f"{interval_s}, {timeout_s}, {samples}")
@@ -85,11 +99,11 @@ class RoundTripProbe:
 
     # -- one ping --------------------------------------------------------------------
     def measure(self, timeout: float | None = None) -> float | None:
-        """One round trip in seconds, or ``None`` if the share cannot be reached or does not answer in time."""
+        """One round trip in seconds, or ``None`` if the share cannot be reached, refuses, or does not answer in time."""
         timeout = self.timeout_s if timeout is None else float(timeout)
         with self._lock:
-            if self._stop.is_set():
-                return None
+            if self._stop.is_set() or self._token is None:
+                return None  # a share answers no ping without its token
             try:
                 return self._ping(timeout)
             except OSError:
@@ -102,6 +116,7 @@ class RoundTripProbe:
             sock = socket.create_connection(self.address, timeout=timeout)
             sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
             self._sock, self._buffer = sock, bytearray()
+            sock.sendall(token_line(self._token, PROBE_PREFIX))  # first: the share serves only its token's holder
         token = str(next(self._counter)).encode()
         answer = PONG_PREFIX + token + b"\n"
         start = time.perf_counter()
@@ -115,8 +130,10 @@ class RoundTripProbe:
                     rtt = time.perf_counter() - start
                     self._record(rtt)
                     return rtt
+                if line == PING_DENIED:
+                    raise OSError(f"the share at {self.address[0]}:{self.address[1]} refused the probe's token")
                 if not line.startswith(PONG_PREFIX):
-                    raise OSError(f"{self.url} answered {line[:40]!r}: not an umirobot-edu share")
+                    raise OSError(f"{self.address[0]}:{self.address[1]} answered {line[:40]!r}: not an umirobot-edu share")
                 end = self._buffer.find(b"\n")
             left = deadline - time.monotonic()
             if left <= 0:
@@ -127,10 +144,10 @@ class RoundTripProbe:
             except socket.timeout:
                 return None
             if not data:
-                raise OSError(f"{self.url} closed the probe's connection")
+                raise OSError(f"{self.address[0]}:{self.address[1]} closed the probe's connection")
             self._buffer += data
-            if len(self._buffer) > 4 * MAX_PING_BYTES:
-                raise OSError(f"{self.url} sends something that is not a ping answer")
+            if len(self._buffer) > 4 * len(PING_DENIED):
+                raise OSError(f"{self.address[0]}:{self.address[1]} sends something that is not a ping answer")
 
     def _record(self, rtt: float) -> None:
         self._samples.append((time.monotonic(), rtt))
@@ -153,7 +170,7 @@ class RoundTripProbe:
         if self._thread is None:
             ref = None if watch is None else weakref.ref(watch)
             self._thread = threading.Thread(target=self._run, args=(ref,), daemon=True,
-                                            name=f"RoundTripProbe {self.url}")
+                                            name=f"RoundTripProbe {split_token(self.url)[0]}")
             self._thread.start()
         return self
 
@@ -193,7 +210,7 @@ class RoundTripProbe:
     def __repr__(self) -> str:
         median = self.median_s()
         shown = "no answer yet" if median is None else f"{1000 * median:.1f} ms"
-        return f"RoundTripProbe({self.url!r}, {shown})"
+        return f"RoundTripProbe({split_token(self.url)[0]!r}, {shown})"  # never the token
 
 
 def answer_pings(sock: socket.socket, first: bytes, stopping: threading.Event) -> None:

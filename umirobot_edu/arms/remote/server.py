@@ -1,7 +1,15 @@
 """The share server: one arm's serial port, one RFC 2217 client at a time, on loopback.
 
 What it guarantees is listed in :mod:`umirobot_edu.arms.remote.cli` (the
-``umirobot-edu share`` command). Each connection runs in a thread of its own
+``umirobot-edu share`` command).
+
+Connections live in three places, so that peers without the token can never
+take the token holder's place (issue 23): at most :data:`MAX_PENDING`
+*unauthenticated* connections (still negotiating, or being told ``DENIED``),
+each closed :data:`AUTH_S` after it connected (one told ``DENIED`` after
+:data:`DENIED_HOLD_S`), the oldest closed at once to make room for a new one; the *one client*, once it presented the token; and
+at most :data:`MAX_EXTRAS` other *token holders* (round-trip probes, a second
+client being told ``BUSY``), the oldest closed for a new one. Each connection runs in a thread of its own
 and whatever goes wrong there (a malformed packet is merely dropped by
 :class:`~umirobot_edu.arms.remote.rfc2217_filter.TelnetFilter`; a telnet flood, a bug,
 a vanished peer end the connection) ends that connection only; losing the
@@ -22,7 +30,7 @@ from serial import rfc2217
 from umirobot_edu.arms.protocol import BAUDRATE
 from umirobot_edu.arms.remote.guard import CommandFilter, GuardedPort, LatestCommand
 from umirobot_edu.arms.remote.rfc2217_filter import TelnetFilter
-from umirobot_edu.arms.remote.round_trip import PING_PREFIX, answer_pings
+from umirobot_edu.arms.remote.round_trip import PING_DENIED, PING_PREFIX, PROBE_PREFIX, answer_pings
 from umirobot_edu.arms.remote.token import (
     DENIED_MESSAGE,
     TokenCheck,
@@ -32,7 +40,8 @@ from umirobot_edu.arms.remote.token import (
     with_token,
 )
 
-__all__ = ["ShareServer", "is_loopback", "DEFAULT_TCP_PORT", "BUSY_MESSAGE", "GUIDE"]
+__all__ = ["ShareServer", "is_loopback", "DEFAULT_TCP_PORT", "BUSY_MESSAGE", "GUIDE", "AUTH_S", "MAX_PENDING",
+           "MAX_EXTRAS"]
 
 DEFAULT_TCP_PORT = 2217
 BUSY_MESSAGE = (
@@ -40,19 +49,24 @@ BUSY_MESSAGE = (
 )
 #: The one place the step-by-step SSH guide lives; the command only points at it.
 GUIDE = "docs/remote-teleoperation.md"
-#: How long a refused client is kept (receiving BUSY or DENIED lines) before it is disconnected.
+#: How long a refused second client (one with the token) is kept, receiving BUSY lines, before it is disconnected.
 REFUSE_HOLD_S = 10.0
 #: A client that does not take data for this long is considered gone.
 SEND_TIMEOUT_S = 5.0
-#: How long a client may take, from connecting, to present the share's token ...
-AUTH_S = 10.0
-#: ... and how long it may stay silent meanwhile (pyserial negotiates, then sends it at once; a
-#: client without one is told within ``connect``'s default 3 s wait even through a slow tunnel).
-AUTH_IDLE_S = 2.0
+#: How long a client refused for a wrong or missing token is told ``DENIED`` before it is closed (longer than
+#: pyserial's negotiation and its wait for the board's reset, so the refusal is what it shows); meanwhile it is the first
+#: unauthenticated connection closed to make room for a new one
+DENIED_HOLD_S = 10.0
+#: How long a connection may take, from connecting, to present the share's token (a client after the telnet
+#: negotiation, a probe as its first line); then it is closed, told ``DENIED`` or not (pyserial negotiates,
+#: then sends it at once: milliseconds on loopback, a few round trips through a tunnel).
+AUTH_S = 2.0
 #: How long a new connection may take to say whether it is a client or a round-trip probe.
 SNIFF_S = 0.5
-#: Connections handled at once (client, refused ones, probes); more are closed at once.
-MAX_CONNECTIONS = 8
+#: Unauthenticated connections handled at once; a new one closes the oldest (holding them locks nobody out).
+MAX_PENDING = 16
+#: Token holders besides the client (round-trip probes, refused second clients); a new one closes the oldest.
+MAX_EXTRAS = 4
 _POLL_S = 0.05
 #: A new connection waits this long for the previous client to finish leaving before it is refused.
 _RECONNECT_GRACE_S = 1.0
@@ -130,12 +144,15 @@ class ShareServer:
             self._listener.close()
             self.serial.close()
             raise OSError(f"cannot listen on {bind}:{tcp_port}: {exc} (is another share running?)") from exc
-        self._listener.listen(4)
+        self._listener.listen(64)  # a burst of peers connecting must not make the owner wait for a SYN retry
         self._listener.settimeout(_POLL_S * 4)
         self.address = self._listener.getsockname()[:2]
         self._lock = threading.Lock()
         self._client: _Connection | None = None
-        self._connections = 0
+        # insertion order is age: the first is the one closed to make room
+        self._pending: dict[socket.socket, float] = {}  # unauthenticated -> when it connected
+        self._extras: dict[socket.socket, float] = {}  # token holders other than the client
+        self._evicted_logged = 0.0
         self._stopping = threading.Event()
         self._stopped = False
         self._threads: list[threading.Thread] = []
@@ -145,6 +162,8 @@ class ShareServer:
         self.clients_refused = 0
         self.clients_denied = 0  # without the token
         self.clients_dropped = 0
+        self.connections_evicted = 0  # closed to make room for a newer one (unauthenticated, or extra)
+        self.probes_denied = 0  # round-trip probes without the token
         self.commands_forwarded = 0
         self.commands_dropped = 0
         self.outbox = LatestCommand()  # what the arm gets: the latest command, one per status line
@@ -234,39 +253,78 @@ class ShareServer:
                     return
                 raise
             with self._lock:
-                full = self._connections >= MAX_CONNECTIONS
-                if not full:
-                    self._connections += 1
-            if full:
-                self.log(f"closed a connection from {peer[0]}:{peer[1]}: {MAX_CONNECTIONS} already open")
-                _close_socket(sock)
-                continue
+                evicted = self._make_room(self._pending, MAX_PENDING)
+                self._pending[sock] = time.monotonic()
+            self._log_eviction(evicted, "unauthenticated")
             threading.Thread(target=self._handle, args=(sock, peer), daemon=True,
                              name="ShareServer connection").start()
+
+    def _make_room(self, pool: dict, limit: int) -> socket.socket | None:
+        """Take the oldest connection out of a full ``pool`` (the caller holds the lock and closes it)."""
+        if len(pool) < limit:
+            return None
+        oldest = next(iter(pool))
+        del pool[oldest]
+        self.connections_evicted += 1
+        return oldest
+
+    def _log_eviction(self, sock: socket.socket | None, kind: str) -> None:
+        if sock is None:
+            return
+        try:  # shutdown only: its own thread notices, closes it and cleans up
+            sock.shutdown(socket.SHUT_RDWR)
+        except OSError:
+            pass
+        now = time.monotonic()
+        if now - self._evicted_logged > 5.0:  # a flood must not flood the log too
+            self._evicted_logged = now
+            self.log(f"closed the oldest {kind} connection to make room for a new one "
+                     f"({self.connections_evicted} so far): someone opens many connections to the share")
+
+    def _promote(self, sock: socket.socket, extra: bool) -> None:
+        """``sock`` presented the token: out of the unauthenticated pool (into the extras if ``extra``).
+
+        Raises
+        ------
+        ConnectionResetError
+            If it was closed meanwhile to make room (it then never gets anywhere).
+        """
+        with self._lock:
+            if self._pending.pop(sock, None) is None:
+                raise ConnectionResetError("closed to make room for a newer connection before presenting the token")
+            evicted = self._make_room(self._extras, MAX_EXTRAS) if extra else None
+            if extra:
+                self._extras[sock] = time.monotonic()
+        self._log_eviction(evicted, "extra (probe or refused second client)")
 
     def _handle(self, sock: socket.socket, peer) -> None:
         """One connection, start to end; whatever happens here ends this connection only."""
         who = f"{peer[0]}:{peer[1]}"
+        deadline = time.monotonic() + AUTH_S  # to present the token, as a client or as a probe
         try:
             _tune_socket(sock)
-            first = _sniff(sock)
-            if first.startswith(PING_PREFIX):
-                answer_pings(sock, first, self._stopping)
+            first = _sniff(sock, deadline)
+            if first.startswith(PROBE_PREFIX) or first.startswith(PING_PREFIX):
+                self._probe(sock, who, first, deadline)
                 return
             connection = _Connection(sock)
             telnet = TelnetFilter()
             manager = rfc2217.PortManager(self._guarded, connection)
             try:
-                rest = self._authenticate(connection, telnet, manager, first)
+                rest = self._authenticate(connection, telnet, manager, first, deadline)
             except TokenRefused as exc:
                 self.clients_denied += 1
                 self.log(f"refused a client from {who}: it {exc}; ready for a new client")
-                self._refuse(connection, telnet, manager, DENIED_MESSAGE)
+                # told DENIED for a while, so pyserial (reading through the board's reset wait) shows it;
+                # it stays in the unauthenticated pool, the first closed to make room: it holds nothing
+                self._refuse(connection, telnet, manager, DENIED_MESSAGE, time.monotonic() + DENIED_HOLD_S)
                 return
+            self._promote(sock, extra=False)
             if not self._claim(connection):
                 self.clients_refused += 1
                 self.log(f"refused a second client from {who}: one client at a time")
-                self._refuse(connection, telnet, manager, BUSY_MESSAGE)
+                self._promote_extra(sock)
+                self._refuse(connection, telnet, manager, BUSY_MESSAGE, time.monotonic() + REFUSE_HOLD_S)
                 return
             self.clients_served += 1
             self.log(f"client connected from {who}")
@@ -277,22 +335,59 @@ class ShareServer:
                 self.log(f"dropped the client {who}: {type(exc).__name__}: {exc}; ready for a new client")
         finally:
             with self._lock:
-                self._connections -= 1
+                self._pending.pop(sock, None)
+                self._extras.pop(sock, None)
                 if self._client is not None and self._client.sock is sock:
                     self._client = None
             _close_socket(sock)
 
+    def _promote_extra(self, sock: socket.socket) -> None:
+        """An authenticated connection that is not the client (a refused second one): into the extras."""
+        with self._lock:
+            evicted = self._make_room(self._extras, MAX_EXTRAS)
+            self._extras[sock] = time.monotonic()
+        self._log_eviction(evicted, "extra (probe or refused second client)")
+
+    def _probe(self, sock: socket.socket, who: str, first: bytes, deadline: float) -> None:
+        """A round-trip probe: its first line must be the token (``UMIROBOT-PROBE <token>``), then pings."""
+        check = TokenCheck(self.token, PROBE_PREFIX)
+        data = first
+        try:
+            while True:
+                rest = check.feed(data)
+                if rest is not None:
+                    break
+                left = deadline - time.monotonic()
+                if left <= 0 or self._stopping.is_set():
+                    raise TokenRefused(f"presented no token within {AUTH_S:.0f} s")
+                sock.settimeout(left)
+                try:
+                    data = sock.recv(256)
+                except socket.timeout:
+                    raise TokenRefused(f"presented no token within {AUTH_S:.0f} s") from None
+                if not data:
+                    return
+        except TokenRefused as exc:
+            self.probes_denied += 1
+            self.log(f"refused a round-trip probe from {who}: it {exc}")
+            try:
+                sock.sendall(PING_DENIED)
+            except OSError:
+                pass
+            return  # closed at once: a probe without the token holds nothing
+        self._promote(sock, extra=True)
+        answer_pings(sock, rest, self._stopping)
+
     def _authenticate(self, connection: _Connection, telnet: TelnetFilter, manager: rfc2217.PortManager,
-                      first: bytes) -> bytes:
+                      first: bytes, deadline: float) -> bytes:
         """Negotiate telnet (settings are read-only) until the first data line; return the data after it.
 
         Raises
         ------
         TokenRefused
-            The first line is not the token, or none came in time (:data:`AUTH_S`, :data:`AUTH_IDLE_S`).
+            The first line is not the token, or none came by ``deadline`` (:data:`AUTH_S` after connecting).
         """
         check = TokenCheck(self.token)
-        deadline = time.monotonic() + AUTH_S
         data = first
         try:
             while True:
@@ -302,12 +397,12 @@ class ShareServer:
                         return rest
                 left = deadline - time.monotonic()
                 if left <= 0 or self._stopping.is_set():
-                    raise TokenRefused("presented no token in time")
-                connection.sock.settimeout(min(left, AUTH_IDLE_S))
+                    raise TokenRefused(f"presented no token within {AUTH_S:.0f} s")
+                connection.sock.settimeout(left)
                 try:
                     data = connection.sock.recv(1024)
                 except socket.timeout:
-                    raise TokenRefused(f"presented no token (silent for {AUTH_IDLE_S:.0f} s)") from None
+                    raise TokenRefused(f"presented no token within {AUTH_S:.0f} s") from None
                 if not data:
                     raise ConnectionResetError("closed before presenting the share's token")
         finally:
@@ -362,13 +457,17 @@ class ShareServer:
                      "arm's next status line); the arm holds its last target; ready for a new client")
 
     def _refuse(self, connection: _Connection, telnet: TelnetFilter, manager: rfc2217.PortManager,
-                message: bytes) -> None:
-        """Go on negotiating (so pyserial opens and shows it), and send ``message`` until the client leaves."""
+                message: bytes, until: float) -> None:
+        """Go on negotiating (so pyserial opens and shows it), and send ``message`` until the client leaves.
+
+        At least once; then until the client leaves or ``until`` (monotonic time).
+        """
         sock = connection.sock
-        sock.settimeout(0.5)
         data = b""
-        deadline = time.monotonic() + REFUSE_HOLD_S
-        while time.monotonic() < deadline and not self._stopping.is_set():
+        first = True
+        while first or (time.monotonic() < until and not self._stopping.is_set()):
+            first = False
+            sock.settimeout(max(0.01, min(0.5, until - time.monotonic())))
             for _ in manager.filter(telnet.feed(data)):
                 pass  # a refused client's data never reaches the arm
             connection.write(b"".join(manager.escape(message)))
@@ -404,15 +503,17 @@ class ShareServer:
                 _close_socket(connection.sock)  # the session thread notices and cleans up
 
 
-def _sniff(sock: socket.socket) -> bytes:
-    """The connection's first bytes: a round-trip probe says ``UMIROBOT-PING`` before anything else.
+def _sniff(sock: socket.socket, deadline: float) -> bytes:
+    """The connection's first bytes: a round-trip probe says ``UMIROBOT-PROBE`` before anything else.
 
     pyserial's client speaks first (its telnet options), so a real client is
-    not delayed; one that stays silent is taken for a client after ``SNIFF_S``.
+    not delayed; one that stays silent is taken for a client after ``SNIFF_S``
+    (its ``deadline`` to present the token runs on).
     """
     data = b""
-    deadline = time.monotonic() + SNIFF_S
-    while PING_PREFIX.startswith(data) and len(data) < len(PING_PREFIX):
+    deadline = min(deadline, time.monotonic() + SNIFF_S)
+    # an old probe's tokenless "UMIROBOT-PING" is recognised too, to be told DENIED
+    while any(p.startswith(data) and len(data) < len(p) for p in (PROBE_PREFIX, PING_PREFIX)):
         left = deadline - time.monotonic()
         if left <= 0:
             break

@@ -55,9 +55,9 @@ def check_token_text(token: str) -> str:
     return token
 
 
-def token_line(token: str) -> bytes:
-    """The line a client sends first: ``UMIROBOT-TOKEN <token>\\n``."""
-    return TOKEN_PREFIX + check_token_text(token).encode("ascii") + b"\n"
+def token_line(token: str, prefix: bytes = TOKEN_PREFIX) -> bytes:
+    """The line a client sends first: ``UMIROBOT-TOKEN <token>\\n`` (a probe: ``UMIROBOT-PROBE <token>\\n``)."""
+    return prefix + check_token_text(token).encode("ascii") + b"\n"
 
 
 def split_token(url: str) -> tuple[str, str | None]:
@@ -94,10 +94,15 @@ class TokenCheck:
     ----------
     token : str
         The share's token.
+    prefix : bytes
+        What the line starts with: :data:`TOKEN_PREFIX` for an RFC 2217 client,
+        ``UMIROBOT-PROBE `` for a round-trip probe
+        (:data:`~umirobot_edu.arms.remote.round_trip.PROBE_PREFIX`).
     """
 
-    def __init__(self, token: str) -> None:
-        self._expected = token_line(token)
+    def __init__(self, token: str, prefix: bytes = TOKEN_PREFIX) -> None:
+        self._prefix = prefix
+        self._expected = token_line(token, prefix)
         self._buffer = bytearray()
         self.accepted = False
 
@@ -112,7 +117,7 @@ class TokenCheck:
         self._buffer += data
         end = self._buffer.find(b"\n")
         if end < 0:
-            if len(self._buffer) > MAX_TOKEN_LINE_BYTES:
+            if len(self._buffer) > len(self._prefix) + 65:
                 raise TokenRefused("sent no token line")
             return None
         line = bytes(self._buffer[: end + 1]).replace(b"\r\n", b"\n")
@@ -120,6 +125,6 @@ class TokenCheck:
         self._buffer.clear()
         # constant time: the comparison does not tell how much of a guess was right
         if not hmac.compare_digest(line, self._expected):
-            raise TokenRefused("presented no token" if not line.startswith(TOKEN_PREFIX) else "presented a wrong token")
+            raise TokenRefused("presented no token" if not line.startswith(self._prefix) else "presented a wrong token")
         self.accepted = True
         return rest

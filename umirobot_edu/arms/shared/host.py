@@ -65,7 +65,7 @@ from multiprocessing import shared_memory
 
 import numpy as np
 
-from umirobot_edu.arms.base import N_JOINTS, N_SERVOS, Arm, ArmDisconnected, ArmError, ArmState
+from umirobot_edu.arms.base import N_JOINTS, Arm, ArmDisconnected, ArmError, ArmState
 from umirobot_edu.arms.shared.segment import (
     DIGITAL,
     ERROR_BYTES,
@@ -95,10 +95,10 @@ from umirobot_edu.arms.shared.segment import (
     destroy_own,
     is_umirobot_share,
     lock_path,
-    open_existing,
     pid_alive,
     segment_name,
     slots,
+    unlink_segment,
 )
 from umirobot_edu.arms.shared.writer import TargetInbox, TargetOutbox
 from umirobot_edu.maths.description import JOINT_LIMIT_RAD
@@ -130,12 +130,15 @@ class SharedArmHost:
             raise ValueError(f"rate_hz must be in (0, 2000], got {rate_hz}")
         self.arm, self.name, self.rate_hz, self.close_arm = arm, str(name), float(rate_hz), close_arm
         self.segment = segment_name(self.name)
+        self._shm = None
+        lock_file = lock_path(self.name)  # ArmError for a directory that is not ours alone
+        WriterLock.holder(lock_file)  # ArmError at once for a lock that is a link or not ours
         self._shm = self._create(self.name, self.segment)
         self._v = slots(self._shm)
         self._v[:] = 0.0
         self._v[MAGIC], self._v[LAYOUT], self._v[HOST_PID] = MAGIC_NUMBER, LAYOUT_VERSION, os.getpid()
         self._v[HEARTBEAT], self._v[HOST_ALIVE] = time.monotonic(), 1.0
-        self._inbox = TargetInbox(self.name, lock_path(self.name))
+        self._inbox = TargetInbox(self.name, lock_file)
         self._error_text = ""
         self.error: str | None = None
         self._publish(arm.read())
@@ -145,37 +148,42 @@ class SharedArmHost:
 
     @staticmethod
     def _create(name: str, segment: str) -> shared_memory.SharedMemory:
+        for _ in range(2):  # a second time only if someone re-created the name between our unlink and create
+            try:  # O_CREAT | O_EXCL: a segment created here is ours by construction
+                shm = shared_memory.SharedMemory(name=segment, create=True, size=SEGMENT_BYTES)
+            except FileExistsError:
+                SharedArmHost._remove_stale(name, segment)
+                continue
+            OWNED_HERE.add(segment)
+            return shm
+        raise ArmError(f"the shared memory {segment!r} (share {name!r}) keeps being re-created by another "
+                       "process as soon as it is removed; choose another name")
+
+    @staticmethod
+    def _remove_stale(name: str, segment: str) -> None:
+        """Unlink a segment of our own kind left behind by a crashed owner; refuse anything else (ArmError)."""
         try:
-            shm = shared_memory.SharedMemory(name=segment, create=True, size=SEGMENT_BYTES)
-        except FileExistsError:
-            old = open_existing(segment)
+            # read-only and checked before mapping: another user's segment is refused here, naming it
+            old = ReadOnlySegment(segment, N_SLOTS)
+        except FileNotFoundError:
+            return  # gone meanwhile
+        try:
             if not is_umirobot_share(old):
-                old.close()
                 raise ArmError(
                     f"the shared memory {segment!r} (share {name!r}) exists but is not a umirobot-edu shared arm "
-                    "of this version; it is left alone. Choose another name, or remove it if you know whose it is"
-                ) from None
-            v = slots(old)
+                    "of this version; it is left alone. Choose another name, or remove it if you know whose it is")
+            v = old.slots
             pid = int(v[HOST_PID]) if math.isfinite(v[HOST_PID]) else 0
             beat = float(v[HEARTBEAT])
             alive = bool(v[HOST_ALIVE]) and pid_alive(pid) and time.monotonic() - beat < STALE_AFTER_S
             del v
-            if alive:
-                old.close()
-                raise ArmError(
-                    f"a shared arm named {name!r} is already served by process {pid}; attach to it with "
-                    f"SharedArm.attach({name!r}) or choose another name"
-                ) from None
+        finally:
             old.close()
-            try:  # our own kind, left behind by an owner that crashed: replace it
-                stale = shared_memory.SharedMemory(name=segment)
-                stale.unlink()
-                stale.close()
-            except FileNotFoundError:
-                pass
-            shm = shared_memory.SharedMemory(name=segment, create=True, size=SEGMENT_BYTES)
-        OWNED_HERE.add(segment)
-        return shm
+        if alive:
+            raise ArmError(
+                f"a shared arm named {name!r} is already served by process {pid}; attach to it with "
+                f"SharedArm.attach({name!r}) or choose another name")
+        unlink_segment(segment)  # ours (checked above), left behind by an owner that crashed: replace it
 
     # -- the owner's loop ------------------------------------------------------------
     def _publish(self, state: ArmState) -> None:
@@ -274,6 +282,7 @@ class SharedArm(Arm):
         self.name = str(name)
         self.stale_after_s = float(stale_after_s)
         self.segment = segment_name(self.name)
+        self._writer = WriterLock(lock_path(self.name))  # first: ArmError for a directory that is not ours alone
         try:
             self._shm = ReadOnlySegment(self.segment, N_SLOTS)  # a stray write here raises, never moves the arm
         except FileNotFoundError:
@@ -285,7 +294,6 @@ class SharedArm(Arm):
             self._shm.close()
             raise ArmError(f"shared memory {self.segment!r} is not a umirobot-edu shared arm (or another version)")
         self._v = self._shm.slots
-        self._writer = WriterLock(lock_path(self.name))
         self._outbox: TargetOutbox | None = None
 
     @classmethod

@@ -10,23 +10,34 @@ writer's targets travel in the writer's own segment
 (:mod:`umirobot_edu.arms.shared.writer`). The writer token is an OS file lock
 (:class:`WriterLock`), released by the kernel when its holder dies; the file
 also names the holder's process and segment. Used by :mod:`umirobot_edu.arms.shared.host`.
+
+**Only the owner's.** Other users of the computer must not be able to plant a
+lock or a segment the owner would follow (a lab PC, a hub). The lock lives in
+a directory only its user can write (:func:`runtime_dir`: ``$XDG_RUNTIME_DIR``,
+else ``<tmp>/umirobot-<uid>``, created ``0700`` and checked), is opened without
+following symbolic links, and every lock, directory and segment is checked
+after opening (``fstat``) and before use: owned by this uid, no access for
+group or others (:func:`check_own`). Anything else is refused with an
+:class:`~umirobot_edu.arms.base.ArmError` naming it and its owner.
 """
 from __future__ import annotations
 
+import errno
 import getpass
 import hashlib
 import mmap
 import os
+import stat
 import tempfile
 from multiprocessing import shared_memory
 from pathlib import Path
 
 import numpy as np
 
-from umirobot_edu.arms.base import N_DIGITAL_INPUTS, N_JOINTS, N_POTENTIOMETERS, N_SERVOS
+from umirobot_edu.arms.base import N_DIGITAL_INPUTS, N_JOINTS, N_POTENTIOMETERS, N_SERVOS, ArmError
 
 __all__ = ["STALE_AFTER_S", "MAGIC_NUMBER", "LAYOUT_VERSION", "SEGMENT_BYTES", "ERROR_OFFSET", "ERROR_BYTES", "MAGIC", "LAYOUT", "STATE_SEQ", "HOST_PID", "HOST_ALIVE", "HEARTBEAT", "WRITER_PID", "Q", "GRIPPER", "POTS", "DIGITAL", "STATE_TIME", "SERVO_DEG", "TARGETS_APPLIED", "ERROR_SEQ", "N_SLOTS", "OWNED_HERE", "segment_name", "lock_path", "open_existing", "is_umirobot_share", "slots", "pid_alive", "WriterLock",
-           "ReadOnlySegment", "user_name", "safe_name"]
+           "ReadOnlySegment", "user_name", "safe_name", "runtime_dir", "check_own", "shm_path", "unlink_segment"]
 
 #: A share whose owner has not updated it for this long is considered dead.
 STALE_AFTER_S = 2.0
@@ -89,9 +100,110 @@ def segment_name(name: str) -> str:
     return "umi-" + hashlib.sha256(f"{user}\0{name}".encode()).hexdigest()[:24]
 
 
+def _posix() -> bool:
+    """Whether uids, modes and POSIX shared memory apply (a function: tests fake other systems)."""
+    return os.name == "posix"
+
+
+def _owner_name(uid: int) -> str:
+    try:
+        import pwd
+
+        return f" ({pwd.getpwuid(uid).pw_name})"
+    except (ImportError, KeyError):
+        return ""
+
+
+def check_own(st: os.stat_result, what: str, kind: str = "file") -> None:
+    """Refuse ``what`` unless it is a ``kind`` (``file``/``dir``) of this uid that nobody else may access.
+
+    ``st`` comes from ``fstat`` of the opened file (or ``lstat`` of a
+    directory), so the checked object is the one used. Does nothing where
+    there are no uids (Windows: the files are in the user's own profile).
+
+    Raises
+    ------
+    ArmError
+        Naming ``what``, its owner and its mode, and what was expected.
+    """
+    if not _posix():
+        return
+    uid = os.getuid()
+    if stat.S_ISLNK(st.st_mode):
+        raise ArmError(f"{what} is a symbolic link; a shared arm's files are never followed through links "
+                       "(another user may have planted it). Remove it.")
+    if not (stat.S_ISDIR(st.st_mode) if kind == "dir" else stat.S_ISREG(st.st_mode)):
+        raise ArmError(f"{what} is not a {'directory' if kind == 'dir' else 'regular file'}; refused")
+    if st.st_uid != uid:
+        raise ArmError(f"{what} belongs to uid {st.st_uid}{_owner_name(st.st_uid)}, not to you (uid {uid}"
+                       f"{_owner_name(uid)}): another user may have planted it to drive or spy on your arm. "
+                       "It is refused and left alone; have it removed, or choose another share name.")
+    if st.st_mode & 0o077:
+        raise ArmError(f"{what} has mode {stat.S_IMODE(st.st_mode):04o}: other users may open it; expected "
+                       f"{'0700' if kind == 'dir' else '0600'} (only you). It is refused; fix its mode "
+                       f"(chmod {'700' if kind == 'dir' else '600'}) or remove it.")
+
+
+def runtime_dir() -> Path:
+    """This user's directory for shared-arm files: only this user can create anything in it.
+
+    ``$XDG_RUNTIME_DIR`` when set (it must be this uid's and ``0700``); else
+    ``<tmp>/umirobot-<uid>``, created with ``mkdir`` (which fails if anyone
+    made it first, and then it must be this uid's and ``0700``). On Windows:
+    ``umirobot`` in the user's own temporary folder.
+
+    Raises
+    ------
+    ArmError
+        If the directory is another user's, a symbolic link, or open to others.
+    """
+    if not _posix():
+        path = Path(tempfile.gettempdir()) / "umirobot"
+        path.mkdir(exist_ok=True)
+        return path
+    xdg = os.environ.get("XDG_RUNTIME_DIR")
+    if xdg:
+        path, what = Path(xdg), f"$XDG_RUNTIME_DIR ({xdg})"
+    else:
+        path = Path(tempfile.gettempdir()) / f"umirobot-{os.getuid()}"
+        what = f"the shared arm's directory {path}"
+        try:
+            os.mkdir(path, 0o700)  # exclusive: in a world-writable /tmp, whoever creates it owns it
+        except FileExistsError:
+            pass  # made earlier (by us, we hope): checked below
+    try:
+        st = os.lstat(path)
+    except OSError as exc:
+        raise ArmError(f"cannot use {what}: {exc}") from exc
+    check_own(st, what, kind="dir")
+    return path
+
+
 def lock_path(name: str) -> Path:
-    """The writer-token file of the share ``name`` for this user."""
-    return Path(tempfile.gettempdir()) / f"umirobot-shared-{user_name()}-{safe_name(str(name))}.writer.lock"
+    """The writer-token file of the share ``name`` for this user (in :func:`runtime_dir`)."""
+    return runtime_dir() / f"umirobot-shared-{user_name()}-{safe_name(str(name))}.writer.lock"
+
+
+def shm_path(segment: str) -> str:
+    """How messages name a segment: its file on Linux, its POSIX name elsewhere."""
+    return f"/dev/shm/{segment}" if os.path.isdir("/dev/shm") else f"shared memory '/{segment}'"
+
+
+def unlink_segment(segment: str) -> None:
+    """Remove a segment of ours by name (after :class:`ReadOnlySegment` checked it is ours)."""
+    if _posix():
+        import _posixshmem  # what multiprocessing.shared_memory itself calls
+
+        try:
+            _posixshmem.shm_unlink("/" + segment)
+        except FileNotFoundError:
+            pass
+        return
+    try:  # Windows: a mapping goes with its last handle; nothing to remove
+        stale = shared_memory.SharedMemory(name=segment)
+        stale.close()
+    except FileNotFoundError:
+        pass
 
 
 def open_existing(segment: str) -> shared_memory.SharedMemory:
@@ -125,12 +237,14 @@ def is_umirobot_share(shm) -> bool:
 class ReadOnlySegment:
     """A shared-memory segment mapped read-only: a stray write in this process raises, never reaches the owner.
 
-    On Linux the segment is a file in ``/dev/shm``, mapped with ``PROT_READ``
-    (a write is refused by the processor). Where there is no such file
-    (macOS, Windows) the block is mapped as ``multiprocessing`` does and only
-    the NumPy view is read-only. Either way this protects against mistakes,
-    not against another program of the same user, which may open the segment
-    for writing as it likes.
+    On POSIX systems (Linux, macOS) the segment is opened read-only with
+    ``shm_open``, checked with ``fstat`` (this uid's, mode ``0600``:
+    :func:`check_own`) before it is mapped, and mapped with ``PROT_READ`` (a
+    write is refused by the processor). On Windows the block is mapped as
+    ``multiprocessing`` does (named mappings live in the user's own session)
+    and only the NumPy view is read-only. Either way this protects against
+    mistakes and other users, not against another program of the same user,
+    which may open the segment for writing as it likes.
 
     Parameters
     ----------
@@ -143,15 +257,25 @@ class ReadOnlySegment:
     ------
     FileNotFoundError
         If there is no such segment.
+    ArmError
+        If it is another user's, open to others, or a symbolic link.
     """
 
     def __init__(self, segment: str, n_slots: int) -> None:
         self._shm = self._mm = None
-        path = Path("/dev/shm") / segment
-        if os.name == "posix" and path.is_file():
-            fd = os.open(path, os.O_RDONLY)
+        if _posix():
+            import _posixshmem  # shm_open, as multiprocessing.shared_memory calls it (glibc adds O_NOFOLLOW)
+
             try:
-                self.size = os.fstat(fd).st_size
+                fd = _posixshmem.shm_open("/" + segment, os.O_RDONLY, 0)
+            except OSError as exc:
+                if exc.errno == errno.ELOOP:
+                    raise ArmError(f"{shm_path(segment)} is a symbolic link; refused") from None
+                raise
+            try:
+                st = os.fstat(fd)
+                check_own(st, shm_path(segment))  # before mapping: never read another user's memory
+                self.size = st.st_size
                 self._mm = mmap.mmap(fd, self.size, prot=mmap.PROT_READ) if self.size else None
             finally:
                 os.close(fd)
@@ -213,9 +337,39 @@ class WriterLock:
         self.path = path
         self._fh = None
 
+    @staticmethod
+    def open_checked(path: Path, flags: int) -> int:
+        """A descriptor of the lock file ``path``, never through a link, checked to be ours (:func:`check_own`).
+
+        Raises
+        ------
+        ArmError
+            If it is a symbolic link, not a regular file, another user's, or open to others.
+        """
+        try:
+            fd = os.open(path, flags | getattr(os, "O_NOFOLLOW", 0) | getattr(os, "O_CLOEXEC", 0), 0o600)
+        except OSError as exc:
+            if exc.errno in (errno.ELOOP, errno.EMLINK):  # O_NOFOLLOW met a link (EMLINK: FreeBSD)
+                raise ArmError(f"the shared arm's writer lock {path} is a symbolic link; it is refused and never "
+                               "followed (another user may have planted it). Remove it.") from None
+            raise
+        try:
+            check_own(os.fstat(fd), f"the shared arm's writer lock {path}")
+        except BaseException:
+            os.close(fd)
+            raise
+        return fd
+
     def acquire(self) -> bool:
+        """Take the token: True, or False if another process holds it.
+
+        Raises
+        ------
+        ArmError
+            If the lock file is not this user's own (:meth:`open_checked`).
+        """
         # read-write, not append: the announcement is written at a fixed offset; only this user may open it
-        fh = os.fdopen(os.open(self.path, os.O_RDWR | os.O_CREAT, 0o600), "r+b")
+        fh = os.fdopen(self.open_checked(self.path, os.O_RDWR | os.O_CREAT), "r+b")
         try:
             if os.name == "nt":
                 import msvcrt
@@ -267,9 +421,15 @@ class WriterLock:
 
     @classmethod
     def holder(cls, path: Path) -> tuple[int, str] | None:
-        """``(pid, segment)`` the last holder announced; ``None`` if nobody (or unreadable, being written)."""
+        """``(pid, segment)`` the last holder announced; ``None`` if nobody (or unreadable, being written).
+
+        Raises
+        ------
+        ArmError
+            If the lock file is not this user's own (:meth:`open_checked`): never followed.
+        """
         try:
-            with open(path, "rb") as fh:
+            with os.fdopen(cls.open_checked(path, os.O_RDONLY), "rb") as fh:
                 fh.seek(cls.ANNOUNCE_OFFSET)
                 text = fh.read(cls.ANNOUNCE_BYTES)
         except OSError:

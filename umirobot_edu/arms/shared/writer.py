@@ -31,7 +31,6 @@ from umirobot_edu.arms.shared.segment import (
     ReadOnlySegment,
     WriterLock,
     destroy_own,
-    open_existing,
     user_name,
 )
 
@@ -126,7 +125,10 @@ class TargetInbox:
         if holder is None or not holder[1].startswith("umw-"):
             return
         try:
-            segment = ReadOnlySegment(holder[1], W_SLOTS)
+            segment = ReadOnlySegment(holder[1], W_SLOTS)  # another user's segment: ArmError, never mapped
+        except ArmError as exc:
+            raise ArmError(f"the writer of shared arm {self.name!r} announced a segment that is refused: {exc}") \
+                from None
         except (FileNotFoundError, OSError, ValueError):
             return  # not created yet, or already gone: look again soon
         w = segment.slots

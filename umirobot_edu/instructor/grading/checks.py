@@ -71,17 +71,22 @@ class Proxy:
 
     def __init__(self, sandbox: Sandbox, role: str, deadline: float | None = None,
                  cache: dict | None = None, lock: threading.Lock | None = None,
-                 timeout: float = 60.0):
+                 timeout: float = 60.0, budget: float | None = None):
         self._sandbox, self._role = sandbox, role
         self._deadline, self._cache = deadline, cache
         self._lock = lock or threading.Lock()
         self._timeout = timeout
+        #: the test's time for all its calls, in the sandbox's own time (``Sandbox.last_charged``): what
+        #: another submission's load delays is not taken from it
+        self._budget, self.used = budget, 0.0
         self.calls = 0
 
     def _remaining(self) -> float:
-        if self._deadline is None:
-            return self._timeout
-        left = self._deadline - time.monotonic()
+        left = self._timeout
+        if self._budget is not None:
+            left = self._budget - self.used
+        if self._deadline is not None:
+            left = min(left, self._deadline - time.monotonic())
         if left <= 0:
             raise Failure("the test's time limit was used up before all calls were made")
         return left
@@ -91,20 +96,23 @@ class Proxy:
         key = None
         if self._cache is not None:
             key = json.dumps([name, encode(list(args)), encode(kwargs)], sort_keys=True)
-            with self._lock:
-                if key in self._cache:
-                    return _copy(self._cache[key])
-        self.calls += 1
-        try:
-            with self._lock:
-                value = self._sandbox.call(name, args, kwargs, timeout=self._remaining())
-        except SandboxFailure as exc:
-            text = fmt_call(name, args, kwargs)
-            if self._role == "reference":
-                raise ReferenceFailure(f"the reference solution failed on {text}: {exc}") from None
-            raise CallFailed(text, exc) from None
-        if key is not None:
-            with self._lock:
+        # one lock around the look-up and the call: two submissions asking for the same value at
+        # once (the workers of a batch) have it computed once, the second reading the cache
+        with self._lock:
+            if key is not None and key in self._cache:
+                return _copy(self._cache[key])
+            self.calls += 1
+            timeout = self._remaining()
+            try:
+                value = self._sandbox.call(name, args, kwargs, timeout=timeout)
+            except SandboxFailure as exc:
+                text = fmt_call(name, args, kwargs)
+                if self._role == "reference":
+                    raise ReferenceFailure(f"the reference solution failed on {text}: {exc}") from None
+                raise CallFailed(text, exc) from None
+            finally:
+                self.used += getattr(self._sandbox, "last_charged", 0.0)
+            if key is not None:
                 self._cache[key] = _copy(value)
         return value
 

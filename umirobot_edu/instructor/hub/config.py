@@ -46,6 +46,8 @@ class HubSettings:
     #: ``ASSIGNMENT=ISO-TIME,...``: uploads after it are marked late
     service_due: str = ""
     service_max_upload_bytes: int = 5_000_000
+    #: per-user quotas of the service, ``NAME=N,...`` (:mod:`.quotas`; ``""``: the defaults)
+    service_quotas: str = ""
 
 
 def find_proxy(extra_dirs: list[Path] = ()) -> str | None:
@@ -106,6 +108,11 @@ def add_quiz_service(c, settings: HubSettings) -> None:
                "--max-upload-bytes", str(settings.service_max_upload_bytes)]
     if settings.service_due:
         command += ["--due", settings.service_due]
+    if settings.service_quotas:
+        from umirobot_edu.instructor.hub.quotas import Quotas
+
+        Quotas.parse(settings.service_quotas)  # a typo stops the hub's start here, with its message
+        command += ["--quotas", settings.service_quotas]
     services = [s for s in _already(c.JupyterHub, "services") if s.get("name") != SERVICE_NAME]
     c.JupyterHub.services = services + [{
         "name": SERVICE_NAME, "url": f"http://127.0.0.1:{settings.service_port}", "command": command,

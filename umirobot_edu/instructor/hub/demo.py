@@ -3,9 +3,11 @@
 It builds the students' environment from the course source
 (:mod:`.environment`), writes a hub configuration into a state folder (a
 temporary one unless ``--state``), starts JupyterHub (which starts
-configurable-http-proxy) on ``127.0.0.1:PORT`` only, and prints the demo users
-and their password. Each user's server runs in its own bubblewrap sandbox
-(:mod:`.spawner`) and opens the course workspace at its index.
+configurable-http-proxy) on ``127.0.0.1:PORT`` only, and prints the demo users,
+the students' password and, on a line of its own, the admin's: the admin's
+token opens every student's quiz answers, so the students' password never signs
+in the admin (nor the admin's a student). Each user's server runs in its own
+bubblewrap sandbox (:mod:`.spawner`) and opens the course workspace at its index.
 
 Ctrl-C (or SIGTERM) stops the hub, which stops the proxy and every server;
 whatever of the hub's process tree is still running after that is killed,
@@ -26,6 +28,7 @@ import tempfile
 import time
 import urllib.request
 from dataclasses import dataclass
+from datetime import timedelta
 from pathlib import Path
 
 from umirobot_edu.instructor.hub import processes
@@ -38,6 +41,8 @@ SETTINGS = "demo.json"
 #: optional demo settings of the quiz service, from the environment (``ASSIGNMENT=ISO-TIME,...``; bytes)
 ENV_DUE = "UMIROBOT_HUB_DUE"
 ENV_MAX_UPLOAD = "UMIROBOT_HUB_MAX_UPLOAD_BYTES"
+#: the service's per-user quotas, ``NAME=N,...`` (see :mod:`.quotas`)
+ENV_QUOTAS = "UMIROBOT_HUB_QUOTAS"
 
 
 class DemoError(RuntimeError):
@@ -49,13 +54,37 @@ def default_source(out_dir: Path | None = None) -> Path:
 
     ``build_edition`` writes it (default: a new temporary folder), so the hub
     serves the edition and never the instructor's repository (no solutions,
-    hidden tests or quiz keys reach a student's server). ``--source EDITION``
+    hidden tests or quiz keys reach a student's server): the assignments
+    ``course.toml`` releases by today, from a committed tree. ``--source EDITION``
     passes an edition released before instead.
     """
     from umirobot_edu.instructor.release.edition import build_edition
 
-    out = Path(out_dir) if out_dir is not None else Path(tempfile.mkdtemp(prefix="umirobot-hub-edition-"))
-    return build_edition(out)
+    return build_edition(_edition_dir(out_dir))
+
+
+def demo_source(out_dir: Path | None = None) -> Path:
+    """The demo's edition: :func:`default_source` with every assignment of the course, for a try-out.
+
+    Only the demo hub (on this machine, with demo users) uses it: a class's
+    environment (``--build-env``) gets what ``course.toml`` releases by today.
+    """
+    from umirobot_edu.instructor.course_file import load_course
+    from umirobot_edu.instructor.release.edition import ALL, build_edition
+
+    root = instructor_course()
+    course = load_course(root)
+    # A demo shows every assignment. Released by today's date, course.toml would ship only some; and
+    # shipping 06 before 05 is due is refused by the leak scan (06's provided module holds 05's
+    # solution). So the demo releases all of them as on the day after the last due date, when no
+    # solution is secret any more (hidden tests, quiz keys and grading files never ship, whatever the
+    # date). allow_dirty: a try-out runs from the working tree, uncommitted edits included.
+    on = max(a.due for a in course.assessments) + timedelta(days=1) if course and course.assessments else None
+    return build_edition(_edition_dir(out_dir), root, assignments=ALL, on=on, allow_dirty=True)
+
+
+def _edition_dir(out_dir: Path | None) -> Path:
+    return Path(out_dir) if out_dir is not None else Path(tempfile.mkdtemp(prefix="umirobot-hub-edition-"))
 
 
 def instructor_course() -> Path:
@@ -95,16 +124,43 @@ def problems() -> list[str]:
     return found
 
 
+def admin_password() -> str:
+    """A new password for the demo's admin: 32 characters, the least JupyterHub accepts for an admin's."""
+    return secrets.token_urlsafe(24)
+
+
+def check_users(users: tuple[str, ...]) -> tuple[str, ...]:
+    """``users`` if they can be the demo's students, else :class:`DemoError` saying why."""
+    if not users or len(set(users)) != len(users):
+        raise DemoError(f"--users must name distinct users, got {users!r}")
+    if DEMO_ADMIN in users:
+        raise DemoError(f"--users must not name {DEMO_ADMIN!r}: that is the demo's admin, who signs in with "
+                        "a password of its own")
+    return tuple(users)
+
+
 @dataclass
 class DemoHub:
-    """A running demo hub: its process, URL, users, password and state folder."""
+    """A running demo hub: its process, URL, users, the students' and the admin's passwords, state folder."""
 
     process: subprocess.Popen
     url: str
     users: tuple[str, ...]
-    password: str
+    password: str  # the students'
+    admin_password: str  # DEMO_ADMIN's alone
     state_dir: Path
     log_path: Path
+
+    def summary(self) -> str:
+        """How to sign in, printed at start: each password on a line of its own, the students' first."""
+        return (f"\nThe course hub is up (this machine only): {self.url}\n"
+                f"  users:    {', '.join(self.users)}\n"
+                f"  password: {self.password}  (the students': the same for every demo user above)\n"
+                f"  admin:    {DEMO_ADMIN} (collects quizzes and assignments)\n"
+                f"  admin password: {self.admin_password}  (the admin's alone: it opens every student's "
+                "answers; never give it to a student)\n"
+                f"  quiz server key: {self.state_dir / 'quiz-service' / 'server.key'} (quiz grade --server-key)\n"
+                f"  log:      {self.log_path}\nCtrl-C stops the hub, the proxy and every user's server.")
 
     def stop(self, timeout_s: float = 30.0) -> list[int]:
         """Stop the hub (SIGINT: it stops the proxy and every server); kill leftovers; return them."""
@@ -124,8 +180,8 @@ class DemoHub:
 
 
 def write_config(state_dir: Path, env: StudentEnvironment, port: int, users: tuple[str, ...],
-                 password: str) -> Path:
-    """Write the demo's settings (0600: they hold the password) and its ``jupyterhub_config.py``."""
+                 password: str, admin_password: str) -> Path:
+    """Write the demo's settings (0600: they hold both passwords) and its ``jupyterhub_config.py``."""
     from umirobot_edu.instructor.hub.config import find_proxy
 
     state_dir.mkdir(parents=True, exist_ok=True)
@@ -134,9 +190,11 @@ def write_config(state_dir: Path, env: StudentEnvironment, port: int, users: tup
         "environment_prefix": str(env.prefix), "interpreter_prefix": str(env.base_prefix()),
         "workspace_template": str(env.template), "proxy_command": find_proxy(proxy_search_dirs()),
         "hub_port": free_port(), "proxy_api_port": free_port(), "users": list(users), "password": password,
-        "admin": DEMO_ADMIN, "service_course": str(instructor_course()), "service_port": free_port(),
+        "admin": DEMO_ADMIN, "admin_password": admin_password,
+        "service_course": str(instructor_course()), "service_port": free_port(),
         "service_due": os.environ.get(ENV_DUE, ""),
         "service_max_upload_bytes": int(os.environ.get(ENV_MAX_UPLOAD) or 5_000_000),
+        "service_quotas": os.environ.get(ENV_QUOTAS, ""),
     }
     path = state_dir / SETTINGS
     fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o600)
@@ -150,7 +208,7 @@ def write_config(state_dir: Path, env: StudentEnvironment, port: int, users: tup
 
 
 def configure_demo(c, settings_path: str) -> None:
-    """The demo's hub config: :func:`.config.configure` plus the dummy authenticator, demo only."""
+    """The demo's hub config: :func:`.config.configure` plus the shared-password sign-in, demo only."""
     from umirobot_edu.instructor.hub.config import HubSettings, configure
 
     data = json.loads(Path(settings_path).read_text())
@@ -160,10 +218,14 @@ def configure_demo(c, settings_path: str) -> None:
         workspace_template=Path(data["workspace_template"]), proxy_command=data["proxy_command"],
         hub_port=data["hub_port"], proxy_api_port=data["proxy_api_port"],
         service_course=Path(data["service_course"]), service_port=data["service_port"],
-        service_due=data["service_due"], service_max_upload_bytes=data["service_max_upload_bytes"]))
-    # one shared password, printed at start: for a demo on loopback only, never for a class
-    c.JupyterHub.authenticator_class = "dummy"
-    c.DummyAuthenticator.password = data["password"]
+        service_due=data["service_due"], service_max_upload_bytes=data["service_max_upload_bytes"],
+        service_quotas=data.get("service_quotas", "")))
+    # JupyterHub's own SharedPasswordAuthenticator (5.3+): one password for the students, printed at
+    # start, and one of the admin's, refused for a student; each compared in constant time. For a
+    # demo on loopback only, never for a class (a student can sign in as another student).
+    c.JupyterHub.authenticator_class = "shared-password"
+    c.SharedPasswordAuthenticator.user_password = data["password"]
+    c.SharedPasswordAuthenticator.admin_password = data["admin_password"]
     c.Authenticator.allowed_users = set(data["users"]) | {data["admin"]}
     c.Authenticator.admin_users = {data["admin"]}
 
@@ -193,15 +255,14 @@ def start_demo(port: int, users: tuple[str, ...] = DEMO_USERS, source: Path | No
         raise DemoError("the demo hub cannot start:\n  " + "\n  ".join(missing))
     if not 0 < port < 65536:
         raise DemoError(f"--port must be a TCP port (1-65535), got {port}")
-    if not users or len(set(users)) != len(users):
-        raise DemoError(f"--users must name distinct users, got {users!r}")
+    users = check_users(tuple(users))
     state_dir = Path(state_dir or tempfile.mkdtemp(prefix="umirobot-hub-demo-"))
     if source is None:
-        log("hub: releasing the student edition (the hub serves it, never this repository) ...")
-        source = default_source(state_dir / "edition")
+        log("hub: releasing the student edition, every assignment (the hub serves it, never this repository) ...")
+        source = demo_source(state_dir / "edition")
     env = build_environment(source, cache_dir, log=log)
-    password = secrets.token_urlsafe(9)
-    config = write_config(state_dir, env, port, users, password)
+    password, admin = secrets.token_urlsafe(9), admin_password()
+    config = write_config(state_dir, env, port, users, password, admin)
     log_path = state_dir / "jupyterhub.log"
     url = f"http://127.0.0.1:{port}"
     with open(log_path, "ab") as log_file:
@@ -209,7 +270,7 @@ def start_demo(port: int, users: tuple[str, ...] = DEMO_USERS, source: Path | No
         hub = subprocess.Popen([sys.executable, "-m", "jupyterhub", "-f", str(config)], cwd=state_dir,
                                stdin=subprocess.DEVNULL, stdout=log_file, stderr=subprocess.STDOUT,
                                start_new_session=True)
-    demo = DemoHub(hub, url, tuple(users), password, state_dir, log_path)
+    demo = DemoHub(hub, url, tuple(users), password, admin, state_dir, log_path)
     try:
         _wait_ready(hub, url, log_path, timeout_s)
     except BaseException:
@@ -223,11 +284,7 @@ def run_demo(port: int, users: tuple[str, ...], source: Path | None, state_dir: 
     """Start the demo hub, print how to log in, and run until Ctrl-C or SIGTERM."""
     keep_state = state_dir is not None
     demo = start_demo(port, users, source, state_dir, cache_dir)
-    print(f"\nThe course hub is up (this machine only): {demo.url}\n"
-          f"  users:    {', '.join(demo.users)}\n  admin:    {DEMO_ADMIN} (collects quizzes and assignments)\n"
-          f"  password: {demo.password}  (the same for every demo user)\n"
-          f"  quiz server key: {demo.state_dir / 'quiz-service' / 'server.key'} (quiz grade --server-key)\n"
-          f"  log:      {demo.log_path}\nCtrl-C stops the hub, the proxy and every user's server.", flush=True)
+    print(demo.summary(), flush=True)
 
     def _terminate(signum, frame):
         raise KeyboardInterrupt
