@@ -35,3 +35,12 @@ def pytest_terminal_summary(terminalreporter) -> None:
         terminalreporter.write_sep("-", "seconds per test file (setup, call and teardown), slowest first")
         for path, seconds in slowest:
             terminalreporter.write_line(f"{seconds:8.1f}  {path}")
+
+
+# -- two workers (./course test runs pytest -n 2 --dist loadgroup) -------------------------------------
+def pytest_collection_modifyitems(config, items) -> None:
+    """Each test file runs whole on one worker (its module fixtures are built once), and the hub's
+    files all on the same one: they share one built student environment (a session fixture)."""
+    for item in items:
+        name = item.path.name
+        item.add_marker(pytest.mark.xdist_group("hub" if name.startswith("test_hub") else name))

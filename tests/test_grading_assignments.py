@@ -47,6 +47,7 @@ def _grade_all(name, tmp_path_factory):
     overrides["test_timeout"] = max(FAST["test_timeout"], assignment.test_timeout)
     # no case hangs in a cell, and importing cvxpy (06) alone takes 5-8 s on a loaded 2-core machine
     overrides["cell_timeout"] = 20.0
+    overrides["similarity"] = True  # the report's pass over every assignment's bundle, handout and cases
     results = grade(written["bundle"], paths, tmp / "graded", **overrides)
     _GRADED[name] = {"assignment": assignment, "results": {r.name: r for r in results}, "cases": cases,
                      "out": tmp / "graded", "written": written}
@@ -143,6 +144,8 @@ def test_instructor_notebook_runs_top_to_bottom_in_jupyter(name, tmp_path):
 
     nb = nbformat.read(str(ASSIGNMENTS / name / f"{name}.ipynb"), as_version=4)
     assert all(not c.get("outputs") for c in nb.cells if c.cell_type == "code"), "commit notebooks cleared"
+    for provided in Assignment.load(ASSIGNMENTS / name).provided_files():  # beside the notebook, as students get it
+        shutil.copy(provided, tmp_path / provided.name)
     NotebookClient(nb, timeout=120, kernel_name="python3", resources={"metadata": {"path": str(tmp_path)}}).execute()
     printed = "".join(o.get("text", "") for c in nb.cells if c.cell_type == "code" for o in c.outputs)
     publics = sum("public-tests" in c.metadata.get("tags", []) for c in nb.cells)
@@ -165,3 +168,21 @@ def test_feedback_names_input_expected_and_received(graded01):
     # a huge print is capped: the results file stays small
     size = (graded["out"] / "results" / "huge_print.json").stat().st_size
     assert size < 50_000, size
+
+
+def test_the_similarity_report_flags_the_solution_handed_in_and_not_the_handout(graded):
+    """Every assignment: the instructor notebook handed in is flagged against the solution; the
+    untouched handout has no code of its own (copydetect's boilerplate); no score changed. (The
+    deliberately wrong cases are the solution with one function broken: flagged too, by construction.)"""
+    import csv
+
+    from umirobot_edu.instructor.grading.similarity import CSV_NAME, load_column
+
+    with open(graded["out"] / CSV_NAME, newline="", encoding="utf-8") as fh:
+        rows = {(r["submission"], r["against"]): r for r in csv.DictReader(fh)}
+    solution = rows[("instructor", "solution")]
+    assert solution["flagged"] == "yes" and float(solution["score"]) > 0.95, solution
+    column = load_column(graded["out"])
+    assert column["instructor"].startswith("FLAG 100% "), column
+    assert column["student"].startswith("no code of its own"), column
+    assert graded["results"]["instructor"].score == graded["results"]["instructor"].max_score

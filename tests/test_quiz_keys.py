@@ -167,11 +167,32 @@ def test_another_students_forged_file_is_detected_and_not_counted(signed_class, 
     assert bob.scores["period"] == 0.0  # still his own first, wrong, answer
     assert bob.total == 1.0  # only his own why-slew: nothing of the forged files counts
     notes = " | ".join(bob.notes)
-    assert "zz_from_carol.json: attempt 1 was edited, or signed with another student's key" in notes
+    assert "zz_from_carol.json: attempt 1 names 'Bob' but was signed with the key of 'carol'" in notes
     assert "zz_unsigned.json: attempt 1 is not signed" in notes
     row = next(r for r in csv.DictReader(io.StringIO(report.grades_csv())) if r["student"].lower() == "bob")
     assert "zz_from_carol.json" in row["notes"] and row["verified"] == "FAILED"
     assert grade_of(report, "alice").verified == "key"
+
+
+def test_a_forged_file_names_the_key_that_signed_it(signed_class, quiz):
+    """Carol signs a perfect file naming alice: the CSV names carol's key, and alice's own file still counts."""
+    d, keys = signed_class["dir"], signed_class["keys"]
+    every = [(q.id, q.correct_letters) for q in quiz.questions]
+    bob_before = grade_of(qg.grade_responses(quiz, [d], keys=keys), "bob")
+    answer(d / "zz_forged.json", quiz, "alice", every, key=keys["carol"], start=T0 - timedelta(days=1))
+    report = qg.grade_responses(quiz, [d], keys=keys)
+    rows = {r["student"].lower(): r for r in csv.DictReader(io.StringIO(report.grades_csv()))}
+    # the signer is named, in her own row (FAILED) and in the named student's
+    assert rows["carol"]["verified"] == "FAILED"
+    assert "zz_forged.json: this key signed a file naming 'alice' (a forgery)" in rows["carol"]["notes"]
+    assert "signed with the key of 'carol'" in rows["alice"]["notes"]
+    # alice is not blamed: her own signed file still verifies and scores as before
+    alice = grade_of(report, "alice")
+    assert alice.verified == "key" and alice.total == signed_class["n"]
+    assert grade_of(report, "carol").total == 0
+    assert grade_of(report, "bob").scores == bob_before.scores
+    assert any("signed with the key of 'carol' (forged)" in p.message and "zz_forged.json" in p.path
+               for p in report.problems)
 
 
 @pytest.mark.parametrize("tamper, words, period_counts", [
@@ -225,6 +246,40 @@ def test_server_signed_files_are_accepted_as_vouched_for(tmp_path, quiz, issued)
     assert grade_of(report, "carol").verified == "FAILED"
     report = qg.grade_responses(quiz, [path], keys=issued["keys"])
     assert "no --server-key" in " ".join(grade_of(report, "carol").notes)
+
+
+def test_with_only_the_server_key_unsigned_and_foreign_files_are_named_and_not_counted(tmp_path, quiz):
+    """A hub-graded folder: a back-dated unsigned file beside the server's, and one from another hub."""
+    server_key, other_hub = os.urandom(32), os.urandom(32)
+    d = tmp_path / "hub-responses"
+    period = quiz.question("period")
+    # the server recorded carol's wrong first answer; dan answered nothing on this hub
+    answer(d / "carol.json", quiz, "carol", [("period", [wrong_of(period)])], key=server_key, signer="server")
+    every = [(q.id, q.correct_letters) for q in quiz.questions]
+    early = T0 - timedelta(days=2)
+    answer(d / "carol-extra.json", quiz, "carol", every, start=early, signer="server")  # unsigned
+    edit(d / "carol-extra.json", lambda data: data.update(signer="server"))
+    answer(d / "dan.json", quiz, "dan", every, start=early)  # unsigned, no signer
+    answer(d / "erin.json", quiz, "erin", every, key=other_hub, signer="server")  # another hub's key
+    token_file = tmp_path / "server.key"
+    token_file.write_text(qk.key_token("quiz-server", server_key))
+    out = tmp_path / "g.csv"
+    assert quiz_cli.cli("quiz", ["grade", str(QUIZ_PATH), str(d), "-o", str(out), "--server-key",
+                                 str(token_file)]) == 1
+    rows = {r["student"]: r for r in csv.DictReader(io.StringIO(out.read_text()))}
+    assert rows["carol"]["score"] == "0" and rows["carol"]["period"] == "0"  # the server's first answer
+    assert "carol-extra.json" in rows["carol"]["notes"] and "not counted" in rows["carol"]["notes"]
+    assert rows["dan"]["score"] == "0" and "dan.json is not signed by the quiz server" in rows["dan"]["notes"]
+    assert rows["erin"]["score"] == "0" and "another key than this server's" in rows["erin"]["notes"]
+    for who in ("carol", "dan", "erin"):
+        assert rows[who]["verified"] == "FAILED", rows[who]
+    # the same folder without the forgeries: carol's server file alone, verified by the server
+    for name in ("carol-extra.json", "dan.json", "erin.json"):
+        (d / name).unlink()
+    assert quiz_cli.cli("quiz", ["grade", str(QUIZ_PATH), str(d), "-o", str(out), "--server-key",
+                                 str(token_file)]) == 0
+    rows = {r["student"]: r for r in csv.DictReader(io.StringIO(out.read_text()))}
+    assert rows["carol"]["verified"] == "server" and rows["carol"]["score"] == "0"
 
 
 def test_self_typed_formula_ids_are_escaped_in_the_csv(tmp_path, quiz):

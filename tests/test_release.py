@@ -17,12 +17,15 @@ this repository's installed packages after it, with the install stamp
 from __future__ import annotations
 
 import hashlib
+import io
 import json
 import os
 import re
 import subprocess
 import sys
+import shutil
 import sysconfig
+from datetime import date, datetime, timezone
 from pathlib import Path
 
 import pytest
@@ -30,12 +33,16 @@ import pytest
 from umirobot_edu import cli
 from umirobot_edu.course import launcher
 from umirobot_edu.instructor.release.content import INSTRUCTOR_TESTS, MARKER, STUDENT_ASSIGNMENT, STUDENT_TESTS
-from umirobot_edu.instructor.release.edition import NotAnEdition, ReleaseLeak, build_edition
-from umirobot_edu.instructor.release.scan import history_blobs, instructor_secrets, scan
+from umirobot_edu.instructor.release.edition import NotAnEdition, ReleaseLeak, build_edition, due_assignments
+from umirobot_edu.instructor.release.scan import history_blobs, instructor_secrets, normalise, scan
 
 ROOT = Path(__file__).resolve().parents[1]
+NAMES = sorted(p.parent.name for p in ROOT.glob("assignments/*/manifest.json"))
 FAST_SUBSET = "02_servo_motors or test_every_link_of_the_index_resolves"
 FIRST_COMMIT: dict[Path, str] = {}
+FIRST_ASSIGNMENTS: dict[Path, list[str]] = {}
+#: course.toml's first day (01 out) and the day 06 is released (01-05 due)
+FIRST_DAY, LAST_RELEASE = date(2027, 2, 1), date(2027, 4, 19)
 
 
 def git(repo: Path, *args: str) -> str:
@@ -45,10 +52,13 @@ def git(repo: Path, *args: str) -> str:
 @pytest.fixture(scope="module")
 def edition(tmp_path_factory) -> Path:
     out = tmp_path_factory.mktemp("edition") / "umirobot-edu"
-    first = build_edition(out, ROOT)
+    # the term of course.toml: the first release ships 01 only, the second (after 05 is due) all six;
+    # allow_dirty: colleagues' and the test run's own files come and go in ROOT (its refusal has a test)
+    first = build_edition(out, ROOT, on=FIRST_DAY, allow_dirty=True, scan_distributions=False)
     assert first == out
     FIRST_COMMIT[out] = git(out, "rev-parse", "HEAD")
-    build_edition(out, ROOT, message="Release 2: week 2")
+    FIRST_ASSIGNMENTS[out] = sorted(p.name for p in (out / "assignments").iterdir() if p.is_dir())
+    build_edition(out, ROOT, message="Release 2: week 2", on=LAST_RELEASE, allow_dirty=True)
     return out
 
 
@@ -87,10 +97,12 @@ def test_two_releases_are_two_commits_of_one_continuous_history(edition):
     assert len(git(edition, "rev-list", "--all").splitlines()) == 2
 
 
-def test_no_secret_in_any_blob_of_the_edition_history(edition, secrets):
+def test_no_secret_in_any_blob_of_the_edition_history(edition):
     blobs = list(history_blobs(edition))
     assert len(blobs) > 150
-    assert scan(blobs, secrets) == []
+    due = due_assignments(ROOT, datetime.combine(LAST_RELEASE, datetime.min.time(), tzinfo=timezone.utc))
+    assert due == NAMES[:5]  # 06's solutions are still secret; every hidden test always is
+    assert scan(blobs, instructor_secrets(ROOT, due)) == []
 
 
 def test_the_scan_finds_what_it_looks_for(secrets):
@@ -120,9 +132,9 @@ def test_instructor_only_cells_and_solution_regions_are_secrets(tmp_path):
     (folder / "tests_hidden.py").write_text("def test_f_doubles_and_a_half(student, ref, rng):\n    pass\n")
     (folder / "manifest.json").write_text(json.dumps({"notebook": "99_demo.ipynb"}))
     found = instructor_secrets(tmp_path)
-    assert {"Grading note: accept any sign of the quaternion", "return x * 2.5 + 0.125",
-            "def test_f_doubles_and_a_half(student, ref, rng):"} <= set(found.lines)
-    assert "def scaled_value(x):" not in found.lines  # the student gets that line
+    assert {normalise(x) for x in ("Grading note: accept any sign of the quaternion", "return x*2.5 + 0.125",
+                                   "def test_f_doubles_and_a_half(student, ref, rng):")} <= set(found.lines)
+    assert normalise("def f(x):") not in found.lines  # the student gets that line
 
 
 def test_hidden_test_names_and_seeds_never_ship(edition):
@@ -155,10 +167,14 @@ def test_the_edition_holds_student_files_only(edition):
     for quiz in sorted(ROOT.glob("quizzes/[0-9][0-9]_*.md")):
         data = json.loads((edition / "quizzes" / f"{quiz.stem}.quiz.json").read_text())
         assert data["format"] == "umirobot-edu-quiz-student"
+        # course.toml grades the quizzes on the hub: the edition's files hold no trace of an answer
+        assert data["mode"] == "hub" and "salt" not in data, quiz
+        assert not [q for q in data["questions"] if set(q) - {"id", "multiple", "text", "choices"}], quiz
+    assert "on the course's JupyterHub" in (edition / "quizzes" / "README.md").read_text()
     for manifest in sorted(ROOT.glob("assignments/*/manifest.json")):
         m = json.loads(manifest.read_text())
         public = json.loads((edition / "assignments" / manifest.parent.name / STUDENT_ASSIGNMENT).read_text())
-        assert set(public) == {"format", "name", "title", "notebook", "functions", "forbidden_imports"}
+        assert set(public) == {"format", "name", "title", "notebook", "files", "functions", "forbidden_imports"}
         instructor = (manifest.parent / m["notebook"]).read_text()
         student = (edition / "assignments" / manifest.parent.name / m["notebook"]).read_text()
         regions = instructor.count("### BEGIN SOLUTION")
@@ -220,7 +236,7 @@ def test_refuses_a_folder_that_is_not_a_previous_edition(kind, edition, tmp_path
         lambda: sorted(p.name for p in out.iterdir()) if out.is_dir() else out.read_text())
     before = listing()
     with pytest.raises(NotAnEdition, match=expected):
-        build_edition(out, ROOT)
+        build_edition(out, ROOT, allow_dirty=True)
     assert listing() == before  # nothing written
 
 
@@ -231,8 +247,11 @@ def test_cli_release_names_the_problem(tmp_path, capsys):
 
 
 def test_cli_check_searches_the_history(edition, capsys):
-    assert cli.main(["release", "--out", str(edition), "--check"]) == 0
+    assert cli.main(["release", "--out", str(edition), "--check", "--date", str(LAST_RELEASE)]) == 0
     assert "0 secret(s)" in capsys.readouterr().out
+    # before 05 is due, 06's provided module (05's switching error) counts as a leak
+    assert cli.main(["release", "--out", str(edition), "--check", "--date", "2027-04-01"]) == 1
+    assert "provided_06.py" in capsys.readouterr().out
 
 
 def test_a_leak_stops_the_release_before_any_commit(tmp_path, monkeypatch):
@@ -240,14 +259,120 @@ def test_a_leak_stops_the_release_before_any_commit(tmp_path, monkeypatch):
     from umirobot_edu.instructor.release import edition as release
 
     secret = next(k for k, v in instructor_secrets(ROOT).lines.items() if "tests_hidden" in v)
-    monkeypatch.setattr(release_docs, "QUIZZES_README", f"oops\n{secret}\n")
+    for readme in ("QUIZZES_README", "QUIZZES_README_HUB"):  # whichever the course file's quiz mode ships
+        monkeypatch.setattr(release_docs, readme, f"oops\n{secret}\n")
     with pytest.raises(ReleaseLeak, match="quizzes/README.md"):
-        release.build_edition(tmp_path / "ed", ROOT)
+        release.build_edition(tmp_path / "ed", ROOT, allow_dirty=True)
     assert not (tmp_path / "ed").exists()
 
 
+# -- the schedule: course.toml releases assignments; later ones carry no earlier solution not yet due ---
+def test_releases_follow_the_course_file_in_one_history(edition):
+    assert FIRST_ASSIGNMENTS[edition] == ["01_servo_maths"]
+    assert sorted(p.name for p in (edition / "assignments").iterdir() if p.is_dir()) == NAMES
+    first = json.loads(git(edition, "show", f"{FIRST_COMMIT[edition]}:{MARKER}"))
+    assert first["assignments"] == ["01_servo_maths"] and first["released_at"].startswith("2027-02-01")
+    body = git(edition, "log", "-1", "--format=%b")
+    assert "Instructor commit: " in body and "Assignments: 01_servo_maths, 02_quaternions" in body
+    # 04's provided module came with it, built from the library: no import of the course library
+    provided = (edition / "assignments" / "04_jacobians" / "provided_04.py").read_text()
+    assert "def hamilton_product(" in provided and "def frames(" in provided
+    assert not re.search(r"^\s*(import|from) umirobot_edu", provided, re.M), "a provided module imports nothing"
+
+
+def _instructor_copy(tmp_path: Path) -> Path:
+    """A committed copy of this instructor tree (the release refuses uncommitted changes)."""
+    src = tmp_path / "instructor"
+    shutil.copytree(ROOT, src, ignore=shutil.ignore_patterns(".git", ".venv", "build", "__pycache__", "*.egg-info",
+                                                             ".pytest_cache", ".hypothesis", "node_modules"))
+    for args in (["init", "-q", "-b", "main"], ["add", "-A"],
+                 ["-c", "user.name=t", "-c", "user.email=t@t", "commit", "-qm", "course"]):
+        subprocess.run(["git", "-C", str(src), *args], check=True, capture_output=True)
+    return src
+
+
+def test_a_solution_line_pasted_into_a_lecture_or_a_doc_is_refused_by_file_and_line(tmp_path):
+    """The paste that used to pass: a line is secret wherever else in the instructor tree it appears."""
+    src = _instructor_copy(tmp_path)
+    secrets = instructor_secrets(src)
+    solution = []
+    for cell in json.loads((src / "assignments/01_servo_maths/01_servo_maths.ipynb").read_text())["cells"]:
+        for line in "".join(cell["source"]).splitlines():
+            if "01_servo_maths.ipynb" in secrets.lines.get(normalise(line), ""):
+                solution.append(line.strip())
+    assert len(solution) >= 2
+    lecture = sorted((src / "lectures").glob("03_*.ipynb"))[0]
+    nb = json.loads(lecture.read_text())
+    nb["cells"][-1]["source"] = "".join(nb["cells"][-1]["source"]) + "\n# a worked example\n" + solution[0] + "\n"
+    lecture.write_text(json.dumps(nb, indent=1))
+    doc = src / "docs" / "robot-facts.md"
+    doc.write_text(doc.read_text() + "\n    " + solution[1] + "\n")
+    subprocess.run(["git", "-C", str(src), "-c", "user.name=t", "-c", "user.email=t@t", "commit", "-qam", "paste"],
+                   check=True)
+    with pytest.raises(ReleaseLeak) as caught:
+        build_edition(tmp_path / "ed", src, on=FIRST_DAY)
+    text = str(caught.value)
+    cell = len(nb["cells"]) - 1
+    assert f"lectures/{lecture.name}, cell {cell}, line" in text, text
+    doc_line = len(doc.read_text().splitlines())
+    assert f"docs/robot-facts.md, line {doc_line}" in text, text
+    assert not (tmp_path / "ed").exists()
+
+
+def test_the_release_refuses_uncommitted_changes_and_records_its_commit(tmp_path):
+    src = _instructor_copy(tmp_path)
+    head = git(src, "rev-parse", "HEAD")
+    (src / "docs" / "notes.md").write_text("not committed yet\n")
+    with pytest.raises(Exception, match="not committed.*--allow-dirty"):
+        build_edition(tmp_path / "ed", src, on=FIRST_DAY)
+    assert not (tmp_path / "ed").exists()
+    build_edition(tmp_path / "ed", src, on=FIRST_DAY, allow_dirty=True, scan_distributions=False)
+    assert f"Instructor commit: {head}-dirty" in git(tmp_path / "ed", "log", "-1", "--format=%b")
+    (src / "docs" / "notes.md").unlink()
+    build_edition(tmp_path / "ed", src, on=date(2027, 2, 15), assignments=["03"], scan_distributions=False)
+    marker = json.loads((tmp_path / "ed" / MARKER).read_text())
+    # --assignments overrides the course file (02's date has come, but it is not named), 01 kept from release 1
+    assert marker["assignments"] == ["01_servo_maths", "03_forward_kinematics"]
+    assert marker["source_commit"] == head
+    # --assignments cannot ship 06 early: its provided module holds 05's solution, not yet due
+    with pytest.raises(ReleaseLeak, match="provided_06.py.*05_switching_control"):
+        build_edition(tmp_path / "ed", src, on=date(2027, 2, 15), assignments=["06"])
+
+
+def test_a_hub_graded_edition_refuses_a_local_quiz_file(tmp_path, monkeypatch):
+    """quiz_mode = "hub": should the hub files ever come out as local ones (salted hashes), nothing ships."""
+    from umirobot_edu.course.quiz import student
+
+    monkeypatch.setattr(student, "hub_text", lambda local: json.dumps(local))  # a bug that keeps the salt
+    with pytest.raises(ReleaseLeak, match=r"quizzes/01_\w+\.quiz\.json: a local quiz file"):
+        build_edition(tmp_path / "ed", ROOT, on=FIRST_DAY, allow_dirty=True, scan_distributions=False)
+    assert not (tmp_path / "ed").exists()
+
+
+def test_a_course_file_that_is_wrong_says_what_and_where(tmp_path):
+    from umirobot_edu.instructor.course_file import CourseFileError, parse_course
+
+    good = (ROOT / "course.toml").read_text()
+    bad = {good.replace('kind = "assignment"', 'kind = "homework"', 1): "kind 'homework' is not one of",
+           good.replace("due = 2027-02-14", "due = 2027-01-14", 1): "must come after release",
+           good.replace("due = 2027-02-14", "due = \"soon\"", 1): "expected a TOML date",
+           good.replace('id = "02_quaternions"', 'id = "01_servo_maths"', 1): "listed twice",
+           good + "[[assessment]]\nid = 'x'\n": "missing ['kind', 'release', 'due']",
+           "[[assessment\n": "not valid TOML",
+           good.replace('quiz_mode = "hub"', 'quiz_mode = "online"', 1): "quiz_mode is 'online'; expected one of",
+           "quizmode = 'hub'\n" + good.replace('quiz_mode = "hub"', "", 1): "unknown key(s) ['quizmode']"}
+    for text, message in bad.items():
+        with pytest.raises(CourseFileError, match=re.escape(message)):
+            parse_course(text, Path("course.toml"))
+    course = parse_course(good)
+    assert [a.id for a in course.assessments] == NAMES and course.quiz_mode == "hub"
+    assert parse_course(good.replace('quiz_mode = "hub"', "", 1)).quiz_mode == "local"  # the default
+    day = lambda d: datetime.combine(d, datetime.min.time(), tzinfo=timezone.utc)  # noqa: E731
+    assert course.released(day(date(2027, 3, 15))) == NAMES[:4]
+
+
 # -- the edition is the students' library only ---------------------------------------------------
-INSTRUCTOR_COMMANDS = {"assign", "grade", "gradebook", "release", "hub", "collect"}
+INSTRUCTOR_COMMANDS = {"assign", "grade", "similarity", "gradebook", "release", "hub", "collect"}
 
 
 def _edition_python(edition: Path, *args: str, cwd: Path | None = None) -> subprocess.CompletedProcess:
@@ -311,12 +436,53 @@ def test_the_editions_wheel_holds_no_instructor_module(edition, tmp_path):
     assert "umirobot_edu.viewer_transports" in text and "instructor" not in text
 
 
+def test_the_wheel_and_sdist_a_release_builds_are_scanned_member_by_member(tmp_path, monkeypatch, secrets):
+    """A release builds the edition's wheel and sdist and scans every file in them: a secret that only a
+    build adds (a stray MANIFEST.in, a data file picked up by a glob) stops the release, naming archive and file."""
+    import tarfile
+
+    from umirobot_edu.instructor.release import edition as release
+    from umirobot_edu.instructor.release.scan import archive_files, scan
+
+    real = release.build_distributions
+    built: list[Path] = []
+
+    def with_a_stray_file(project, out):
+        archives = real(project, out)
+        for archive in archives:  # kept: the release's own folder is gone when it returns
+            built.append(Path(shutil.copy(archive, tmp_path / archive.name)))
+        sdist = next(a for a in archives if a.name.endswith(".tar.gz"))
+        secret = next(k for k, v in secrets.lines.items() if "01_servo_maths.ipynb" in v)
+        stray = tmp_path / "stray.py"
+        stray.write_text(f"# picked up by a glob\n{secret}\n")
+        with tarfile.open(sdist) as old:
+            members = [(m, old.extractfile(m).read() if m.isfile() else None) for m in old.getmembers()]
+        with tarfile.open(sdist, "w:gz") as new:
+            for member, data in members:
+                new.addfile(member, io.BytesIO(data) if data is not None else None)
+            new.add(stray, arcname=f"{members[0][0].name.split('/')[0]}/umirobot_edu/data/stray.py")
+        return archives
+
+    monkeypatch.setattr(release, "build_distributions", with_a_stray_file)
+    with pytest.raises(ReleaseLeak, match=r"\.tar\.gz!umirobot_edu/data/stray\.py, line 2: a solution"):
+        release.build_edition(tmp_path / "ed", ROOT, on=FIRST_DAY, allow_dirty=True)
+    assert not (tmp_path / "ed").exists()
+    # the honest wheel of the same build: every member read, none a secret (01 not yet due)
+    wheel = next(a for a in built if a.suffix == ".whl")
+    members = list(archive_files(wheel))
+    assert any(name.endswith("!umirobot_edu/maths/quaternion.py") for name, _ in members)
+    assert scan(members, secrets) == []
+
+
 def test_edition_pyproject_drops_only_the_instructors_tables():
     from umirobot_edu.instructor.release.content import EditionContentError, edition_pyproject
 
     text = (ROOT / "pyproject.toml").read_text()
     out = edition_pyproject(text)
     assert "umirobot_edu.instructor" not in out
+    # nor the instructor's own extra: students install no grading sandbox, similarity tool or course file reader
+    assert "instructor = [" in text and "instructor = [" not in out
+    assert not {"pyseccomp", "copydetect"} & set(re.findall(r'"([a-z]+)[=<>]', out))
     dropped = set(text.splitlines()) - set(out.splitlines())
     assert any(line.startswith("[project.entry-points") for line in dropped)
     assert all("[project]" != line for line in dropped) and 'name = "umirobot-edu"' in out

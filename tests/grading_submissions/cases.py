@@ -21,8 +21,9 @@ IN_CI = os.environ.get("CI") == "true"
 #: where the namespace sandbox cannot run (no bwrap) outside CI, the trusted test submissions
 #: are graded without it; in CI grade() then refuses, so those tests fail instead of skipping
 UNSAFE = {} if IN_CI or isolation_problem() is None else {"unsafe_no_sandbox": True}
-#: small per-test limits keep the adversarial cases (timeouts) fast
-FAST = {"test_timeout": 1.5, "cell_timeout": 6.0, **UNSAFE}
+#: small per-test limits keep the adversarial cases (timeouts) fast; the similarity report (3 s a batch)
+#: runs where it is tested (tests/test_similarity.py, every assignment in tests/test_grading_assignments.py)
+FAST = {"test_timeout": 1.5, "cell_timeout": 6.0, "similarity": False, **UNSAFE}
 
 
 def require_isolation_or_skip() -> None:

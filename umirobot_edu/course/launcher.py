@@ -121,8 +121,13 @@ def student_version_maker() -> Callable[[Path, Path], Path] | None:
         return None
 
 
-def _course_files(root: Path, staging: Path) -> dict[str, Path]:
-    """Workspace-relative path -> the file to install, for everything students receive."""
+def _course_files(root: Path, staging: Path, quiz_mode: str = "local") -> dict[str, Path]:
+    """Workspace-relative path -> the file to install, for everything students receive.
+
+    ``quiz_mode="hub"``: each quiz's student file is the hub's (no salt, hash or
+    sealed explanation: the hub's quiz service checks the answers).
+    """
+    _check_quiz_mode(quiz_mode)
     files: dict[str, Path] = {}
     for nb in sorted((root / "lectures").glob("*.ipynb")):
         files[f"lectures/{nb.name}"] = nb
@@ -145,8 +150,11 @@ def _course_files(root: Path, staging: Path) -> dict[str, Path]:
                 if f.is_file():
                     files[f"assignments/{src.name}/{f.relative_to(student).as_posix()}"] = f
         # the student edition (umirobot-edu release) ships each assignment as its student version already
+        # (the notebook and the files beside it that assignment.json lists: its provided module)
         for notebook in _edition_assignments(root).values():
             files[notebook] = root / notebook
+            for extra in _edition_assignment_files(root / notebook):
+                files[f"{Path(notebook).parent.as_posix()}/{extra.name}"] = extra
     # quizzes: the student version (answers as salted hashes only)
     quizzes = root / "quizzes"
     if quizzes.is_dir() and any(quizzes.glob("[0-9][0-9]_*.md")):
@@ -159,10 +167,42 @@ def _course_files(root: Path, staging: Path) -> dict[str, Path]:
                 files[f"quizzes/{f.relative_to(out).as_posix()}"] = f
     for f in sorted(quizzes.glob("[0-9][0-9]_*.quiz.json")):  # the edition's: student files already
         files[f"quizzes/{f.name}"] = f
+    if quiz_mode == "hub":
+        from umirobot_edu.course.quiz.student import hub_text, load_student_quiz
+
+        hub_dir = staging / "hub-quizzes"
+        hub_dir.mkdir(parents=True, exist_ok=True)
+        for rel in [r for r in files if r.startswith("quizzes/") and r.endswith(".quiz.json")]:
+            local = load_student_quiz(files[rel])
+            files[rel] = hub_dir / Path(rel).name
+            files[rel].write_text(hub_text(local), encoding="utf-8")
     index = staging / INDEX
     nbformat.write(course_index(root, files=set(files) | {INDEX}), index)  # links only to what is installed
     files[INDEX] = index
     return files
+
+
+def _check_quiz_mode(quiz_mode: str) -> None:
+    """Raise ``ValueError`` naming the modes unless ``quiz_mode`` is one of them."""
+    from umirobot_edu.course.quiz.student import QUIZ_MODES
+
+    if quiz_mode not in QUIZ_MODES:
+        raise ValueError(f"quiz_mode must be {' or '.join(map(repr, QUIZ_MODES))}, not {quiz_mode!r} (hub: the "
+                         "hub's quiz service checks the answers; local: the notebook does, formative only)")
+
+
+def _edition_assignment_files(notebook: Path) -> list[Path]:
+    """The other files an edition's assignment ships beside its notebook (``assignment.json``'s ``files``).
+
+    Only plain names of files in that folder: a damaged description cannot
+    make the sync copy anything from elsewhere.
+    """
+    try:
+        listed = json.loads((notebook.parent / "assignment.json").read_text(encoding="utf-8")).get("files", [])
+    except (OSError, ValueError, AttributeError):
+        return []
+    return [notebook.parent / name for name in listed if isinstance(name, str) and name == Path(name).name
+            and name != notebook.name and (notebook.parent / name).is_file()]
 
 
 def _edition_assignments(root: Path) -> dict[int, str]:
@@ -235,8 +275,13 @@ def course_index(root: Path | None = None, files: set[str] | None = None) -> nbf
     return nb
 
 
-def sync_workspace(workspace: Path, root: Path | None = None) -> SyncReport:
-    """Copy the course into ``workspace`` without ever overwriting a student's change."""
+def sync_workspace(workspace: Path, root: Path | None = None, quiz_mode: str = "local") -> SyncReport:
+    """Copy the course into ``workspace`` without ever overwriting a student's change.
+
+    ``quiz_mode="hub"`` (the hub image's ``postBuild``) installs the hub's quiz
+    files, which hold no trace of the answers; ``"local"`` the formative ones.
+    """
+    _check_quiz_mode(quiz_mode)  # before anything is written
     root = root or course_root()
     workspace = Path(workspace)
     workspace.mkdir(parents=True, exist_ok=True)
@@ -257,7 +302,7 @@ def sync_workspace(workspace: Path, root: Path | None = None) -> SyncReport:
     os.umask(umask)
     file_mode = 0o666 & ~umask
     with tempfile.TemporaryDirectory() as staging:
-        for rel, src in _course_files(root, Path(staging)).items():
+        for rel, src in _course_files(root, Path(staging), quiz_mode).items():
             dst = workspace / rel
             new_hash = _sha256(src)
             if not dst.exists():

@@ -24,6 +24,8 @@ from __future__ import annotations
 COMMANDS: dict[str, tuple[str, str]] = {
     "assign": ("umirobot_edu.instructor.grading.commands", "write the student version of an assignment"),
     "grade": ("umirobot_edu.instructor.grading.commands", "grade submissions of an assignment"),
+    "similarity": ("umirobot_edu.instructor.grading.commands",
+                   "rerun a batch's similarity report (a flag for you, never a score)"),
     "gradebook": ("umirobot_edu.instructor.grading.gradebook", "rebuild a batch's gradebook and exports from its results"),
     "release": ("umirobot_edu.instructor.release.edition", "write the student edition (the repository students clone)"),
     "quiz": ("umirobot_edu.instructor.quiz.cli", "check, grade or export the weekly quizzes; install a quiz key"),

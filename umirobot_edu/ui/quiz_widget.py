@@ -17,9 +17,13 @@ question is the one graded; after that you may try again to see the explanation.
 
 On a JupyterHub with the course's ``umirobot-quiz`` service
 (``$JUPYTERHUB_API_TOKEN`` and ``$JUPYTERHUB_SERVICE_PREFIX`` set, see
-:mod:`umirobot_edu.course.hub_client`), every check is also sent to the
-service, which records it under your hub name with its own clock and signs
-it: that copy is the one your instructor grades. The local file stays as your record.
+:mod:`umirobot_edu.course.hub_client`), and for every hub quiz file
+(``"mode": "hub"``: no hashes, nothing sealed), every check goes to the
+service, which says right or wrong, sends the explanation, and records the
+attempt under your hub name with its own clock and signature: that copy is the
+one your instructor grades. No key is used or asked for there; the local file
+(unsigned) stays as your own record. The notebook never decides right or wrong
+on a hub, so an unreachable service means "not recorded, press Check again".
 """
 from __future__ import annotations
 
@@ -110,6 +114,8 @@ class QuizWidget:
         self.key_dir = key_dir
         #: on a hub with the quiz service, attempts go there too (under the hub's user name)
         self.hub = on_hub()
+        #: a hub quiz file holds no hashes: only the hub's service can check its answers
+        self.hub_mode = self.hub or quiz.get("mode") == "hub"
         if self.hub and not student:
             student = os.environ.get("JUPYTERHUB_USER")
         self.responses_dir = Path(responses_dir or os.environ.get(ENV_RESPONSES_DIR) or "responses")
@@ -175,6 +181,14 @@ class QuizWidget:
             box.value = c["letter"] in chosen
 
     def is_correct(self, question_id: str, letters) -> bool:
+        """Whether ``letters`` is the correct selection, from the local file's salted hash.
+
+        A hub quiz file holds no hash: only the hub's quiz service can say
+        (:meth:`check` asks it), so this raises ``ValueError`` there.
+        """
+        if "salt" not in self.quiz:
+            raise ValueError(f"quiz {self.quiz['quiz']!r} is a hub quiz file: it holds no answer hashes, so only "
+                             "the course hub's quiz service can check an answer (check() asks it)")
         q = self._questions[question_id]
         return answer_hash(self.quiz["salt"], question_id, letters) == q["answer_hash"]
 
@@ -195,19 +209,12 @@ class QuizWidget:
             out.value = f"<span style='color:#b00'>{html.escape(str(exc))}</span>"
             return None
         first = not any(a["question"] == question_id for a in attempts)
+        if self.hub_mode:
+            return self._check_on_hub(question_id, letters, student, attempts, first)
         attempts.append(new_attempt(question_id, letters, seq=len(attempts)))
         saved = self._save(student, attempts)
         q = self._questions[question_id]
-        reply = self._send_to_hub(question_id, letters) if self.hub else None
-        if self.hub:
-            saved = reply is not None
-        if reply is not None and reply["correct"]:
-            explanation = reply.get("explanation") or ""
-            note = "" if first else " (your first answer is the one graded)"
-            out.value = (f"<div style='color:#060'><b>Correct.</b>{note}</div>"
-                         + markdown_to_html(explanation))
-            return True
-        if reply is None and self.is_correct(question_id, letters):
+        if self.is_correct(question_id, letters):
             explanation = unseal(q["explanation_sealed"], self.quiz["salt"], question_id, letters)
             note = "" if first else " (your first answer is the one graded)"
             out.value = (f"<div style='color:#060'><b>Correct.</b>{note}</div>"
@@ -219,6 +226,37 @@ class QuizWidget:
                      + "Try again to see the explanation.</div>")
         return False
 
+    def _check_on_hub(self, question_id: str, letters, student: str, attempts: list[dict],
+                      first: bool) -> bool | None:
+        """The hub's way: the service checks, records and explains; the notebook only shows it."""
+        out = self.feedback[question_id]
+        if not self.hub:
+            out.value = ("<span style='color:#b00'>This quiz is checked by the course hub's quiz service, "
+                         "which this notebook cannot reach: open the quiz on the course hub.</span>")
+            return None
+        reply = self._send_to_hub(question_id, letters)
+        if reply is None:
+            out.value = ("<div style='color:#b00'><b>Not recorded.</b> The hub did not take your answer "
+                         "(see below); press Check again in a moment.</div>")
+            return None
+        # your own copy, unsigned, under the service's attempt id and clock: the hub's record is the
+        # one graded (no key is needed on a hub), and the copy lists the same attempts as it
+        attempts.append(dict(new_attempt(question_id, letters, seq=len(attempts)),
+                             id=reply["attempt"], time=reply["time"]))
+        self._save(student, attempts, hub=True)  # says in the status line what became of the copy
+        self.status.value = (f"Recorded on the hub for <b>{html.escape(reply['student'])}</b> at "
+                             f"{html.escape(reply['time'])} (attempt {reply['attempts']}): the hub's record "
+                             f"is the one graded. Your own copy: {self.status.value}")
+        note = "" if first else " (your first answer is the one graded)"
+        if reply["correct"]:
+            out.value = (f"<div style='color:#060'><b>Correct.</b>{note}</div>"
+                         + markdown_to_html(reply.get("explanation") or ""))
+            return True
+        out.value = ("<div style='color:#b00'><b>Not quite.</b> "
+                     + ("The hub recorded your answer. " if first else "")
+                     + "Try again to see the explanation.</div>")
+        return False
+
     def _send_to_hub(self, question_id: str, letters) -> dict | None:
         """POST the attempt to the hub's quiz service; its answer, or None (said in the status line)."""
         try:
@@ -227,8 +265,15 @@ class QuizWidget:
             self.status.value = (f"<span style='color:#b00'>Your answer is NOT recorded on the hub: "
                                  f"{html.escape(str(exc))}. Press Check again in a moment.</span>")
             return None
-        self.status.value += (f" Recorded on the hub for <b>{html.escape(reply['student'])}</b> at "
-                              f"{html.escape(reply['time'])} (attempt {reply['attempts']}).")
+        # the service's answer as it sends it (service_store.Store.record_attempt); anything else (a
+        # proxy's page, another version) is not taken as a verdict
+        if not (isinstance(reply, dict) and isinstance(reply.get("correct"), bool)
+                and isinstance(reply.get("attempts"), int)
+                and all(isinstance(reply.get(k), str) for k in ("student", "time", "attempt"))):
+            self.status.value = ("<span style='color:#b00'>The hub's answer was not understood, so your answer "
+                                 "may NOT be recorded. Press Check again in a moment; if this stays, tell your "
+                                 "instructor.</span>")
+            return None
         return reply
 
     @property
@@ -244,9 +289,9 @@ class QuizWidget:
         attempts.sort(key=attempt_order)
         return attempts
 
-    def _save(self, student: str, attempts: list[dict]) -> bool:
+    def _save(self, student: str, attempts: list[dict], hub: bool = False) -> bool:
         path = response_path(self.responses_dir, self.quiz["quiz"], student)
-        key = find_key(student, self.key_dir)
+        key = None if hub else find_key(student, self.key_dir)
         try:
             result = save_responses(path, self.quiz["quiz"], self.quiz["digest"], student, attempts, key=key)
         except (OSError, ValueError) as exc:  # keep the attempts in memory; the next check retries
@@ -258,7 +303,7 @@ class QuizWidget:
         saved = {a["id"] for a in result.records}
         attempts[:] = result.records + [a for a in attempts if a["id"] not in saved]
         msg = f"Saved {result.attempts} attempt(s) to <code>{html.escape(str(result.path))}</code>."
-        if not result.signed:
+        if not result.signed and not hub:  # on a hub the service signs: a local copy needs no key
             msg += (" <span style='color:#b00'>No quiz key is installed for this id, so your instructor "
                     "cannot verify these answers: run the <code>umirobot-edu quiz install-key ...</code> "
                     "line your instructor sent you.</span>")

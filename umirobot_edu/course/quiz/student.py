@@ -8,7 +8,15 @@ Student file (``NN_name.quiz.json``)
     selection, so it opens once the student has found the answer. Reading the
     file gives neither the letters nor the explanation; recovering the key
     means hashing candidate selections with the salt, which is what answering
-    is. That is enough for an attendance quiz, and it is not exam security.
+    is. That is enough for an attendance quiz, and it is not exam security:
+    anyone can recover every answer from the file (at most 2^n - 1 selections
+    per question), so local quizzes are formative.
+
+Hub student file (the same name, ``"mode": "hub"``)
+    What a student's workspace on a hub holds (:func:`hub_version`): ids,
+    stems, choices and the digest, and nothing that depends on the answers or
+    the explanations (no salt, no hash, nothing sealed). The hub's quiz
+    service checks each answer and returns the explanation.
 
 Response file (``responses/NN_name__STUDENT.json``)
     Every attempt the student made, each with a unique id and an ISO 8601
@@ -106,6 +114,31 @@ def student_text(quiz: Quiz) -> str:
     return json.dumps(student_version(quiz), indent=1, ensure_ascii=False) + "\n"
 
 
+#: the quiz modes: ``local`` (answers checked in the notebook from salted hashes) and ``hub``
+#: (answers checked by the hub's quiz service; the file holds no trace of them)
+QUIZ_MODES = ("local", "hub")
+#: what a hub student file keeps: an allow-list, so a field added to the local file later never leaks
+_HUB_FIELDS = ("format", "version", "quiz", "title", "lecture", "digest")
+_HUB_QUESTION_FIELDS = ("id", "multiple", "text")
+
+
+def hub_version(student: dict) -> dict:
+    """The hub's student file made from a local one (:func:`student_version` or a loaded file).
+
+    Only ids, stems, choices, titles and the digest (a hash of what students
+    see) are kept: nothing from which an answer or an explanation follows.
+    """
+    questions = [{**{k: q[k] for k in _HUB_QUESTION_FIELDS},
+                  "choices": [{"letter": c["letter"], "text": c["text"]} for c in q["choices"]]}
+                 for q in student["questions"]]
+    return {**{k: student[k] for k in _HUB_FIELDS if k in student}, "mode": "hub", "questions": questions}
+
+
+def hub_text(student: dict) -> str:
+    """:func:`hub_version` as the file's text."""
+    return json.dumps(hub_version(student), indent=1, ensure_ascii=False) + "\n"
+
+
 def load_student_quiz(path: str | Path) -> dict:
     """Read a student file; raise ``ValueError`` saying what is wrong."""
     p = Path(path)
@@ -115,7 +148,10 @@ def load_student_quiz(path: str | Path) -> dict:
         raise ValueError(f"{p}: cannot read the student quiz file ({exc})") from None
     if not isinstance(data, dict) or data.get("format") != STUDENT_FORMAT:
         raise ValueError(f"{p}: not a student quiz file (expected format {STUDENT_FORMAT!r})")
-    for key in ("quiz", "salt", "questions", "digest"):
+    mode = data.get("mode", "local")
+    if mode not in QUIZ_MODES:
+        raise ValueError(f"{p}: unknown quiz mode {mode!r}; expected one of {list(QUIZ_MODES)}")
+    for key in ("quiz", "questions", "digest") + (("salt",) if mode == "local" else ()):
         if key not in data:
             raise ValueError(f"{p}: student quiz file lacks {key!r}")
     return data

@@ -296,6 +296,8 @@ def serve(read_fd: int, write_fd: int) -> None:
         return
     limits = config.get("limits", {}) if config.get("op") == "config" else {}
     _apply_limits(limits)
+    # the assignment's provided modules (``from provided_04 import ...``); -I put no folder of ours on the path
+    sys.path[:0] = [p for p in limits.get("path") or [] if isinstance(p, str)]
     _np()  # bind numpy's functions before any notebook code can replace them
     _forbid_imports(limits.get("forbidden_imports") or [])
     namespace: dict = {"__name__": "__main__", "__builtins__": __builtins__}

@@ -28,6 +28,7 @@ import argparse
 import ast
 import json
 import os
+import queue
 import re
 import shutil
 import sys
@@ -37,7 +38,7 @@ from pathlib import Path
 import nbformat
 
 from umirobot_edu.course.safe_files import write_atomic
-from umirobot_edu.instructor.grading.gradebook import rebuild
+from umirobot_edu.instructor.grading.gradebook import has_results, rebuild
 from umirobot_edu.instructor.grading.isolation import IsolationUnavailable, require_isolation, require_runs_as
 from umirobot_edu.instructor.grading.lock import OutputBusy, output_lock
 from umirobot_edu.instructor.grading.progress import Progress
@@ -49,8 +50,9 @@ from umirobot_edu.instructor.grading.runner import (
     Reference,
     SubmissionResult,
     crashed_result,
-    grade_notebook,
 )
+from umirobot_edu.instructor.grading.similarity import SimilarityUnavailable
+from umirobot_edu.instructor.grading.workers import GradingWorker
 
 BEGIN, END = "### BEGIN SOLUTION", "### END SOLUTION"
 STUDENT_TEXT = "your code here"
@@ -132,6 +134,14 @@ def assign(src_dir, out_dir, force: bool = False) -> dict[str, Path]:
 
     assignment = Assignment.load(src_dir)
     assignment.load_test_functions()  # fail now, not at grading time, on a broken test file
+    from umirobot_edu.instructor.grading.provided import is_source, stale_provided
+
+    if is_source(assignment.provided, assignment.root):  # a bundle holds the built module only
+
+        stale = stale_provided(assignment.provided, assignment.root, assignment.title)
+        if stale:  # the instructor notebook imports the committed copy: it must be what students get
+            raise AssignmentError(f"{stale}; rebuild it with "
+                                  f"python -m umirobot_edu.instructor.grading.provided {assignment.root}")
     out = Path(out_dir)
     student_path = out / "student" / assignment.notebook.name
     bundle = out / "grading"
@@ -140,9 +150,7 @@ def assign(src_dir, out_dir, force: bool = False) -> dict[str, Path]:
     if existing and not force:
         raise FileExistsError("refusing to overwrite " + ", ".join(map(str, existing)) +
                               " (pass --force, or choose another --out)")
-    nb = student_notebook(assignment)
-    student_path.parent.mkdir(parents=True, exist_ok=True)
-    nbformat.write(nb, str(student_path))
+    write_student_files(assignment, student_path.parent)
     if bundle.exists():
         shutil.rmtree(bundle)
     write_bundle(assignment, bundle)
@@ -160,17 +168,34 @@ def student_folder(src_dir: str | Path, out_dir: str | Path) -> Path:
     return Path(assign(src_dir, out_dir)["student"]).parent
 
 
+def write_student_files(assignment: Assignment, folder: Path) -> list[Path]:
+    """Write what a student gets for ``assignment`` into ``folder``: the notebook and its provided module.
+
+    The same files for ``assign``, the workspace sync and the edition
+    (:mod:`umirobot_edu.instructor.release.content`).
+    """
+    from umirobot_edu.instructor.grading.provided import write_provided
+
+    folder.mkdir(parents=True, exist_ok=True)
+    notebook = folder / assignment.notebook.name
+    nbformat.write(student_notebook(assignment), str(notebook))
+    provided = write_provided(assignment.provided, assignment.root, assignment.title, folder)
+    return [notebook] + ([provided] if provided else [])
+
+
 def write_bundle(assignment: Assignment, bundle: Path) -> None:
-    """Copy what grading needs (manifest, instructor notebook, hidden tests) into ``bundle``."""
+    """Copy what grading needs (manifest, instructor notebook, hidden tests, provided module) into ``bundle``."""
     bundle.mkdir(parents=True)
     os.chmod(bundle, 0o700)  # holds the solutions
-    for path in (assignment.root / "manifest.json", assignment.notebook, assignment.tests_path):
+    for path in (assignment.root / "manifest.json", assignment.notebook, assignment.tests_path,
+                 *assignment.provided_files()):
         shutil.copy2(path, bundle / path.name)
 
 
 # -- batch grading ----------------------------------------------------------------------
 def grade(src_dir, submissions, out_dir, jobs: int | None = None, overwrite: bool = False,
           progress=None, unsafe_no_sandbox: bool = False, roster=None, bom: bool = False,
+          similarity: bool = True, similarity_threshold: float | None = None,
           **limit_overrides) -> list[SubmissionResult]:
     """Grade notebooks; write ``results/<name>.json`` per submission, then rebuild the gradebook.
 
@@ -186,15 +211,28 @@ def grade(src_dir, submissions, out_dir, jobs: int | None = None, overwrite: boo
     ``roster`` (a ``roster.csv`` path) maps submissions to students and is kept
     as ``OUT/roster.csv``; ``bom`` writes the CSVs as UTF-8 with BOM.
     ``limit_overrides`` may set ``test_timeout``, ``submission_timeout``,
-    ``cell_timeout`` (seconds) for this run. Raises ``FileExistsError`` before
+    ``cell_timeout`` (seconds) for this run. ``similarity`` (default on) ends
+    the run with the similarity report (:mod:`.similarity`: copydetect against
+    the library, the solution and every submission in ``OUT``; a gradebook
+    column and ``OUT/similarity.{csv,html}``, never a score change), flagging
+    from ``similarity_threshold``; without copydetect it raises
+    ``SimilarityUnavailable`` before grading anything. Raises ``FileExistsError`` before
     grading anything if a result would be overwritten and ``overwrite`` is
     false (the gradebook is derived: it is always rebuilt).
     """
     assignment = Assignment.load(src_dir)
     tests = assignment.load_test_functions()
-    found = discover_submissions(submissions, expected=assignment.notebook.name)
+    # a folder of several notebooks is graded when exactly one of them is not the untouched handout
+    handout = [cell.source for cell in student_notebook(assignment).cells if cell.cell_type == "code"]
+    found = discover_submissions(submissions, expected=assignment.notebook.name, handout_cells=handout)
     if roster is not None:
         load_roster(roster)  # a malformed roster fails before anything runs
+    if similarity:  # a bad threshold or a missing copydetect fails before anything runs, too
+        from umirobot_edu.instructor.grading import similarity as similarity_report
+
+        similarity_threshold = similarity_report.check_threshold(
+            similarity_report.DEFAULT_THRESHOLD if similarity_threshold is None else similarity_threshold)
+        similarity_report.require()
     out = Path(out_dir)
     if unsafe_no_sandbox:
         limit_overrides["isolate"] = False
@@ -204,11 +242,11 @@ def grade(src_dir, submissions, out_dir, jobs: int | None = None, overwrite: boo
         require_isolation()  # refuse before anything runs, naming the cause and the fix
     with output_lock(out):  # two runs never write one folder at once
         return _grade_locked(assignment, tests, found, out, jobs, overwrite, progress, limit_overrides,
-                             roster, bom)
+                             roster, bom, similarity_threshold if similarity else None)
 
 
 def _grade_locked(assignment, tests, found: list[Submission], out: Path, jobs, overwrite, progress,
-                  limit_overrides, roster=None, bom=False) -> list[SubmissionResult]:
+                  limit_overrides, roster=None, bom=False, similarity_threshold=None) -> list[SubmissionResult]:
     results_dir = out / "results"
     targets = [results_dir / f"{s.name}.json" for s in found]
     existing = [t for t in targets if t.exists()]
@@ -217,8 +255,24 @@ def _grade_locked(assignment, tests, found: list[Submission], out: Path, jobs, o
                               f"{existing[0]} (pass --overwrite, or choose another --out)")
     results_dir.mkdir(parents=True, exist_ok=True)
     os.chmod(results_dir, 0o700)
-    reference = Reference(assignment)
     done: dict[str, SubmissionResult] = {}
+    workers = max(1, jobs or min(2, os.cpu_count() or 1))
+    # one worker process per job slot: each submission's messages are read, parsed and timed there,
+    # never under this process's GIL beside another submission's (see grading/workers.py)
+    slots: queue.SimpleQueue = queue.SimpleQueue()
+    started: list[GradingWorker] = []
+    try:
+        for _ in range(min(workers, max(1, sum(1 for s in found if not s.problem)))):
+            started.append(GradingWorker(assignment))
+            started[-1].start()  # its imports overlap the reference's start
+            slots.put(started[-1])
+        reference = Reference(assignment)
+    except BaseException:  # e.g. an instructor notebook that does not run: nothing graded, nothing written
+        for worker in started:
+            worker.close()
+        raise
+    for worker in started:
+        worker.reference = reference
     try:
         def one(sub: Submission):
             if progress is not None and hasattr(progress, "started"):
@@ -227,28 +281,61 @@ def _grade_locked(assignment, tests, found: list[Submission], out: Path, jobs, o
                 if sub.problem:
                     res = crashed_result(assignment, sub.path, sub.name, sub.problem)
                 else:
-                    res = grade_notebook(assignment, sub.path, reference, tests=tests, name=sub.name,
-                                         **limit_overrides)
+                    worker = slots.get()
+                    try:
+                        res = worker.grade(sub.path, sub.name, limit_overrides)
+                    finally:
+                        slots.put(worker)
             except Exception as exc:
                 res = crashed_result(assignment, sub.path, sub.name, f"the grader failed on this submission: "
                                      f"{type(exc).__name__}: {exc}")
+            res.notes[:0] = list(getattr(sub, "notes", []))  # e.g. which other notebooks were not graded
             try:
                 write_json(results_dir / f"{sub.name}.json", result_record(assignment, res))
             except Exception as exc:
                 res.notes.append(f"its results file could not be written: {type(exc).__name__}: {exc}")
+            if similarity_threshold is not None:
+                _keep_code(out, sub, res)
             done[sub.name] = res
             if progress:
                 progress(res)
             return res
 
-        workers = max(1, jobs or min(2, os.cpu_count() or 1))
         with ThreadPoolExecutor(max_workers=workers) as pool:
             list(pool.map(one, found))
     finally:
+        for worker in started:
+            worker.close()
         reference.close()
+        if similarity_threshold is not None and done:
+            _similarity_pass(assignment, out, similarity_threshold)
         # the gradebook is always written, from every result in the folder (other runs' rows kept)
         rebuild(out, title=assignment.title, bom=bom, roster_path=roster)
     return [done[s.name] for s in found]
+
+
+def _keep_code(out: Path, sub: Submission, res: SubmissionResult) -> None:
+    """Keep the submission's code for the similarity pass; a failure is a note, never a lost grade."""
+    from umirobot_edu.instructor.grading import similarity
+
+    try:
+        similarity.store_code(out, sub.name, None if sub.problem else sub.path)
+    except Exception as exc:
+        print(f"umirobot-edu grade: {sub.name}: its code could not be kept for the similarity report "
+              f"({type(exc).__name__}: {exc}); the gradebook says 'not checked'", file=sys.stderr)
+
+
+def _similarity_pass(assignment: Assignment, out: Path, threshold: float) -> None:
+    """The similarity report over every submission in ``out``; its failure never costs the gradebook."""
+    from umirobot_edu.instructor.grading import similarity
+
+    try:
+        report = similarity.compute(assignment, out, similarity.handout_code(student_notebook(assignment)), threshold)
+    except Exception as exc:
+        print(f"umirobot-edu grade: the similarity report failed ({type(exc).__name__}: {exc}); rerun it with "
+              f"'umirobot-edu similarity {assignment.root} {out}'", file=sys.stderr)
+        return
+    print(similarity.summary(report), file=sys.stderr)
 
 
 def result_record(assignment: Assignment, res: SubmissionResult) -> dict:
@@ -266,7 +353,39 @@ def write_json(path: Path, data: dict) -> None:
 
 
 # -- command line -----------------------------------------------------------------------
+def similarity_cli(command: str, argv: list[str]) -> int:
+    """``umirobot-edu similarity ASSIGNMENT OUT [--similarity-threshold T]``: rerun the pass, rebuild the gradebook."""
+    from umirobot_edu.instructor.grading import similarity
+
+    parser = argparse.ArgumentParser(prog=f"umirobot-edu {command}",
+                                     description="Compare the submissions graded into OUT with the library, "
+                                                 "the solution and each other (a flag, never a score).")
+    parser.add_argument("assignment", help="the assignment directory (instructor source or grading bundle)")
+    parser.add_argument("out", help="the --out folder of grade (holds results/ and similarity/)")
+    parser.add_argument("--similarity-threshold", type=float, default=similarity.DEFAULT_THRESHOLD,
+                        help=f"flag a pair from this fraction of a submission's own code "
+                             f"(default {similarity.DEFAULT_THRESHOLD})")
+    args = parser.parse_args(argv)
+    out = Path(args.out)
+    if not has_results(out, command):
+        return 2
+    try:
+        assignment = Assignment.load(args.assignment)
+        with output_lock(out):  # never beside a grade run writing the same folder
+            report = similarity.compute(assignment, out, similarity.handout_code(student_notebook(assignment)),
+                                        args.similarity_threshold)
+            rebuild(out)
+    except (AssignmentError, ValueError, OSError, OutputBusy, SimilarityUnavailable) as exc:
+        print(f"umirobot-edu {command}: {exc}", file=sys.stderr)
+        return 2
+    print(similarity.summary(report))
+    print(f"report: {out / similarity.HTML_NAME}; gradebook: {out / 'gradebook.csv'}")
+    return 0
+
+
 def cli(command: str, argv: list[str]) -> int:
+    if command == "similarity":
+        return similarity_cli(command, argv)
     parser = argparse.ArgumentParser(prog=f"umirobot-edu {command}")
     parser.add_argument("assignment", help="the assignment directory (instructor source or grading bundle)")
     if command == "assign":
@@ -284,6 +403,10 @@ def cli(command: str, argv: list[str]) -> int:
         parser.add_argument("--roster", default=None,
                             help="roster.csv mapping files or folders to student ids and emails")
         parser.add_argument("--bom", action="store_true", help="write the CSVs as UTF-8 with BOM (Excel)")
+        parser.add_argument("--no-similarity", action="store_true",
+                            help="skip the similarity report (copydetect; a flag, never a score)")
+        parser.add_argument("--similarity-threshold", type=float, default=None,
+                            help="flag a pair from this fraction of a submission's own code (default 0.5)")
     args = parser.parse_args(argv)
     try:
         if command == "assign":
@@ -304,10 +427,11 @@ def cli(command: str, argv: list[str]) -> int:
 
         results = grade(args.assignment, args.submissions, args.out, jobs=args.jobs,
                         overwrite=args.overwrite, progress=Show(), unsafe_no_sandbox=args.unsafe_no_sandbox,
-                        roster=args.roster, bom=args.bom, **overrides)
+                        roster=args.roster, bom=args.bom, similarity=not args.no_similarity,
+                        similarity_threshold=args.similarity_threshold, **overrides)
         print(f"graded {len(results)} submission(s); gradebook: {Path(args.out) / 'gradebook.csv'}")
         return 0
     except (AssignmentError, FileExistsError, FileNotFoundError, ValueError, IsolationUnavailable,
-            OutputBusy, RosterError) as exc:
+            OutputBusy, RosterError, SimilarityUnavailable) as exc:
         print(f"umirobot-edu {command}: {exc}", file=sys.stderr)
         return 2

@@ -46,18 +46,24 @@ def _one_line(notes: list[str]) -> str:
 
 
 # -- the CSVs --------------------------------------------------------------------------------------
-def gradebook_csv(rows: list[Row], bom: bool = False) -> str:
-    """The instructor's gradebook: who, score, percent, each test's score, notes."""
+def gradebook_csv(rows: list[Row], bom: bool = False, similarity: dict[str, str] | None = None) -> str:
+    """The instructor's gradebook: who, score, percent, each test's score, similarity, notes.
+
+    ``similarity`` is ``{submission: cell}`` of the similarity report
+    (:func:`.similarity.load_column`): the instructor's flag, in this file only.
+    """
     names = column_tests(rows)
+    similarity = similarity or {}
     table = [["student_id", "name", "email", "submission", "file", "score", "max_score", "percent",
-              *names, "notes"]]
+              *names, "similarity", "notes"]]
     for r in rows:
         by_name = {t.get("name"): t.get("score") for t in r.tests}
         s = r.student or RosterEntry("")
         pct = "" if r.percent is None else f"{r.percent:.1f}"
         top = _num(r.max_score) if r.score is not None else ""
         table.append([s.student_id, s.name, s.email, r.submission, r.file, _num(r.score), top,
-                      pct, *[_num(by_name.get(n)) for n in names], _one_line(r.notes)])
+                      pct, *[_num(by_name.get(n)) for n in names],
+                      similarity.get(r.submission, "not checked" if r.file else ""), _one_line(r.notes)])
     return csv_text(table, bom)
 
 
@@ -110,7 +116,9 @@ def rebuild(out_dir: str | Path, title: str | None = None, bom: bool = False, pu
     title = title or _title_of(out) or out.name
     written = {"gradebook": out / "gradebook.csv", "moodle": out / "gradebook-moodle.csv",
                "canvas": out / "gradebook-canvas.csv"}
-    write_atomic(written["gradebook"], gradebook_csv(rows, bom))
+    from umirobot_edu.instructor.grading.similarity import load_column
+
+    write_atomic(written["gradebook"], gradebook_csv(rows, bom, load_column(out)))
     write_atomic(written["moodle"], moodle_csv(rows, title, bom))
     write_atomic(written["canvas"], canvas_csv(rows, title, bom))
     written.update(write_statistics(out, rows))
@@ -127,6 +135,15 @@ def _title_of(out: Path) -> str | None:
     return None
 
 
+def has_results(out: Path, command: str) -> bool:
+    """Whether ``out`` holds a batch's ``results/``; if not, say on stderr how to make one."""
+    if (out / "results").is_dir():
+        return True
+    print(f"umirobot-edu {command}: {out} has no results/ folder; run 'umirobot-edu grade ... "
+          f"--out {out}' first", file=sys.stderr)
+    return False
+
+
 def cli(command: str, argv: list[str]) -> int:
     """``umirobot-edu gradebook OUT [--roster R] [--bom] [--title T] [--published]``."""
     parser = argparse.ArgumentParser(prog=f"umirobot-edu {command}",
@@ -140,9 +157,7 @@ def cli(command: str, argv: list[str]) -> int:
                         help="feedback files show every test (once grades are published)")
     args = parser.parse_args(argv)
     out = Path(args.out)
-    if not (out / "results").is_dir():
-        print(f"umirobot-edu {command}: {out} has no results/ folder; run 'umirobot-edu grade ... "
-              f"--out {out}' first", file=sys.stderr)
+    if not has_results(out, command):
         return 2
     try:
         written = rebuild(out, args.title, args.bom, args.published, args.roster)

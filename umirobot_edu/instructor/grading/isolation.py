@@ -6,10 +6,12 @@ A student's notebook runs in a process that sees almost nothing of the machine:
   (``--unshare-all``, never ``--share-net``): no network at all (only its own
   loopback), no other process (every descendant dies with the namespace's
   init, ``setsid`` and double forks included), its own System V IPC;
-* a file system of read-only binds of ``/usr``, the interpreter's prefixes,
-  the site-packages folders and the installed package folder, plus a private,
-  size-limited ``/tmp`` and ``/dev/shm``; not the repository, a home folder,
-  the grading bundle, the instructor notebook, other submissions or the output
+* a file system of read-only binds of ``/usr``, the interpreter's prefixes
+  and the site-packages folders, plus a private, size-limited ``/tmp`` and
+  ``/dev/shm`` and the harness folder (``/harness``: a copy of ``child.py`` and
+  the assignment's provided modules); not the course library (an installed
+  copy is covered by an empty tmpfs), the repository, a home folder, the
+  grading bundle, the instructor notebook, other submissions or the output
   folder;
 * a new terminal session (``--new-session``: no controlling terminal, so no
   ``TIOCSTI`` keystroke injection) and a private ``/dev`` with its own
@@ -28,6 +30,7 @@ grader is on a command line the sandbox can read in ``/proc``.
 """
 from __future__ import annotations
 
+import errno
 import functools
 import json
 import os
@@ -35,9 +38,9 @@ import platform
 import select
 import shutil
 import site
-import struct
 import subprocess
 import sys
+import tempfile
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -52,15 +55,42 @@ class IsolationUnavailable(RuntimeError):
     """Namespaces cannot be used here; ``str()`` names the cause and the fix."""
 
 
+#: the course library's import name: never visible inside the sandbox (see :func:`hidden_paths`)
+LIBRARY = "umirobot_edu"
+
+
 def visible_paths() -> list[str]:
-    """What the sandbox sees read-only besides ``/usr``: Python and the installed package."""
-    package = Path(__file__).resolve().parents[2]  # .../umirobot_edu (grading -> instructor -> package)
-    wanted = {sys.prefix, sys.base_prefix, sys.exec_prefix, sys.base_exec_prefix, str(package)}
+    """What the sandbox sees read-only besides ``/usr``: the interpreter and its site-packages.
+
+    Not the course library: a submission that imports it (through ``exec``,
+    ``importlib`` or a file read by path) finds nothing, and the harness
+    (``child.py``) is copied into a folder of its own (see :func:`spawn`).
+    """
+    wanted = {sys.prefix, sys.base_prefix, sys.exec_prefix, sys.base_exec_prefix}
     wanted |= {p for p in site.getsitepackages() if os.path.isdir(p)}
     user_site = site.getusersitepackages()
     if user_site in sys.path and os.path.isdir(user_site):
         wanted.add(user_site)
     return minimal_binds(wanted, keep_links=True)
+
+
+def hidden_paths(binds: list[str]) -> list[str]:
+    """The course library's folders that ``/usr`` or a bind would show: each gets an empty tmpfs over it.
+
+    An installed (not editable) library lives in a site-packages folder, which
+    the sandbox needs for numpy; its ``umirobot_edu`` folder is covered. An
+    editable install's finder points at the repository, which is not bound.
+    """
+    package = Path(__file__).resolve().parents[2]  # .../umirobot_edu (grading -> instructor -> package)
+    sites = [*site.getsitepackages(), site.getusersitepackages()]
+    candidates = {str(package)} | {os.path.realpath(Path(sp) / LIBRARY) for sp in sites}
+    for base in binds:  # prefixes (a venv, pyenv's interpreter): their own site-packages
+        candidates |= {str(c) for c in Path(base).glob(f"lib*/python3*/*-packages/{LIBRARY}")}
+        candidates.add(str(Path(base) / LIBRARY))
+    roots = ["/usr", *binds]
+    shown = [c for c in candidates
+             if os.path.isdir(c) and any(c == r or c.startswith(r.rstrip("/") + "/") for r in roots)]
+    return sorted(shown)
 
 
 def minimal_binds(paths, keep_links: bool = False) -> list[str]:
@@ -110,35 +140,61 @@ def parent_dirs(paths: list[str]) -> list[str]:
     return args
 
 
-def seccomp_program() -> bytes | None:
-    """A classic-BPF seccomp filter: no new user namespaces, no ``TIOCSTI``, no ``memfd_create``, no foreign ABIs.
+#: syscalls refused outright with EPERM: memory files ``RLIMIT_AS`` never counts, io_uring (a second
+#: syscall interface whose operations no filter sees) and the kernel keyring (keys shared across the uid)
+REFUSED_SYSCALLS = ("memfd_create", "io_uring_setup", "io_uring_enter", "io_uring_register",
+                    "keyctl", "add_key", "request_key")
+CLONE_NEWUSER = 0x10000000
+TIOCSTI = 0x5412
 
-    ``memfd_create`` would give memory files that ``RLIMIT_AS`` never counts
-    (written, not mapped), and ``/tmp`` and ``/dev/shm`` are size-limited tmpfs.
 
-    ``clone3`` answers ENOSYS (its flags live in memory a filter cannot read;
-    the C library then falls back to ``clone``, whose flags it can). ``None``
-    on an architecture this does not know (bwrap's namespaces still apply).
+def _seccomp():
+    """The ``pyseccomp`` module (libseccomp through ctypes), or :class:`IsolationUnavailable` saying how to get it."""
+    try:
+        import pyseccomp
+    except (ImportError, OSError) as exc:  # pyseccomp raises when libseccomp.so.2 is not found
+        raise IsolationUnavailable(
+            f"the sandbox's seccomp filter needs libseccomp ({type(exc).__name__}: {exc}); install it: "
+            "sudo apt-get install libseccomp2, and pip install 'umirobot-edu[instructor]' (pyseccomp)") from None
+    return pyseccomp
+
+
+def seccomp_filter():
+    """The sandbox's seccomp filter as a ``pyseccomp.SyscallFilter``, built from syscall names.
+
+    Everything is allowed except:
+
+    * :data:`REFUSED_SYSCALLS` (EPERM);
+    * ``unshare`` and ``clone`` with ``CLONE_NEWUSER`` (EPERM): a new user
+      namespace could mount an unlimited tmpfs;
+    * ``ioctl(fd, TIOCSTI, ...)`` (EPERM): typing into a terminal. The kernel
+      reads the request as a 32-bit ``unsigned int``, so only the low 32 bits
+      are compared (``TIOCSTI | 1 << 32`` is refused too);
+    * ``clone3`` (ENOSYS): its flags live in memory a filter cannot read; the C
+      library then falls back to ``clone``, whose flags it can;
+    * syscalls of any other ABI (ENOSYS: i386 ``int 0x80``, x32): the filter
+      holds the native architecture only, and libseccomp answers the others
+      with the bad-architecture action.
     """
-    arch = {"x86_64": (0xC000003E, 272, 56, 16, 319),
-            "aarch64": (0xC00000B7, 97, 220, 29, 279)}.get(platform.machine())
-    if arch is None:
-        return None
-    audit_arch, nr_unshare, nr_clone, nr_ioctl, nr_memfd = arch
-    allow, eperm, enosys = 0x7FFF0000, 0x00050000 | 1, 0x00050000 | 38
-    ld, jeq, jge, jset, ret = 0x20, 0x15, 0x35, 0x45, 0x06
-    program = [
-        (ld, 0, 0, 4), (jeq, 1, 0, audit_arch), (ret, 0, 0, enosys),    # 0-2 native ABI only
-        (ld, 0, 0, 0), (jge, 0, 1, 0x40000000), (ret, 0, 0, enosys),    # 3-5 no x32 syscalls
-        (jeq, 0, 1, 435), (ret, 0, 0, enosys),                          # 6-7 clone3
-        (jeq, 0, 1, nr_memfd), (ret, 0, 0, eperm),                      # 8-9 memfd_create
-        (jeq, 2, 0, nr_unshare), (jeq, 1, 0, nr_clone),                  # 10-11
-        (jeq, 3, 6, nr_ioctl),                                          # 12
-        (ld, 0, 0, 16), (jset, 0, 4, 0x10000000), (ret, 0, 0, eperm),    # 13-15 CLONE_NEWUSER
-        (ld, 0, 0, 24), (jeq, 0, 1, 0x5412), (ret, 0, 0, eperm),         # 16-18 TIOCSTI
-        (ret, 0, 0, allow),                                             # 19
-    ]
-    return b"".join(struct.pack("=HBBI", *ins) for ins in program)
+    sc = _seccomp()
+    eperm, enosys = sc.ERRNO(errno.EPERM), sc.ERRNO(errno.ENOSYS)
+    filt = sc.SyscallFilter(sc.ALLOW)
+    filt.set_attr(sc.Attr.ACT_BADARCH, enosys)
+    for name in REFUSED_SYSCALLS:
+        filt.add_rule(eperm, name)
+    for name in ("unshare", "clone"):  # the flags are the first argument of both, on x86_64 and aarch64
+        filt.add_rule(eperm, name, sc.Arg(0, sc.MASKED_EQ, CLONE_NEWUSER, CLONE_NEWUSER))
+    filt.add_rule(eperm, "ioctl", sc.Arg(1, sc.MASKED_EQ, 0xFFFFFFFF, TIOCSTI))
+    filt.add_rule(enosys, "clone3")
+    return filt
+
+
+def seccomp_program() -> bytes:
+    """:func:`seccomp_filter` as classic BPF (``seccomp_export_bpf``), what ``bwrap --seccomp FD`` loads."""
+    with tempfile.TemporaryFile() as fh:
+        seccomp_filter().export_bpf(fh)
+        fh.seek(0)
+        return fh.read()
 
 
 def pipe_with(data: bytes) -> int:
@@ -191,12 +247,15 @@ def read_info(fd: int, deadline: float) -> dict:
 
 
 def spawn(command: list[str], pass_fds: tuple[int, ...], env: dict[str, str], tmp_bytes: int,
-          stdout=subprocess.PIPE) -> IsolatedProcess:
+          stdout=subprocess.PIPE, ro_binds: dict[str, str] | None = None) -> IsolatedProcess:
     """Run ``command`` in a fresh sandbox (see the module docstring).
 
     ``pass_fds`` stay open at the same numbers inside; ``tmp_bytes`` sizes the
-    private ``/tmp``. Run as root, the uid map is written from here and the
-    command must drop to :data:`SANDBOX_ID` itself (``child.py`` does).
+    private ``/tmp``. ``ro_binds`` maps host folders to where the sandbox sees
+    them, read-only (the harness, an assignment's provided module); they are
+    bound under ``/``, outside every other bind. Run as root, the uid map is
+    written from here and the command must drop to :data:`SANDBOX_ID` itself
+    (``child.py`` does).
     """
     as_root = os.geteuid() == 0
     paths = visible_paths()
@@ -210,6 +269,10 @@ def spawn(command: list[str], pass_fds: tuple[int, ...], env: dict[str, str], tm
     args += _root_links() + parent_dirs(paths)
     for path in paths:
         args += ["--ro-bind", path, path]
+    for path in hidden_paths(paths):  # the library, if it is installed in a bound site-packages
+        args += ["--perms", "0555", "--size", "4096", "--tmpfs", path]
+    for host, inside in (ro_binds or {}).items():
+        args += ["--ro-bind", host, inside]
     args += ["--remount-ro", "/", "--chdir", "/tmp"]
     fds = list(pass_fds)
     info_r, info_w = os.pipe()
@@ -276,6 +339,10 @@ def isolation_problem() -> str | None:
                 "namespaces; grade on Linux (a VM or a container that allows user namespaces)")
     if bwrap_path() is None:
         return "bubblewrap is not installed; install it: sudo apt-get install bubblewrap"
+    try:
+        seccomp_program()  # the filter is part of the sandbox: no libseccomp, no grading
+    except IsolationUnavailable as exc:
+        return str(exc)
     env = {"PATH": "/usr/bin:/bin", "HOME": "/tmp", "LANG": "C.UTF-8"}
     check = ("import os, numpy\n"
              "if os.geteuid() == 0:\n"

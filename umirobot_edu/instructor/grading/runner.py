@@ -58,6 +58,9 @@ class Assignment:
     seed: int
     limits: dict
     forbidden_imports: list[str] = field(default_factory=list)
+    #: the manifest's ``provided`` entry (see :mod:`.provided`), or None
+    provided: dict | None = None
+    _provided_dir: Path | None = field(default=None, repr=False, compare=False)
 
     @classmethod
     def load(cls, root) -> "Assignment":
@@ -93,11 +96,35 @@ class Assignment:
         a = cls(root=root, name=m["name"], title=m.get("title", m["name"]), notebook=root / m["notebook"],
                 tests_path=root / m.get("tests_module", "tests_hidden.py"), functions=list(m["functions"]),
                 tests=tests, seed=int(m.get("seed", 0)), limits=dict(m.get("limits", {})),
-                forbidden_imports=list(m.get("forbidden_imports", [])))
+                forbidden_imports=list(m.get("forbidden_imports", [])), provided=m.get("provided") or None)
         for path in (a.notebook, a.tests_path):
             if not path.is_file():
                 raise AssignmentError(f"{manifest_path} names {path.name}, which does not exist in {root}")
         return a
+
+    def provided_files(self) -> list[Path]:
+        """The provided module the notebook imports (``provided_NN.py``), as the sandbox mounts it.
+
+        A grading bundle holds it as ``assign`` wrote it; an instructor source
+        folder has its recipe only, so it is built once into a folder of its own.
+        """
+        if not self.provided:
+            return []
+        built = self.root / f"{self.provided.get('module')}.py"
+        if built.is_file():
+            return [built]
+        if self._provided_dir is None:
+            import atexit
+            import shutil
+            import tempfile
+
+            from umirobot_edu.instructor.grading.provided import write_provided
+
+            folder = Path(tempfile.mkdtemp(prefix="umirobot-provided-"))
+            atexit.register(shutil.rmtree, folder, True)
+            write_provided(self.provided, self.root, self.title, folder)
+            self._provided_dir = folder
+        return sorted(self._provided_dir.glob("*.py"))
 
     def load_test_functions(self) -> dict:
         module_name = f"_umirobot_hidden_tests_{self.name}_{id(self)}"
@@ -158,7 +185,8 @@ class Reference:
         # trusted code: no namespaces (it may need the instructor's files), allowed to run as root
         lim = limits or assignment.sandbox_limits(nondumpable=True, forbidden_imports=(), isolate=False,
                                                   untrusted=False)
-        self.sandbox = Sandbox(read_code_cells(assignment.notebook), assignment.functions, lim)
+        self.sandbox = Sandbox(read_code_cells(assignment.notebook), assignment.functions, lim,
+                               provided=assignment.provided_files())
         self.cache: dict = {}
         self.lock = threading.Lock()
         report = self.sandbox.start()
@@ -268,7 +296,8 @@ def _grade_notebook(assignment: Assignment, path, reference: Reference, tests: d
         result.tests = [TestResult(t.name, 0.0, t.weight, t.visibility, "not run: the notebook could not be read",
                                    "not run") for t in assignment.tests]
         return result
-    sandbox = Sandbox(cells, assignment.functions, assignment.sandbox_limits(**limit_overrides))
+    sandbox = Sandbox(cells, assignment.functions, assignment.sandbox_limits(**limit_overrides),
+                      provided=assignment.provided_files())
     sandbox.deadline = start + budget
     try:
         try:
@@ -306,7 +335,9 @@ def _run_one(assignment, spec: TestSpec, fn, sandbox: Sandbox, reference: Refere
                       "deleted or renamed, or did it fail to run?)", "failed")
     seed = assignment.test_seed(spec.name)
     timeout = min(float(spec.timeout or test_timeout), submission_deadline - t0)
-    student = Proxy(sandbox, "student", deadline=t0 + timeout)
+    # the test's time counts the student's process's own time, so a busy neighbour never uses it up;
+    # the submission's total (wall) time limit still bounds every call (Sandbox.deadline)
+    student = Proxy(sandbox, "student", budget=timeout)
     try:
         fn(student, reference.proxy(), np.random.default_rng(seed))
     except Failure as exc:

@@ -3,17 +3,21 @@
 The grader never executes student code in its own process. A :class:`Sandbox`
 starts a fresh interpreter (:mod:`umirobot_edu.instructor.grading.child`), sends it the
 notebook's code cells, then calls named functions with arguments and reads
-plain-data results back over a pipe, each call with a wall-clock timeout.
+plain-data results back over a pipe, each call with a time limit counted in
+the process's own time (:class:`.channel.OwnTime`: what it waited for a CPU
+that the machine gave to another submission is not counted), capped by wall
+time and the submission's total time.
 
 Each process runs in its own Linux namespaces (:mod:`.isolation`, bubblewrap):
 it sees no network, no other process and none of the grader's files, runs as an
 unprivileged uid with a process cap, and everything it starts dies with it.
-Every message it sends is checked (:mod:`.messages`) before use. What goes
+Every message it sends is bounded in size (:class:`.channel.LineReader`; 64 KiB
+while the cells run) and checked (:mod:`.messages`) before use. What goes
 wrong in student code stays there:
 
 * a cell that raises costs that cell only; a cell that hangs or kills the
   process is skipped and the process restarted without it;
-* a call that loops forever is killed at its timeout, a call that exits
+* a call that loops forever is killed at its time limit, a call that exits
   (``sys.exit`` is an ordinary error; ``os._exit`` or a segfault ends the
   process) is reported, and the process is restarted for the next call;
 * output is drained continuously and only the first ``output_bytes`` kept, so
@@ -35,9 +39,19 @@ from pathlib import Path
 
 from umirobot_edu.instructor.grading import isolation
 from umirobot_edu.instructor.grading.child import MAX_MESSAGE_BYTES, decode, dumps, encode
-from umirobot_edu.instructor.grading.messages import BadMessage, call_reply, cell_message, parse
+from umirobot_edu.instructor.grading.channel import ChannelClosed, LineReader, Oversized, OwnTime, TimeUp
+from umirobot_edu.instructor.grading.messages import (
+    CELL_MESSAGE_BYTES,
+    BadMessage,
+    call_reply,
+    cell_message,
+    check_bounds,
+    parse,
+)
 
 CHILD_SCRIPT = Path(__file__).with_name("child.py")
+#: where the sandbox sees the harness folder (``child.py`` and ``provided/``)
+HARNESS_MOUNT = "/harness"
 
 
 class SandboxFailure(Exception):
@@ -71,8 +85,8 @@ class Limits:
     ``setrlimit`` caps (RLIMIT_CPU, RLIMIT_AS, RLIMIT_FSIZE, RLIMIT_NOFILE,
     RLIMIT_NPROC); ``processes * memory_bytes`` is what one sandbox can hold
     (:meth:`fitted` keeps it within the machine's memory). ``tmp_bytes`` sizes
-    its private ``/tmp``. ``cell_timeout`` is the wall-clock limit for each
-    notebook cell while the process starts; ``output_bytes`` is how much of its
+    its private ``/tmp``. ``cell_timeout`` is the limit for each notebook
+    cell while the process starts, in its own time (as a call's); ``output_bytes`` is how much of its
     stdout/stderr is kept. ``isolate`` runs it in namespaces (bubblewrap);
     ``untrusted`` makes the child refuse to run as root. ``user`` (root without
     namespaces only, the Gradescope fall-back) is the account the code runs as.
@@ -141,6 +155,22 @@ def _describe_exit(code: int | None) -> str:
     return f"the process exited with code {code} (os._exit or a fatal error)"
 
 
+def _in_turn(kind: str, index: int | None, expected: list[tuple[int, str]]) -> None:
+    """Check that a cell message is the next step of the protocol, and consume that step."""
+    if kind == "ready":
+        if expected:
+            raise BadMessage(f"'ready' before cell {expected[0][0]} had finished")
+        return
+    if not expected:
+        raise BadMessage(f"a cell message after the last cell (cell {index}, {kind})")
+    want_index, want_phase = expected[0]
+    phase = "start" if kind == "start" else "end"
+    if (index, phase) != (want_index, want_phase):
+        wanted = f"the {'start' if want_phase == 'start' else 'result'} of cell {want_index}"
+        raise BadMessage(f"a cell message out of turn ({kind} of cell {index} where {wanted} was due)")
+    expected.pop(0)
+
+
 class _OutputDrain(threading.Thread):
     """Read a pipe to its end, keeping only the first ``limit`` bytes."""
 
@@ -181,9 +211,16 @@ class Sandbox:
         Resource limits and timeouts.
     """
 
+    #: seconds charged to the last :meth:`call`: its own time (see :class:`.channel.OwnTime`)
+    last_charged: float = 0.0
+
     def __init__(self, cells: list[tuple[int, str]], functions: list[str],
-                 limits: Limits | None = None, python: str | None = None):
+                 limits: Limits | None = None, python: str | None = None,
+                 provided: list[str | Path] | None = None):
         self.cells = list(cells)
+        #: modules handed out with the assignment (``provided_NN.py``): importable inside, nothing else is
+        self.provided = [Path(p) for p in provided or ()]
+        self._harness: str | None = None
         self.functions = list(functions)
         self.limits = limits or Limits()
         self.python = python or sys.executable
@@ -228,9 +265,29 @@ class Sandbox:
 
     def close(self) -> None:
         self._kill()
-        if self._workdir:
-            shutil.rmtree(self._workdir, ignore_errors=True)
-            self._workdir = None
+        for attr in ("_workdir", "_harness"):
+            if getattr(self, attr):
+                shutil.rmtree(getattr(self, attr), ignore_errors=True)
+                setattr(self, attr, None)
+
+    def _harness_dir(self) -> str:
+        """A folder holding a copy of ``child.py`` and the provided modules: all the sandbox sees of the course.
+
+        The child is a standalone module (standard library and numpy); the
+        course library itself, the repository and the grading bundle are never
+        bound, so nothing a submission does can import or read them.
+        """
+        if self._harness is None:
+            self._harness = tempfile.mkdtemp(prefix="umirobot-harness-")
+            os.chmod(self._harness, 0o755)  # read by the sandbox's uid 65534 when grading as root
+            shutil.copyfile(CHILD_SCRIPT, Path(self._harness, CHILD_SCRIPT.name))
+            provided = Path(self._harness, "provided")
+            provided.mkdir(mode=0o755)
+            for module in self.provided:
+                shutil.copyfile(module, provided / module.name)
+            for path in Path(self._harness).rglob("*"):
+                os.chmod(path, 0o755 if path.is_dir() else 0o644)
+        return self._harness
 
     def output(self) -> str:
         """Everything the notebook printed that was kept, across restarts."""
@@ -252,18 +309,26 @@ class Sandbox:
                 if self.restarts > self.limits.max_restarts:
                     raise StudentCrash(f"not run: the process was restarted {self.restarts - 1} times already")
             self.start()
-        deadline = time.monotonic() + timeout
+        self.last_charged = 0.0  # a call that fails before its clock starts is charged nothing
+        clock = self._clock(timeout, self.deadline)
         message = {"op": "call", "fn": fn, "args": encode(list(args)), "kwargs": encode(kwargs or {})}
         try:
-            self._send(message, deadline)
-            reply = self._receive(deadline)
-        except StudentTimeout:
+            self._send(message, clock.wall_deadline)
+            reply = self._receive(clock)
+        except TimeUp as exc:
+            # the guess at a cause only when its own time ran out: never for a busy machine's wait
+            text = exc.clock.describe("no answer") + (" (an infinite loop, or far too slow?)" if exc.own else "")
             self._kill()
-            raise StudentTimeout(f"no answer within {timeout:g} s (an infinite loop, or far too slow?); "
+            raise StudentTimeout(f"{text}; the process was stopped") from None
+        except StudentTimeout:  # the process stopped reading what the grader sent
+            self._kill()
+            raise StudentTimeout(f"it stopped reading the call's arguments (waited {clock.wall():.1f} s); "
                                  "the process was stopped") from None
         except StudentCrash as exc:
             self._kill()
             raise StudentCrash(str(exc)) from None
+        finally:
+            self.last_charged = clock.charged()
         try:
             ok, payload = call_reply(reply)
         except BadMessage as exc:
@@ -301,13 +366,16 @@ class Sandbox:
     def _spawn(self) -> None:
         cmd_r, cmd_w = os.pipe()
         res_r, res_w = os.pipe()
-        child = [self.python, "-I", str(CHILD_SCRIPT), str(cmd_r), str(res_w)]
+        harness = self._harness_dir()
+        inside = HARNESS_MOUNT if self.limits.isolate else harness
+        child = [self.python, "-I", f"{inside}/{CHILD_SCRIPT.name}", str(cmd_r), str(res_w)]
         config = self._child_limits()
+        config["path"] = [f"{inside}/provided"]
         self._isolated = None
         try:
             if self.limits.isolate:
                 self._isolated = isolation.spawn(child, (cmd_r, res_w), self._environment("/tmp"),
-                                                 self.limits.tmp_bytes)
+                                                 self.limits.tmp_bytes, ro_binds={harness: HARNESS_MOUNT})
                 self._proc = self._isolated.proc
             else:
                 if self._workdir is None:
@@ -329,44 +397,51 @@ class Sandbox:
             os.close(cmd_r)
             os.close(res_w)
         os.set_blocking(cmd_w, False)
-        self._cmd_w, self._res_r, self._buffer = cmd_w, res_r, b""
+        self._cmd_w, self._res_r = cmd_w, res_r
+        self._reader, self._child_pid = LineReader(res_r), None
         self._drain = _OutputDrain(self._proc.stdout, self.limits.output_bytes)
         self._drain.start()
         # the child's arguments travel here, not on a command line the sandbox can read
         self._send({"op": "config", "limits": config}, time.monotonic() + 10.0)
 
     def _run_cells(self) -> tuple[int, str] | None:
-        """Run the cells; return (index, reason) of a cell that hung or crashed, else None."""
+        """Run the cells; return (index, reason) of a cell that hung or crashed, else None.
+
+        The child must answer in order: ``start`` then ``ok``/``error`` of each
+        cell it was sent, then ``ready``. Anything else (a second ``start``, a
+        cell out of turn) is refused, so a flood of messages cannot restart a
+        cell's clock: each step of that fixed sequence gets ``cell_timeout`` of
+        the process's own time, and ``self.deadline`` bounds them all.
+        """
         cells = [[i, src] for i, src in self.cells if i not in self.skipped]
         indices = {i for i, _ in cells}
         self.report = SetupReport(cells=[CellReport(i, "skipped", why) for i, why in self.skipped.items()])
         current = None
-
-        def cell_deadline() -> float:
-            end = time.monotonic() + self.limits.cell_timeout
-            return end if self.deadline is None else min(end, self.deadline)
-
-        deadline = cell_deadline()
+        expected = [(i, phase) for i, _ in cells for phase in ("start", "end")]
         try:
-            self._send({"op": "cells", "cells": cells, "functions": self.functions}, deadline)
+            clock = self._clock(self.limits.cell_timeout, self.deadline)
+            self._send({"op": "cells", "cells": cells, "functions": self.functions}, clock.wall_deadline)
             while True:
                 try:
-                    kind, index, extra = cell_message(self._receive(deadline), indices)
+                    kind, index, extra = cell_message(self._receive(clock, CELL_MESSAGE_BYTES), indices)
+                    _in_turn(kind, index, expected)
                 except BadMessage as exc:
                     raise StudentCrash(f"the process sent {exc}") from None
+                clock = self._clock(self.limits.cell_timeout, self.deadline)  # the next step's
                 if kind == "ready":
                     self.report.defined = [n for n in extra["defined"] if n in self.functions]
                     self.report.cells.sort(key=lambda c: c.index)
                     return None
                 if kind == "start":
                     current = index
-                    deadline = cell_deadline()
                     continue
                 detail = f"{extra['type']}: {extra['message']}" if extra else ""
                 self.report.cells.append(CellReport(index, kind, detail))
                 current = None
-        except StudentTimeout:
-            why = f"did not finish within {self.limits.cell_timeout:g} s"
+        except TimeUp as exc:
+            why = exc.clock.describe("did not finish")
+        except StudentTimeout:  # it stopped reading the pipe: blocked in its own code, not by the load
+            why = f"did not read the cells sent to it (waited {clock.wall():.1f} s)"
         except StudentCrash as exc:
             why = str(exc)
         if current is None:  # died between cells: blame the first not yet reported
@@ -376,6 +451,26 @@ class Sandbox:
                 raise StudentCrash(why)
             current = pending[0]
         return int(current), why
+
+    def _clock(self, seconds: float, hard_deadline: float | None) -> OwnTime:
+        """A time limit charged to this sandbox's own time (see :class:`.channel.OwnTime`)."""
+        return OwnTime(seconds, self._child_pids, hard_deadline)
+
+    def _child_pids(self) -> list[int]:
+        """The pid (outside) of the process running ``child.py``: bwrap's init's child, or the process itself."""
+        if self._proc is None:
+            return []
+        if self._isolated is None:
+            return [self._proc.pid]
+        if self._child_pid is None and self._isolated.init_pid:
+            init = self._isolated.init_pid
+            try:
+                with open(f"/proc/{init}/task/{init}/children") as fh:
+                    found = fh.read().split()
+            except OSError:
+                found = []
+            self._child_pid = int(found[0]) if found else None
+        return [self._child_pid] if self._child_pid else []
 
     def _send(self, message: dict, deadline: float) -> None:
         view = memoryview(dumps(message))
@@ -390,22 +485,17 @@ class Sandbox:
                 except (BrokenPipeError, OSError):
                     raise StudentCrash(self._death()) from None
 
-    def _receive(self, deadline: float) -> dict:
-        while b"\n" not in self._buffer:
-            remaining = deadline - time.monotonic()
-            if remaining <= 0:
-                raise StudentTimeout("timed out")
-            readable, _, _ = select.select([self._res_r], [], [], remaining)
-            if not readable:
-                continue
-            chunk = os.read(self._res_r, 1 << 16)
-            if not chunk:
-                raise StudentCrash(self._death())
-            self._buffer += chunk
-            if len(self._buffer) > MAX_MESSAGE_BYTES + 1024:
-                raise StudentCrash("the process sent an oversized message")
-        line, self._buffer = self._buffer.split(b"\n", 1)
+    def _receive(self, clock: OwnTime, cap: int = MAX_MESSAGE_BYTES) -> dict:
+        """The next message, at most ``cap`` bytes, checked for size and shape before it is parsed."""
         try:
+            line = self._reader.read_line(clock, cap)
+        except ChannelClosed:
+            raise StudentCrash(self._death()) from None
+        except Oversized as exc:
+            what = " while its cells ran (a cell's report is small)" if cap < MAX_MESSAGE_BYTES else ""
+            raise StudentCrash(f"the process sent an oversized message: {exc}{what}") from None
+        try:
+            check_bounds(line)
             return parse(line)
         except BadMessage as exc:
             raise StudentCrash(f"the process sent {exc}") from None

@@ -8,7 +8,9 @@ from pathlib import Path
 
 def cli(command: str, argv: list[str]) -> int:
     from umirobot_edu.instructor.hub.demo import DEMO_USERS, DemoError, default_source, run_demo
+    from umirobot_edu.instructor.course_file import CourseFileError
     from umirobot_edu.instructor.hub.environment import BuildError, build_environment
+    from umirobot_edu.instructor.release.edition import DirtySource, NotAnEdition, ReleaseLeak
 
     parser = argparse.ArgumentParser(
         prog=f"umirobot-edu {command}",
@@ -37,6 +39,7 @@ def cli(command: str, argv: list[str]) -> int:
             print(env.prefix)
             return 0
         return run_demo(args.port, users, args.source, args.state, args.cache)
-    except (DemoError, BuildError) as exc:
+    except (DemoError, BuildError, DirtySource, ReleaseLeak, NotAnEdition, CourseFileError) as exc:
+        # the release of the edition the hub serves refused (uncommitted changes, a leak...): say why
         print(f"umirobot-edu {command}: {exc}", file=sys.stderr)
         return 1

@@ -13,7 +13,9 @@ as ``source``; nothing else changes). From it:
    the environment leads back to the source folder;
 4. ``deploy/jupyterhub/image/postBuild`` runs with the venv first on ``PATH``
    and writes the course workspace template (what each student's
-   ``~/umirobot-course`` starts as) into ``<env>/share/umirobot-course``.
+   ``~/umirobot-course`` starts as) into ``<env>/share/umirobot-course``, with
+   the hub's quiz files (``UMIROBOT_QUIZ_MODE=hub``: no trace of the answers;
+   the hub's quiz service checks them), which is then checked file by file.
 
 The Dockerfile of the Kubernetes image runs the same three files
 (``requirements.txt``, the wheel, ``postBuild``), so this is also the test of
@@ -31,6 +33,8 @@ import sys
 import tempfile
 from dataclasses import dataclass
 from pathlib import Path
+
+from umirobot_edu.course.quiz.student import QUIZ_MODES, STUDENT_SUFFIX, load_student_quiz
 
 #: where the image's install files live inside a source folder
 IMAGE_DIR = Path("deploy") / "jupyterhub" / "image"
@@ -135,7 +139,31 @@ def _dependency_key(src: Path) -> str:
     return digest.hexdigest()[:16]
 
 
-def build_environment(source: Path, cache_dir: Path | None = None, log=print) -> StudentEnvironment:
+def check_template_quizzes(template: Path, quiz_mode: str) -> None:
+    """Raise :class:`BuildError` unless every quiz file of the workspace ``template`` is of ``quiz_mode``.
+
+    A hub runs the quiz service, and its students must get the hub files: a
+    local file there (an older ``postBuild``, a stray ``UMIROBOT_QUIZ_MODE``)
+    would give every answer away, and a hub file without the service could not
+    be answered at all.
+    """
+    found: dict[str, list[str]] = {mode: [] for mode in QUIZ_MODES}
+    for path in sorted((Path(template) / "quizzes").glob(f"*{STUDENT_SUFFIX}")):
+        try:
+            found[load_student_quiz(path).get("mode", "local")].append(path.name)
+        except ValueError as exc:
+            raise BuildError(f"postBuild wrote a quiz file the widget cannot read: {exc}") from None
+    if quiz_mode == "hub" and found["local"]:
+        what = "is a local quiz file" if len(found["local"]) == 1 else "are local quiz files"
+        raise BuildError(f"{template}: {', '.join(found['local'])} {what}: anyone can recover the answers from "
+                         "them, and a hub's students get the hub files (postBuild with UMIROBOT_QUIZ_MODE=hub)")
+    if quiz_mode == "local" and found["hub"]:
+        raise BuildError(f"{template} holds hub quiz files ({', '.join(found['hub'])}), which only a hub's quiz "
+                         "service can check; a course served without it needs UMIROBOT_QUIZ_MODE=local")
+
+
+def build_environment(source: Path, cache_dir: Path | None = None, log=print,
+                      quiz_mode: str = "hub") -> StudentEnvironment:
     """Build (or reuse) the students' environment from the course folder ``source``.
 
     Parameters
@@ -148,11 +176,18 @@ def build_environment(source: Path, cache_dir: Path | None = None, log=print) ->
         course changed. A lock keeps two builders apart.
     log
         Called with one line per step.
+    quiz_mode
+        The quiz files the workspace template gets (``postBuild``'s
+        ``UMIROBOT_QUIZ_MODE``): ``"hub"`` (the default: the hub's quiz service
+        checks the answers) or ``"local"`` (formative, for a hub without it).
+        Set here whatever the caller's environment says, and checked after the build.
 
     Returns
     -------
     StudentEnvironment
     """
+    if quiz_mode not in QUIZ_MODES:  # before anything is built
+        raise BuildError(f"quiz_mode must be {' or '.join(map(repr, QUIZ_MODES))}, not {quiz_mode!r}")
     cache_dir = Path(cache_dir or default_cache_dir())
     cache_dir.mkdir(parents=True, exist_ok=True)
     with tempfile.TemporaryDirectory(prefix="umirobot-hub-build-") as scratch, \
@@ -164,7 +199,7 @@ def build_environment(source: Path, cache_dir: Path | None = None, log=print) ->
         env = StudentEnvironment(prefix, source_key)
         marker = prefix / MARKER
         state = json.loads(marker.read_text()) if marker.is_file() else {}
-        if state.get("source") == source_key:
+        if state.get("source") == source_key and state.get("quiz_mode") == quiz_mode:
             log(f"hub: students' environment up to date: {prefix}")
             return env
         fresh = not state.get("dependencies")  # also after a build that stopped half-way
@@ -190,11 +225,14 @@ def build_environment(source: Path, cache_dir: Path | None = None, log=print) ->
         shutil.rmtree(env.template, ignore_errors=True)
         env.template.parent.mkdir(parents=True, exist_ok=True)
         post_env = dict(os.environ, PATH=f"{env.bin}{os.pathsep}{os.environ.get('PATH', '')}",
-                        VIRTUAL_ENV=str(prefix), UMIROBOT_COURSE_TEMPLATE=str(env.template))
+                        VIRTUAL_ENV=str(prefix), UMIROBOT_COURSE_TEMPLATE=str(env.template),
+                        UMIROBOT_QUIZ_MODE=quiz_mode)
         post_env.pop("PYTHONPATH", None)
         _run("postBuild", ["bash", str(src / IMAGE_DIR / "postBuild")], cwd=src, env=post_env)
         if not (env.template / "index.ipynb").is_file():
             raise BuildError(f"postBuild wrote no course index into {env.template}")
-        marker.write_text(json.dumps({"dependencies": True, "source": source_key, "wheel": wheel.name}))
+        check_template_quizzes(env.template, quiz_mode)
+        marker.write_text(json.dumps({"dependencies": True, "source": source_key, "wheel": wheel.name,
+                                      "quiz_mode": quiz_mode}))
         log(f"hub: students' environment ready: {prefix}")
         return env

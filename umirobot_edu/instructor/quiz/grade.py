@@ -13,6 +13,12 @@ reordered attempt is named in the student's notes and the attempts from it on
 are not counted. Files signed by the quiz server are checked with its key
 (``server_key``) and marked as vouched for. Without keys nothing is checked and
 the ``verified`` column says so.
+
+A hub-graded folder (``server_key`` without ``keys``) counts only attempts the
+server signed: an unsigned file, or one signed by anyone else, is named in the
+notes and not counted. A forged file (signed with one student's key, naming
+another) is named in both students' notes, and the signer's row is the one
+marked ``FAILED``: the key that signed it is the one to ask about.
 """
 from __future__ import annotations
 
@@ -184,17 +190,35 @@ def grade_responses(quiz: Quiz, paths, policy: str = "first", keys: dict[str, by
         if data is None:
             continue
         student = normalise_id(data["student"])
-        entry = by_student.setdefault(student, {"files": [], "attempts": {}, "notes": [], "verified": [],
-                                                "shown": data["student"].strip()})
+        entry = by_student.setdefault(student, _entry(data["student"].strip()))
+        entry["shown"] = entry["shown"] or data["student"].strip()
         if data.get("digest") != quiz.digest:
             entry["notes"].append(f"{path.name}: older quiz version")
-        if keys is not None or data.get("signer") == "server" and server_key is not None:
-            check = verify_chain(data, quiz.name, (keys or {}).get(student), server_key)
-            entry["verified"].append(check.verified)
+        if server_key is not None and keys is None and data.get("signer") != "server":
+            # a hub-graded folder: what the server did not sign is nobody's word but the file's
+            why = (f"not counted: {path.name} is not signed by the quiz server (signer "
+                   f"{data.get('signer', 'none')!r}); with --server-key only the server's attempts count")
+            entry["verified"].append("FAILED")
+            entry["notes"].append(why)
+            problems.append(Problem(str(path), None, f"student {data['student']!r}: {why}"))
+            data = dict(data, attempts=[])
+        elif keys is not None or data.get("signer") == "server" and server_key is not None:
+            check = verify_chain(data, quiz.name, (keys or {}).get(student), server_key, all_keys=keys)
             entry["notes"] += [f"{path.name}: {n}" for n in check.notes]
-            if check.verified == "FAILED":
-                problems.append(Problem(str(path), None, f"student {data['student']!r}: "
-                                        + "; ".join(check.notes)))
+            if check.signer is not None and check.signer != student:
+                # a forgery: the file is not this student's doing; the holder of the signing key is asked
+                entry["verified"].append("forged")
+                blamed = by_student.setdefault(check.signer, _entry(check.signer))
+                blamed["verified"].append("FAILED")
+                blamed["notes"].append(f"{path.name}: this key signed a file naming {data['student']!r} "
+                                       "(a forgery); not counted for anyone")
+                problems.append(Problem(str(path), None, f"names {data['student']!r} but is signed with the key "
+                                        f"of {check.signer!r} (forged); not counted"))
+            else:
+                entry["verified"].append(check.verified)
+                if check.verified == "FAILED":
+                    problems.append(Problem(str(path), None, f"student {data['student']!r}: "
+                                            + "; ".join(check.notes)))
             data = dict(data, attempts=data["attempts"][:check.counted])
         attempts = _valid_attempts(path, data, quiz, problems)
         if entry["files"]:
@@ -218,11 +242,18 @@ def grade_responses(quiz: Quiz, paths, policy: str = "first", keys: dict[str, by
                   for q in quiz.questions}
         notes = ([f"{len(entry['files'])} files merged"] if len(entry["files"]) > 1 else []) + entry["notes"]
         selections = {qid: selection_key(a["choices"]) for qid, a in chosen.items()}
+        # a file forged by someone else does not mark its victim; with nothing else verified, FAILED
         marks = set(entry["verified"])
-        verified = ("FAILED" if "FAILED" in marks else "server" if marks == {"server"} else
-                    "key" if marks else "not checked")
+        own = marks - {"forged"}
+        verified = ("FAILED" if "FAILED" in marks or (marks and not own) else "server" if own == {"server"} else
+                    "key" if own else "not checked")
         grades.append(StudentGrade(entry["shown"], scores, entry["files"], notes, selections, verified))
     return GradeReport(quiz, grades, problems, _statistics(quiz, grades))
+
+
+def _entry(shown: str) -> dict:
+    """One student's collected files, attempts, notes and verification marks."""
+    return {"files": [], "attempts": {}, "notes": [], "verified": [], "shown": shown}
 
 
 def _statistics(quiz: Quiz, grades: list[StudentGrade]) -> list[QuestionStats]:

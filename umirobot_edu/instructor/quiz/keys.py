@@ -27,7 +27,7 @@ from umirobot_edu.course.safe_files import write_atomic
 from umirobot_edu.instructor.grading.csv_safe import csv_text
 from umirobot_edu.instructor.grading.roster import load_roster
 
-__all__ = ["issue_keys", "load_keys", "verify_chain", "Verification"]
+__all__ = ["issue_keys", "load_keys", "verify_chain", "find_signer", "Verification", "SERVER_SIGNER"]
 
 
 def issue_keys(roster_path: str | Path, keys_path: str | Path) -> tuple[int, int]:
@@ -74,14 +74,39 @@ class Verification:
     counted: int  # attempts in the verified prefix
     verified: str  # "key", "server" or "FAILED"
     notes: list[str] = field(default_factory=list)
+    #: the normalised id whose key signed an attempt that names someone else (a forgery), if found
+    signer: str | None = None
 
 
-def verify_chain(data: dict, quiz: str, key: bytes | None, server_key: bytes | None = None) -> Verification:
+#: the name :func:`verify_chain` gives the quiz server's key when it finds it signed a file
+SERVER_SIGNER = "the quiz server"
+
+
+def find_signer(attempt: dict, quiz: str, student: str, prev: str, keys: dict[str, bytes]) -> str | None:
+    """Whose key made ``attempt``'s MAC: the id in ``keys`` (``{id: key}``) or None (no key given did).
+
+    Tried both as the file's student (a forgery naming them) and as the key's own
+    holder (a file of theirs renamed): one HMAC per key, so a class is checked at once.
+    """
+    mac = attempt.get("mac")
+    if not isinstance(mac, str):
+        return None
+    for sid, k in keys.items():
+        for name in (student, sid):
+            if hmac.compare_digest(mac, attempt_mac(k, quiz, name, attempt, prev)):
+                return sid
+    return None
+
+
+def verify_chain(data: dict, quiz: str, key: bytes | None, server_key: bytes | None = None,
+                 all_keys: dict[str, bytes] | None = None) -> Verification:
     """Check a response file's chain; count attempts up to the first that fails.
 
     A file signed by the server is checked with ``server_key``; any other with
     the student's ``key``. Each failure is named: a missing key, an edited
-    attempt, a removed or reordered one, a cut-off end.
+    attempt, a removed or reordered one, a cut-off end. An attempt whose MAC
+    fails is tried against ``all_keys`` (every student's, ``{id: key}``) and the
+    server's key: when one of them made it, the note and ``signer`` name that key's holder.
     """
     student, attempts = data.get("student", ""), data.get("attempts") or []
     by_server = data.get("signer") == "server"
@@ -90,6 +115,9 @@ def verify_chain(data: dict, quiz: str, key: bytes | None, server_key: bytes | N
         why = ("signed by the server, but no --server-key was given" if by_server
                else f"no key was issued for {student!r} (not in keys.csv)")
         return Verification(0, "FAILED", [f"not counted: {why}"])
+    candidates = dict(all_keys or {})
+    if server_key is not None:
+        candidates[SERVER_SIGNER] = server_key
     head = ""
     for i, a in enumerate(attempts):
         if not isinstance(a, dict) or not isinstance(a.get("mac"), str):
@@ -99,7 +127,23 @@ def verify_chain(data: dict, quiz: str, key: bytes | None, server_key: bytes | N
                     else "an attempt was removed or reordered before it")
             return _broken(i, len(attempts), f"does not follow the one before ({what})")
         if not hmac.compare_digest(a["mac"], attempt_mac(use, quiz, student, a, head)):
-            return _broken(i, len(attempts), "was edited, or signed with another student's key (forged)")
+            own = SERVER_SIGNER if by_server else normalise_id(student)
+            signer = find_signer(a, quiz, student, head, {k: v for k, v in candidates.items() if k != own})
+            if signer == SERVER_SIGNER:
+                # the server's own record of this student with its "signer" edited: not another student's
+                # forgery, so ``signer`` stays None (no row is made for the server) and the file is not counted
+                return _broken(i, len(attempts), f"was signed by {SERVER_SIGNER}, but the file says signer "
+                                                 f"{data.get('signer', 'none')!r} (a server record edited)")
+            if signer is not None:
+                whose = signer if signer == SERVER_SIGNER else f"{signer!r}"
+                broken = _broken(i, len(attempts), f"names {student!r} but was signed with the key of {whose}, "
+                                                   f"not {'the server' if by_server else 'theirs'} (forged "
+                                                   f"by the holder of that key)")
+                broken.signer = signer
+                return broken
+            what = ("was edited, or signed with another key than this server's (a file of another hub, "
+                    "or forged)" if by_server else "was edited, or signed with a key not in keys.csv (forged)")
+            return _broken(i, len(attempts), what)
         head = a["mac"]
     seal = data.get("chain") if isinstance(data.get("chain"), dict) else {}
     expected = seal_mac(use, quiz, student, len(attempts), head)

@@ -35,7 +35,7 @@ STUDENT_TESTS = (
     "test_quaternion.py", "test_kinematics.py", "test_urdf.py",
     "test_control.py", "test_control_cvxpy.py", "test_control_fast.py", "test_control_limits.py",
     "test_arm.py", "test_sim.py", "test_protocol.py", "test_serial_arm.py", "test_serial_pacing.py",
-    "test_shared_arm.py", "test_remote.py", "test_emulator_e2e.py",
+    "test_shared_arm.py", "test_shared_arm_peers.py", "test_remote.py", "test_emulator_e2e.py",
     "test_firmware_core.py", "test_firmware_avr.py",
     "test_calibration.py", "test_teleop.py", "test_recording.py",
     "test_viz.py", "test_viz_browser.py", "test_widgets.py", "test_lab_e2e.py",
@@ -48,7 +48,9 @@ INSTRUCTOR_TESTS = (
     "test_grading.py", "test_grading_assignments.py", "test_grading_references.py", "test_gradebook.py",
     "test_quiz_format.py", "test_quiz_student.py", "test_quiz_grade.py", "test_quiz_export.py",
     "test_quiz_keys.py", "test_lectures.py", "test_layout.py", "test_hub.py", "test_hub_deploy.py", "test_hub_service.py",
-    "test_hub_load.py", "test_release.py",
+    "test_hub_load.py", "test_release.py", "test_grading_no_library.py", "test_grading_seccomp.py",
+    "test_grading_folders.py", "test_similarity.py", "test_hub_demo_auth.py", "test_quiz_hub_mode.py",
+    "test_assignment_policy.py", "test_hub_quotas.py", "test_grading_fairness.py",
 )
 #: what those tests import from beside them
 TEST_HELPERS = ("conftest.py", "fake_board.py", "waiting.py")
@@ -109,6 +111,7 @@ def edition_pyproject(text: str) -> str:
     point at a module the edition does not have. Raises
     :class:`EditionContentError` if the package is still named outside such a table.
     """
+    text = _without_instructor_extra(text)
     tables: list[list[str]] = [[]]  # the lines before the first header, then one list per [table]
     for line in text.splitlines(keepends=True):
         if line.startswith("["):
@@ -121,6 +124,25 @@ def edition_pyproject(text: str) -> str:
         raise EditionContentError(f"pyproject.toml names {INSTRUCTOR_MODULE} outside a table of its own; "
                                   "the edition cannot drop it: move it into a table of its own")
     return out
+
+
+#: the extra of the instructor's own dependencies (grading, similarity, the course file): not the edition's
+INSTRUCTOR_EXTRA = "instructor"
+
+
+def _without_instructor_extra(text: str) -> str:
+    """``text`` without the ``instructor = [...]`` extra and the comment lines just above it."""
+    lines = text.splitlines(keepends=True)
+    start = next((i for i, line in enumerate(lines) if line.startswith(f"{INSTRUCTOR_EXTRA} = [")), None)
+    if start is None:
+        return text
+    end = next((i for i in range(start, len(lines)) if lines[i].rstrip().endswith("]")
+                and not lines[i].lstrip().startswith("#") and (i > start or lines[i].count("[") == 1)), None)
+    if end is None:
+        raise EditionContentError(f"pyproject.toml: the {INSTRUCTOR_EXTRA!r} extra has no closing ']'")
+    while start > 0 and lines[start - 1].lstrip().startswith("#"):
+        start -= 1  # its comment goes with it
+    return "".join(lines[:start] + lines[end + 1:])
 
 
 def _lectures(root: Path, staging: Path) -> list[str]:
@@ -143,32 +165,48 @@ def _lectures(root: Path, staging: Path) -> list[str]:
     return written + _copy_tree(root, "lectures/lecture_checks", (".py",), staging)
 
 
-def _assignments(root: Path, staging: Path) -> list[str]:
-    """Each assignment's student notebook and its public description (never the manifest)."""
-    from umirobot_edu.instructor.grading.commands import student_notebook
+def _assignments(root: Path, staging: Path, chosen: list[str] | None = None) -> list[str]:
+    """Each released assignment's student files and public description (never the manifest).
+
+    ``chosen`` names the assignment folders to ship (``None``: every one).
+    """
+    from umirobot_edu.instructor.grading.commands import write_student_files
     from umirobot_edu.instructor.grading.runner import Assignment
 
     written = []
     sources = sorted(p for p in (root / "assignments").iterdir() if (p / "manifest.json").is_file())
+    unknown = sorted(set(chosen or ()) - {p.name for p in sources})
+    if unknown:
+        raise EditionContentError(f"no assignment {unknown} in {root / 'assignments'} "
+                                  f"(it has {[p.name for p in sources]})")
     for src in sources:
+        if chosen is not None and src.name not in chosen:
+            continue
         assignment = Assignment.load(src)
         folder = staging / "assignments" / src.name
-        folder.mkdir(parents=True)
-        nbformat.write(student_notebook(assignment), str(folder / assignment.notebook.name))
+        files = write_student_files(assignment, folder)
         public = {"format": STUDENT_ASSIGNMENT_FORMAT, "name": assignment.name, "title": assignment.title,
-                  "notebook": assignment.notebook.name, "functions": assignment.functions,
-                  "forbidden_imports": assignment.forbidden_imports}
+                  "notebook": assignment.notebook.name, "files": [f.name for f in files],
+                  "functions": assignment.functions, "forbidden_imports": assignment.forbidden_imports}
         (folder / STUDENT_ASSIGNMENT).write_text(json.dumps(public, indent=1) + "\n")
-        written += [f"assignments/{src.name}/{assignment.notebook.name}", f"assignments/{src.name}/{STUDENT_ASSIGNMENT}"]
+        written += [f"assignments/{src.name}/{f.name}" for f in files]
+        written.append(f"assignments/{src.name}/{STUDENT_ASSIGNMENT}")
+    (staging / "assignments").mkdir(parents=True, exist_ok=True)  # before the first release date: none yet
     (staging / "assignments" / "README.md").write_text(docs.ASSIGNMENTS_README)
     return written + ["assignments/README.md"]
 
 
-def _quizzes(root: Path, staging: Path) -> list[str]:
-    from umirobot_edu.course.quiz.student import write_student_quizzes
+def _quizzes(root: Path, staging: Path, quiz_mode: str = "local") -> list[str]:
+    """The quizzes' student files: ``hub`` files (no trace of an answer) when the hub's service grades them."""
+    from umirobot_edu.course.quiz.student import hub_text, load_student_quiz, write_student_quizzes
 
     report = write_student_quizzes(root / "quizzes", staging / "quizzes")
-    (staging / "quizzes" / "README.md").write_text(docs.QUIZZES_README)
+    if quiz_mode == "hub":
+        for path in report.written:
+            if path.name.endswith(".quiz.json"):
+                path.write_text(hub_text(load_student_quiz(path)), encoding="utf-8")
+    (staging / "quizzes" / "README.md").write_text(docs.QUIZZES_README_HUB if quiz_mode == "hub"
+                                                   else docs.QUIZZES_README)
     return sorted(p.relative_to(staging).as_posix() for p in report.written) + ["quizzes/README.md"]
 
 
@@ -182,10 +220,11 @@ def _tests(root: Path, staging: Path) -> list[str]:
     return [f"tests/{n}" for n in STUDENT_TESTS + TEST_HELPERS]
 
 
-def stage_edition(root: Path, staging: Path, release: dict) -> list[str]:
+def stage_edition(root: Path, staging: Path, release: dict, assignments: list[str] | None = None) -> list[str]:
     """Write one release of the edition into the empty folder ``staging``; return its files.
 
-    ``release`` is the marker's content (``repo`` numbers releases).
+    ``release`` is the marker's content (``repo`` numbers releases);
+    ``assignments`` the assignment folders released (``None``: all).
     """
     root, staging = Path(root), Path(staging)
     if any(staging.iterdir()):
@@ -201,7 +240,8 @@ def stage_edition(root: Path, staging: Path, release: dict) -> list[str]:
     written.append("README.md")
     for rel, suffixes in TREES.items():
         written += _copy_tree(root, rel, suffixes, staging)
-    written += _lectures(root, staging) + _assignments(root, staging) + _quizzes(root, staging)
+    written += _lectures(root, staging) + _assignments(root, staging, assignments)
+    written += _quizzes(root, staging, release.get("quiz_mode", "local"))  # the course file's quiz_mode
     written += _tests(root, staging)
     (staging / MARKER).write_text(json.dumps({"format": EDITION_FORMAT, **release}, indent=1) + "\n")
     written.append(MARKER)

@@ -107,3 +107,15 @@ cell: every "Check" is saved to `responses/` next to the quiz in your
 workspace. The file holds no answer in clear, only what the notebook needs to
 say right or wrong at once.
 """
+
+QUIZZES_README_HUB = """\
+# Weekly quizzes
+
+`NN_name.quiz.json` is the quiz of lecture NN, taken in that lecture's last
+cell **on the course's JupyterHub**: each "Check" goes to the hub's quiz
+service, which says right or wrong, shows the explanation and records your
+answer under your hub name (that record is the one graded; the first answer
+to each question counts). The file holds the questions only: no answer, no
+hash of one, no explanation. Opened anywhere else, the quiz says it needs the
+hub; no key is needed or asked for.
+"""
