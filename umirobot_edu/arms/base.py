@@ -8,7 +8,7 @@ Units are the same everywhere:
 
 * joint targets and readings in radians, joint angle == servo angle
   (``deg = round(180/pi * q)``, the firmware works in integer degrees);
-* the gripper is servo 6's angle, also in radians;
+* the gripper is servo 5's angle, also in radians;
 * potentiometers in volts, ``V = 5.0 * counts / 1023`` (10-bit ADC, 5 V
   reference);
 * digital inputs 0/1 with pull-ups (1 = open, 0 = pressed).
@@ -53,7 +53,7 @@ class ArmState:
         The commanded (slewed) joint angles in radians. Hobby servos have no
         feedback: this is what the firmware drives, not a measurement.
     gripper : float
-        Servo 6's commanded angle in radians.
+        Servo 5's (the gripper's) commanded angle in radians.
     potentiometers : (6,) ndarray
         The six potentiometer voltages in volts (0..5 V).
     digital_inputs : (5,) ndarray of int
@@ -240,7 +240,7 @@ class Arm(ABC):
         q : array_like, shape (5,)
             Joint targets in radians, each within [-pi/2, pi/2].
         gripper : float, optional
-            Servo 6's angle in radians; ``None`` keeps the previous gripper target.
+            Servo 5's (the gripper's) angle in radians; ``None`` keeps the previous gripper target.
         """
         self._check_open()
         g = self._gripper_target if gripper is None else gripper

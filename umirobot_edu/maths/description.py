@@ -23,6 +23,7 @@ import math
 from dataclasses import dataclass
 
 __all__ = [
+    "JOINT_ROLES",
     "N_JOINTS", "JOINT_LIMIT_RAD", "GRIPPER_LIMIT_RAD", "Q_MIN_RAD", "Q_MAX_RAD",
     "ServoBody", "MG996R", "SG90", "JOINT_SERVOS", "GRIPPER_SERVO",
     "SERVO_BOSS_HEIGHT_M", "SERVO_HORN_THICKNESS_M", "BASE_PLATE_HEIGHT_M", "TABLE_TOP_Z_M",
@@ -33,11 +34,16 @@ __all__ = [
 #: Revolute joints q0..q4 (the gripper's servo is not part of the kinematic model).
 N_JOINTS = 5
 
+#: What each joint does, q0..q4: q3 turns about the forearm's own axis (a roll: the gripper's
+#: approach direction does not change), q4 about an axis across the wrist (a pitch: it tilts the
+#: gripper). tests/test_joint_names.py computes both from the DH table.
+JOINT_ROLES = ("base", "shoulder", "elbow", "forearm roll", "wrist pitch")
+
 #: Every joint is limited to +/- pi/2 rad (docs/robot-facts.md): the servos' +/- 90 degrees,
 #: with joint angle in degrees == servo command. The one definition of this limit.
 JOINT_LIMIT_RAD = math.pi / 2
 
-#: The gripper's servo (servo 6) has the same range: -pi/2 closed .. +pi/2 fully open.
+#: The gripper's servo (servo 5) has the same range: -pi/2 closed .. +pi/2 fully open.
 GRIPPER_LIMIT_RAD = JOINT_LIMIT_RAD
 
 #: Lower and upper joint limits, one per joint (radians).
@@ -97,7 +103,7 @@ _PER_60_DEG = math.pi / 3  # datasheets give speeds as seconds per 60 degrees
 MG996R = ServoBody("MG996R", length_m=0.0407, width_m=0.0197, height_m=0.0429, shaft_from_end_m=0.0102,
                    tab_length_m=0.0545, tab_below_top_m=0.0105, boss_radius_m=0.0060, horn_radius_m=0.0110,
                    stall_torque_nm=9.4 * _KGF_CM_NM, speed_rad_s=_PER_60_DEG / 0.17)
-#: The two micro servos: q4 (turns the gripper) and servo 6 (opens and closes it).
+#: The two micro servos: q4 (the wrist pitch: tilts the gripper) and servo 5 (opens and closes it).
 SG90 = ServoBody("SG90", length_m=0.0222, width_m=0.0118, height_m=0.0310, shaft_from_end_m=0.0059,
                  tab_length_m=0.0322, tab_below_top_m=0.0085, boss_radius_m=0.0035, horn_radius_m=0.0070,
                  stall_torque_nm=1.8 * _KGF_CM_NM, speed_rad_s=_PER_60_DEG / 0.10)
@@ -123,7 +129,7 @@ LINK_WIDTH_M = 0.024
 
 #: The default gripper's parallel fingers: length (away from the palm), thickness, height.
 FINGER_SIZE_M = (0.045, 0.004, 0.014)
-#: Distance between the fingers' inner faces with servo 6 at +pi/2 (fully open).
+#: Distance between the fingers' inner faces with servo 5 at +pi/2 (fully open).
 GRIPPER_MAX_OPENING_M = 0.060
 #: From the flange (the wrist axis) to the palm's front face, where the fingers start.
 PALM_TO_FINGERS_M = 0.036

@@ -4,9 +4,10 @@ Two tables, both standard DH (``docs/robot-facts.md``):
 
 - :data:`UMIROBOT_DH`, the original working control code's table, the default;
 - :data:`UMIROBOT_PAPER_DH`, the table as printed in the paper. It differs in two
-  cells: ``d1 = 0.00245`` m (a dropped zero: the base is 22 mm too low) and
-  ``alpha5 = pi/2`` (turns only the last frame). Lecture 08 uses the difference
-  as a lesson in checking a model against the robot.
+  cells: ``d1 = 0.00245`` m (a dropped zero, a slip: the base is 22 mm too low) and
+  ``alpha5 = pi/2`` (another tool frame, not a slip: its z is the direction the
+  gripper points, the working code's -y of frame 5). Lecture 08 uses the
+  difference as a lesson in checking a model against the robot.
 
 For these tables :class:`UMIRobot` evaluates straight-line float code that
 :mod:`umirobot_edu.maths.codegen` generated once with sympy (``_generated.py``);

@@ -277,7 +277,7 @@ class ControlPanel:
         self._send_sliders()
 
     def set_gripper_slider(self, degrees: float) -> None:
-        """Move the gripper slider (servo 6, degrees) and send the targets."""
+        """Move the gripper slider (servo 5, degrees) and send the targets."""
         self.set_joint_slider(N_JOINTS, degrees)
 
     @property

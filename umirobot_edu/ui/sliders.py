@@ -13,6 +13,7 @@ import ipywidgets as widgets
 import numpy as np
 
 from umirobot_edu.arms.firmware.board import N_JOINTS, N_SERVOS, SERVO_LIMIT_DEG
+from umirobot_edu.maths.description import JOINT_ROLES
 
 __all__ = ["ServoSliders"]
 
@@ -33,13 +34,14 @@ class ServoSliders:
         def slider(label: str, index: int) -> widgets.IntSlider:
             s = widgets.IntSlider(value=0, min=-SERVO_LIMIT_DEG, max=SERVO_LIMIT_DEG, step=1,
                                   description=label, disabled=True, continuous_update=True,
-                                  style={"description_width": "7em"})
+                                  style={"description_width": "11em"})
             s.add_class(f"umirobot-servo-{index}")  # a stable handle for browser tests
             s.observe(self._changed, names="value")
             return s
 
-        self.joints = [slider(f"q{i} [deg]", i) for i in range(N_JOINTS)]
-        self.gripper = slider("gripper [deg]", N_JOINTS)
+        # the joint's role in the label: "q3 forearm roll [deg]", as the lectures and docs name them
+        self.joints = [slider(f"q{i} {JOINT_ROLES[i]} [deg]", i) for i in range(N_JOINTS)]
+        self.gripper = slider("gripper (servo 5) [deg]", N_JOINTS)
         self.widget = widgets.VBox([widgets.HTML("<b>Joints</b>"), *self.joints, self.gripper])
 
     @property

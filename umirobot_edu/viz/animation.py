@@ -85,7 +85,7 @@ def animation_command(robot, model: ArmModel, trajectory, gripper, fps: float = 
     trajectory : (N, 5) array_like or Recording
         Configurations, one per frame (a Recording keeps its own timing).
     gripper : float or (N,) array_like or None
-        Servo 6's angle per frame; ``None`` takes a Recording's own.
+        Servo 5's angle per frame; ``None`` takes a Recording's own.
     fps : float
         Frames per second; keyframe k of an array trajectory is at k / fps s.
     repetitions : int

@@ -2,12 +2,12 @@
 
 The viewer has no physics; it follows one rule a judge would apply to a video:
 
-* **grasp**: when servo 6 *closes* (its angle falls below ``grasp_below_rad``,
+* **grasp**: when servo 5 *closes* (its angle falls below ``grasp_below_rad``,
   0 rad by default: half-way between fully closed -pi/2 and fully open +pi/2)
   and a graspable object's grasp centre (a tomato's centre, a cake slice's or a
   box's middle) is within ``grasp_radius_m`` (1.5 cm) of the grasp point, the
   nearest such object is held: from then on it moves rigidly with the flange;
-* **release**: when servo 6 opens again (its angle rises to ``grasp_below_rad``
+* **release**: when servo 5 opens again (its angle rises to ``grasp_below_rad``
   or above) the held object is put down upright under where it was, on
   whatever is below: the highest object whose footprint holds that point and
   whose top is at most 1 cm above the object's bottom, else the table top
@@ -37,7 +37,7 @@ __all__ = ["Grasping", "GraspEvent", "DEFAULT_GRASP_RADIUS_M", "DEFAULT_GRASP_BE
 
 #: An object's grasp centre must be this close to the grasp point when the gripper closes.
 DEFAULT_GRASP_RADIUS_M = 0.015
-#: Servo 6 below this angle (rad) counts as closed.
+#: Servo 5 below this angle (rad) counts as closed.
 DEFAULT_GRASP_BELOW_RAD = 0.0
 #: An object put down rests on another whose top is at most this far above its bottom.
 SUPPORT_TOLERANCE_M = 0.01
@@ -78,7 +78,7 @@ class Grasping:
         return flange[:3, :3] @ self.grasp_point_in_flange + flange[:3, 3]
 
     def _grasp_commands(self, flange: np.ndarray, gripper: float) -> list:
-        """Grasp, carry or release for the flange pose ``flange`` (4x4) and servo 6's angle ``gripper``."""
+        """Grasp, carry or release for the flange pose ``flange`` (4x4) and servo 5's angle ``gripper``."""
         closed = gripper < self.grasp_below_rad
         cmds: list = []
         if closed and not self._was_closed:

@@ -1,9 +1,9 @@
-"""A student's gripper in the viewer: one rigid STL, or parts that servo 6 moves.
+"""A student's gripper in the viewer: one rigid STL, or parts that servo 5 moves.
 
 :class:`GripperPart` is one STL mesh fixed in the flange frame (frame 5, the
-frame ``q4`` turns), optionally turning about a hinge axis as servo 6 turns: a
+frame ``q4`` turns), optionally turning about a hinge axis as servo 5 turns: a
 fixed jaw and a moving finger, or two fingers geared to turn opposite ways.
-Its pose in the flange frame at servo 6's angle ``g`` (radians) is::
+Its pose in the flange frame at servo 5's angle ``g`` (radians) is::
 
     theta = turn_per_rad (g - drawn_at_rad)
     P(g)  = H(hinge_point, hinge_axis, theta)  transform  diag(scale, scale, scale, 1)
@@ -54,14 +54,14 @@ def _as_transform(value, what: str) -> np.ndarray:
 
 @dataclass(frozen=True, eq=False)  # compared by identity: it holds arrays and bytes
 class GripperPart:
-    """One part of a gripper: an STL mesh in the flange frame, fixed or turning with servo 6.
+    """One part of a gripper: an STL mesh in the flange frame, fixed or turning with servo 5.
 
     Parameters
     ----------
     stl : str, Path or bytes
         The STL file (binary or ASCII) or its contents.
     transform : (4, 4) array_like, optional
-        The mesh's pose in the flange frame when servo 6 is at ``drawn_at_rad`` (identity by default).
+        The mesh's pose in the flange frame when servo 5 is at ``drawn_at_rad`` (identity by default).
     scale : float
         Multiplies the mesh's coordinates: 0.001 for a model drawn in millimetres.
     hinge_axis : (3,) array_like, optional
@@ -69,10 +69,10 @@ class GripperPart:
     hinge_point : (3,) array_like
         A point of the hinge axis in the flange frame, metres.
     turn_per_rad : float
-        How far the part turns about its hinge per radian of servo 6 (the linkage's ratio;
+        How far the part turns about its hinge per radian of servo 5 (the linkage's ratio;
         negative turns it the other way, as the second finger of a geared pair).
     drawn_at_rad : float
-        Servo 6's angle at which the mesh is drawn as given (e.g. +pi/2 if drawn fully open).
+        Servo 5's angle at which the mesh is drawn as given (e.g. +pi/2 if drawn fully open).
     color : int
         The colour, 0xRRGGBB.
     """
@@ -108,11 +108,11 @@ class GripperPart:
         return self.hinge_axis is not None and self.turn_per_rad != 0
 
     def angle(self, gripper: float) -> float:
-        """The part's rotation about its hinge (rad) at servo 6's angle ``gripper``."""
+        """The part's rotation about its hinge (rad) at servo 5's angle ``gripper``."""
         return float(self.turn_per_rad) * (float(gripper) - float(self.drawn_at_rad)) if self.moves else 0.0
 
     def pose(self, gripper: float) -> np.ndarray:
-        """The mesh's 4x4 pose in the flange frame (scale included) at servo 6's angle ``gripper``."""
+        """The mesh's 4x4 pose in the flange frame (scale included) at servo 5's angle ``gripper``."""
         if not self.moves:
             return self.pose_at_drawn
         return hinge_transform(self.hinge_point, self.hinge_axis, self.angle(gripper)) @ self.pose_at_drawn
@@ -123,7 +123,7 @@ class GripperMounting:
 
     def _init_gripper(self) -> None:
         self._stl_count = 0
-        self._moving_parts: dict[str, GripperPart] = {}  # sub-path under f5 -> the part servo 6 turns
+        self._moving_parts: dict[str, GripperPart] = {}  # sub-path under f5 -> the part servo 5 turns
         self.grasp_point_in_flange = np.array(description.GRASP_POINT_IN_FLANGE_M, dtype=float)
 
     def _hide_default_gripper(self) -> list:
@@ -148,14 +148,14 @@ class GripperMounting:
         Returns
         -------
         str
-            The mesh's meshcat path. For jaws that open with servo 6 use :meth:`attach_gripper`.
+            The mesh's meshcat path. For jaws that open with servo 5 use :meth:`attach_gripper`.
         """
         self._check_open()
         part = GripperPart(path_or_bytes, transform=transform, scale=scale, color=color)
         return self._attach_parts([part], hide_default_gripper)[0]
 
     def attach_gripper(self, parts, grasp_point=None, hide_default_gripper: bool = True) -> list[str]:
-        """Attach a gripper given as its parts; servo 6 turns the moving ones (see :class:`GripperPart`).
+        """Attach a gripper given as its parts; servo 5 turns the moving ones (see :class:`GripperPart`).
 
         Parameters
         ----------
@@ -202,7 +202,7 @@ class GripperMounting:
         return paths
 
     def _gripper_part_commands(self, gripper: float) -> list:
-        """The moving parts' transforms at servo 6's angle ``gripper`` (none for a rigid gripper)."""
+        """The moving parts' transforms at servo 5's angle ``gripper`` (none for a rigid gripper)."""
         return [drawing.set_transform(f"{FLANGE}/{sub}", part.pose(gripper)) for sub, part in self._moving_parts.items()]
 
     def gripper_part_poses(self, gripper: float) -> dict[str, np.ndarray]:

@@ -98,7 +98,7 @@ def y_along(axis, ref) -> np.ndarray:
 
 
 def finger_opening(gripper: float) -> float:
-    """Distance between the fingers for servo 6's angle (radians).
+    """Distance between the fingers for servo 5's angle (radians).
 
     A linear map: -pi/2 closes the fingers, +pi/2 opens them fully,
     ``w = w_max (g + pi/2) / pi`` clipped to ``[0, w_max]``.
@@ -202,7 +202,7 @@ class ArmModel:
 
     # -- per-configuration ----------------------------------------------------------------
     def finger_transforms(self, gripper: float) -> tuple[np.ndarray, np.ndarray]:
-        """Poses of the two fingers in frame 5 for servo 6's angle ``gripper``."""
+        """Poses of the two fingers in frame 5 for servo 5's angle ``gripper``."""
         half = finger_opening(gripper) / 2 + FINGER_SIZE[1] / 2
         left, right = self._finger_base.copy(), self._finger_base.copy()
         left[:3, 3] += self._finger_dir * half

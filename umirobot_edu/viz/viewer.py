@@ -21,7 +21,7 @@ Nothing here waits for a browser: drawing works with no tab open.
 How the notebook shows it (``viewer.mode``: ``"local"``, ``"proxy"``,
 ``"static"``) is :mod:`umirobot_edu.viz.notebook`'s business; recordings and
 animations are :mod:`umirobot_edu.viz.animation`'s; a student's gripper (rigid,
-or in parts that servo 6 moves) is :mod:`umirobot_edu.viz.gripper`'s; picking
+or in parts that servo 5 moves) is :mod:`umirobot_edu.viz.gripper`'s; picking
 scene objects up and putting them down is :mod:`umirobot_edu.viz.grasping`'s.
 """
 from __future__ import annotations
@@ -147,7 +147,7 @@ class Viewer(Grasping, GripperMounting, SceneObjects):
         try:
             value = float(gripper)
         except (TypeError, ValueError):
-            raise ValueError(f"gripper must be servo 6's angle in radians (a number), got {gripper!r}") from None
+            raise ValueError(f"gripper must be servo 5's angle in radians (a number), got {gripper!r}") from None
         if not math.isfinite(value):
             raise ValueError(f"gripper must be a finite angle in radians, got {value}")
         return value
@@ -155,7 +155,7 @@ class Viewer(Grasping, GripperMounting, SceneObjects):
     def show(self, q, gripper: float | None = None) -> None:
         """Draw the arm at configuration ``q`` (radians, (5,)); all links move in one message.
 
-        ``gripper`` is servo 6's angle in radians (-pi/2 closed .. +pi/2 open);
+        ``gripper`` is servo 5's angle in radians (-pi/2 closed .. +pi/2 open);
         ``None`` keeps the last one. Angles outside the joint limits are drawn
         as given. Closing the gripper around a scene object picks it up and
         opening puts it down (:mod:`umirobot_edu.viz.grasping`).
@@ -326,7 +326,7 @@ class Viewer(Grasping, GripperMounting, SceneObjects):
         fps : float
             Frames per second for an array trajectory; keyframe k is at k / fps s.
         gripper : float or (N,) array_like, optional
-            Servo 6's angle per frame (default: a Recording's own, else the current one).
+            Servo 5's angle per frame (default: a Recording's own, else the current one).
         """
         self._check_open()
         if gripper is None and not isinstance(trajectory, Recording):

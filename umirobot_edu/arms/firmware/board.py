@@ -99,7 +99,7 @@ def pulse_width_us(degrees) -> np.ndarray:
 
 
 # -- the gripper -----------------------------------------------------------------------------------
-#: Servo 6's convention here (the viewer draws it so): a larger angle opens the fingers wider.
+#: Servo 5's (the gripper's) convention here (the viewer draws it so): a larger angle opens the fingers wider.
 #: A kit whose gripper linkage is mirrored inverts the gripper channel instead.
 GRIPPER_OPEN_RAD = math.radians(75.0)
 GRIPPER_CLOSED_RAD = math.radians(-75.0)

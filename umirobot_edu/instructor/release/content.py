@@ -50,7 +50,7 @@ INSTRUCTOR_TESTS = (
     "test_quiz_keys.py", "test_lectures.py", "test_layout.py", "test_hub.py", "test_hub_deploy.py", "test_hub_service.py",
     "test_hub_load.py", "test_release.py", "test_grading_no_library.py", "test_grading_seccomp.py",
     "test_grading_folders.py", "test_similarity.py", "test_hub_demo_auth.py", "test_quiz_hub_mode.py",
-    "test_assignment_policy.py", "test_hub_quotas.py", "test_grading_fairness.py",
+    "test_assignment_policy.py", "test_hub_quotas.py", "test_grading_fairness.py", "test_joint_names.py",
 )
 #: what those tests import from beside them
 TEST_HELPERS = ("conftest.py", "fake_board.py", "waiting.py")
