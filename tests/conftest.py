@@ -1,5 +1,6 @@
 """Shared test set-up."""
 import os
+from pathlib import Path
 
 import pytest
 
@@ -44,3 +45,36 @@ def pytest_collection_modifyitems(config, items) -> None:
     for item in items:
         name = item.path.name
         item.add_marker(pytest.mark.xdist_group("hub" if name.startswith("test_hub") else name))
+
+
+# -- every lecture figure audited (tests/figure_audit): its kernel draws with the auditing backend ----
+FIGURE_AUDIT = Path(__file__).resolve().parent / "figure_audit"
+
+
+class _FigureAudit:
+    """For a notebook item only: the kernel nbmake starts inherits these variables; restored after."""
+
+    def __init__(self) -> None:
+        self._saved: dict[str, str | None] = {}
+
+    @pytest.hookimpl(tryfirst=True)
+    def pytest_runtest_setup(self, item) -> None:
+        if item.path.suffix != ".ipynb":
+            return
+        self._saved = {k: os.environ.get(k) for k in ("MPLBACKEND", "PYTHONPATH")}
+        os.environ["MPLBACKEND"] = "module://umirobot_figure_audit"
+        os.environ["PYTHONPATH"] = os.pathsep.join([str(FIGURE_AUDIT)] + [p for p in [self._saved["PYTHONPATH"]] if p])
+
+    @pytest.hookimpl(trylast=True)
+    def pytest_runtest_teardown(self, item) -> None:
+        for key, value in self._saved.items():
+            if value is None:
+                os.environ.pop(key, None)
+            else:
+                os.environ[key] = value
+        self._saved = {}
+
+
+def pytest_configure(config) -> None:
+    # a plugin, not a conftest hook: conftest hooks see only tests/ items, the lectures live in lectures/
+    config.pluginmanager.register(_FigureAudit(), "umirobot-figure-audit")

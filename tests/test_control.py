@@ -472,3 +472,16 @@ def test_integrate_is_q_plus_u_T_clipped_to_the_limits(robot):
 def test_integrate_refuses_bad_input(robot, args, match):
     with pytest.raises(ValueError, match=match):
         integrate(*args, robot.q_min, robot.q_max)
+
+
+def test_the_switching_rule_is_strict_as_in_the_paper_and_the_original_code():
+    """Half a turn away (w = 0 in r* r_d) both errors have norm sqrt(2): the strict < takes e+ = r* r_d + 1."""
+    from umirobot_edu.control.errors import branch_offset, switching_rotation_error
+    from umirobot_edu.maths import quaternion as quat
+
+    r_d, r = np.array([1.0, 0, 0, 0]), np.array([0.0, 1.0, 0, 0])  # a half turn about x: exactly w = 0
+    p = quat.hamilton_product(quat.conjugate(r), r_d)
+    assert p[0] == 0.0
+    e = switching_rotation_error(r, r_d)
+    assert np.allclose(e, p + np.array([1.0, 0, 0, 0]), atol=1e-12), e
+    assert branch_offset(0.0) == 1.0 and branch_offset(1e-15) == -1.0 and branch_offset(-1e-15) == 1.0

@@ -1,5 +1,6 @@
 """The course launcher never overwrites a student's work; doctor says what to fix."""
 import json
+import os
 import re
 
 import nbformat
@@ -173,7 +174,7 @@ def test_index_links_only_installed_files(tmp_path):
 def _capture_lab(monkeypatch, tmp_path, euid):
     calls = []
     monkeypatch.setattr(course.os, "geteuid", lambda: euid, raising=False)
-    monkeypatch.setattr(course.subprocess, "call", lambda cmd: calls.append(cmd) or 0)
+    monkeypatch.setattr(course, "run_child", lambda cmd: calls.append(cmd) or 0)
     root = tmp_path / "course"
     make_course(root, {"01_welcome_and_the_kit.ipynb": "v1"})
     monkeypatch.setattr(course, "course_root", lambda: root)
@@ -204,3 +205,112 @@ def test_the_workspace_turns_off_jupyterlab_news_and_keeps_a_students_choice(mon
     notification.write_text(json.dumps({"fetchNews": "true"}))  # the student wants the news after all
     course.lab_settings(tmp_path / "ws")
     assert json.loads(notification.read_text()) == {"fetchNews": "true"}
+
+
+def _autosave_like_jupyterlab(path):
+    """What JupyterLab writes after opening a notebook: the kernel's language_info, a cell run (outputs)."""
+    nb = nbformat.read(path, as_version=4)
+    nb.metadata["kernelspec"] = {"name": "python3", "display_name": "Python 3 (ipykernel)", "language": "python"}
+    nb.metadata["language_info"] = {"name": "python", "version": "3.11.2", "mimetype": "text/x-python",
+                                    "file_extension": ".py", "pygments_lexer": "ipython3"}
+    for cell in nb.cells:
+        cell.metadata["trusted"] = True
+        if cell.cell_type == "code":
+            cell.execution_count = 7
+            cell.outputs = [nbformat.v4.new_output("stream", text="printed\n")]
+    nbformat.write(nb, path)
+
+
+def test_the_index_and_every_shipped_notebook_name_the_courses_kernel(tmp_path):
+    nb = course.course_index(course.course_root())
+    assert nb.metadata["kernelspec"] == course.COURSE_KERNELSPEC
+    assert nb.metadata["language_info"]["name"] == "python"
+    course.sync_workspace(tmp_path / "ws")  # the real course: lectures, assignments' student versions, index
+    shipped = sorted((tmp_path / "ws").rglob("*.ipynb"))
+    assert any(p.parent.name == "lectures" for p in shipped) and any("assignments" in p.parts for p in shipped)
+    for path in shipped:
+        meta = nbformat.read(path, as_version=4).metadata
+        assert meta.get("kernelspec") == course.COURSE_KERNELSPEC, (path, meta.get("kernelspec"))
+        assert meta.get("language_info", {}).get("name") == "python", path
+
+
+def test_an_autosaved_index_still_receives_the_updated_index(tmp_path):
+    root, ws = tmp_path / "course", tmp_path / "ws"
+    make_course(root, {"01_welcome_and_the_kit.ipynb": "v1"})
+    course.sync_workspace(ws, root)
+    index = ws / course.INDEX
+    _autosave_like_jupyterlab(index)  # opened in JupyterLab: metadata only
+    make_course(root, {"01_welcome_and_the_kit.ipynb": "v1", "02_servo_motors.ipynb": "v1"})
+    report = course.sync_workspace(ws, root)
+    assert course.INDEX in report.updated and course.INDEX not in report.kept, report.summary()
+    assert "lectures/02_servo_motors.ipynb" in index.read_text()
+
+
+def test_a_lecture_run_but_not_edited_is_updated_and_an_edited_one_kept(tmp_path):
+    root, ws = tmp_path / "course", tmp_path / "ws"
+    (root / "lectures").mkdir(parents=True)
+
+    def write_lecture(name, code):
+        nb = nbformat.v4.new_notebook()
+        nb.cells = [nbformat.v4.new_markdown_cell("# notes"), nbformat.v4.new_code_cell(code)]
+        nbformat.write(nb, root / "lectures" / name)
+
+    write_lecture("01_welcome_and_the_kit.ipynb", "x = 1")
+    write_lecture("02_servo_motors.ipynb", "y = 1")
+    course.sync_workspace(ws, root)
+    ran, edited = ws / "lectures" / "01_welcome_and_the_kit.ipynb", ws / "lectures" / "02_servo_motors.ipynb"
+    _autosave_like_jupyterlab(ran)
+    _autosave_like_jupyterlab(edited)
+    nb = nbformat.read(edited, as_version=4)
+    nb.cells[1].source = "y = 2  # my answer"
+    nbformat.write(nb, edited)
+    edited_bytes, ran_bytes = edited.read_bytes(), ran.read_bytes()
+
+    # the course unchanged: the outputs of a lecture the student ran stay (nothing to update)
+    again = course.sync_workspace(ws, root)
+    assert ran.read_bytes() == ran_bytes and "lectures/01_welcome_and_the_kit.ipynb" in again.unchanged
+    assert again.kept == ["lectures/02_servo_motors.ipynb"]
+
+    # the course changes both: the one only run is updated, the student's answer is never overwritten
+    write_lecture("01_welcome_and_the_kit.ipynb", "x = 2")
+    write_lecture("02_servo_motors.ipynb", "y = 3")
+    report = course.sync_workspace(ws, root)
+    assert report.updated == ["lectures/01_welcome_and_the_kit.ipynb"], report.summary()
+    assert report.kept == ["lectures/02_servo_motors.ipynb"]
+    assert "x = 2" in ran.read_text() and edited.read_bytes() == edited_bytes
+    # a cell added or reordered is an edit too
+    nb = nbformat.read(ran, as_version=4)
+    nb.cells = nb.cells[::-1]
+    nbformat.write(nb, ran)
+    write_lecture("01_welcome_and_the_kit.ipynb", "x = 3")
+    assert "lectures/01_welcome_and_the_kit.ipynb" in course.sync_workspace(ws, root).kept
+
+
+@pytest.mark.skipif(os.name != "posix", reason="signals to a process: POSIX here (Windows: TerminateProcess, same code)")
+def test_stopping_the_launcher_stops_its_jupyterlab(tmp_path):
+    """kill (SIGTERM) on the launcher: the child it runs (JupyterLab, here a stand-in) ends too."""
+    import signal
+    import subprocess
+    import sys
+
+    from waiting import wait_until
+
+    pid_file = tmp_path / "child.pid"
+    child = f"import os, time; open({str(pid_file)!r}, 'w').write(str(os.getpid())); time.sleep(600)"
+    launcher = subprocess.Popen([sys.executable, "-c", "import sys; from umirobot_edu.course.launcher import run_child; "
+                                 f"sys.exit(run_child([sys.executable, '-c', {child!r}]))"])
+    try:
+        wait_until(lambda: pid_file.is_file() and pid_file.read_text().strip(), "the child started")
+        pid = int(pid_file.read_text())
+        launcher.send_signal(signal.SIGTERM)
+        assert launcher.wait(timeout=60) == 128 + signal.SIGTERM
+        def gone() -> bool:
+            try:
+                os.kill(pid, 0)
+            except ProcessLookupError:
+                return True
+            return False
+        wait_until(gone, "the launcher's child stopped with it")
+    finally:
+        if launcher.poll() is None:
+            launcher.kill()

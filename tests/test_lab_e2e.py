@@ -12,9 +12,14 @@ Needs ``chromium`` (Debian: ``apt-get install -y chromium``) and the Python
 ``playwright`` package (its own browser download is not used). In CI
 (``CI=true``) a missing tool fails the test; elsewhere it is skipped.
 JupyterLab and its kernel are always stopped at the end.
+
+A last test opens the course index in JupyterLab started with the launcher's
+command on a synced workspace, waits for JupyterLab's autosave, syncs a
+changed index and sees the change in the file and the reloaded page.
 """
 from __future__ import annotations
 
+import importlib.util
 import json
 import os
 import secrets
@@ -29,6 +34,8 @@ from pathlib import Path
 import nbformat
 import pytest
 from conftest import require_tool
+
+from umirobot_edu.course import launcher as course
 
 REPO = Path(__file__).resolve().parents[1]
 CHROMIUM = "/usr/bin/chromium"
@@ -182,6 +189,18 @@ def lab(tmp_path):
         psutil.wait_procs(alive, timeout=10)
 
 
+def _open_in_lab(page, url: str, token: str, path: str) -> None:
+    """Open ``path`` in JupyterLab and wait until its kernel is connected and idle."""
+    page.goto(f"{url}/lab/tree/{path}?token={token}")
+    page.wait_for_function(
+        """() => {
+            const w = window.jupyterapp && window.jupyterapp.shell.currentWidget;
+            const k = w && w.sessionContext && w.sessionContext.session && w.sessionContext.session.kernel;
+            return k && k.connectionStatus === 'connected' && k.status === 'idle';
+        }"""
+    )
+
+
 def test_slider_in_jupyterlab_moves_the_simulated_arm(lab, tmp_path):
     from playwright.sync_api import sync_playwright  # checked by the fixture
     url, token, nbdir, note_children = lab
@@ -193,14 +212,7 @@ def test_slider_in_jupyterlab_moves_the_simulated_arm(lab, tmp_path):
             page = browser.new_page(viewport={"width": 1400, "height": 1000})
             page.set_default_timeout(DEADLINE_S * 1000)
             try:
-                page.goto(f"{url}/lab/tree/panel.ipynb?token={token}")
-                page.wait_for_function(
-                    """() => {
-                        const w = window.jupyterapp && window.jupyterapp.shell.currentWidget;
-                        const k = w && w.sessionContext && w.sessionContext.session && w.sessionContext.session.kernel;
-                        return k && k.connectionStatus === 'connected' && k.status === 'idle';
-                    }"""
-                )
+                _open_in_lab(page, url, token, "panel.ipynb")
                 note_children()
                 page.evaluate("window.jupyterapp.commands.execute('notebook:run-all-cells')")
                 servo0 = page.locator(".umirobot-servo-0")
@@ -315,3 +327,129 @@ def test_the_launcher_starts_jupyterlab_on_the_course_workspace(tmp_path):
             except subprocess.TimeoutExpired:
                 os.killpg(proc.pid, signal.SIGKILL)
                 proc.wait(timeout=10)
+
+
+# -- the course index, opened and autosaved in JupyterLab, still receives the course's updates --------
+INDEX_DEADLINE_S = 60.0  # bounds a hang only; the test waits for conditions
+UPDATED_TITLE = "Welcome and the kit, updated mid-term"
+
+
+def _metadata(path: Path):
+    try:
+        return json.loads(path.read_text(encoding="utf-8"))["metadata"]
+    except (OSError, ValueError, KeyError):
+        return None  # being replaced by the server's save: read again
+
+
+@pytest.fixture
+def lab_on_workspace(tmp_path):
+    """The synced course workspace with JupyterLab on it (the launcher's command); yields (url, token, workspace)."""
+    require_tool(Path(CHROMIUM).exists(), f"Debian's Chromium ({CHROMIUM})", "apt-get install -y chromium")
+    for module in ("playwright", "psutil"):  # psutil: to stop the kernel JupyterLab starts
+        require_tool(importlib.util.find_spec(module) is not None, f"Python {module}", f"pip install {module}")
+    import psutil
+    ws = tmp_path / "ws"
+    course.sync_workspace(ws)
+    course.lab_settings(ws)
+    # a short autosave interval for this workspace only (a file there is kept, as a student's own setting is)
+    autosave = ws / course.LAB_SETTINGS_DIR / "@jupyterlab" / "docmanager-extension" / "plugin.jupyterlab-settings"
+    autosave.parent.mkdir(parents=True, exist_ok=True)
+    autosave.write_text(json.dumps({"autosaveInterval": 1}))
+    port, token = free_port(), secrets.token_hex(16)
+    env = dict(os.environ)
+    env.update({
+        "JUPYTER_CONFIG_DIR": str(tmp_path / "config"), "JUPYTER_DATA_DIR": str(tmp_path / "data"),
+        "JUPYTER_RUNTIME_DIR": str(tmp_path / "runtime"), "JUPYTERLAB_WORKSPACES_DIR": str(tmp_path / "lab-ws"),
+    })
+    cmd = course.lab_command(ws, open_browser=False, extra=[
+        "--ServerApp.ip=127.0.0.1", f"--ServerApp.port={port}", "--ServerApp.port_retries=0",
+        f"--IdentityProvider.token={token}", "--LabApp.news_url=",
+        "--LabApp.check_for_updates_class=jupyterlab.NeverCheckForUpdate", "--ServerApp.terminals_enabled=False",
+        "--LabApp.expose_app_in_browser=True"])  # window.jupyterapp: the test asks the page about its kernel
+    log = tmp_path / "jupyterlab.log"
+    with open(log, "wb") as out:
+        proc = subprocess.Popen(cmd, cwd=ws, env=env, stdout=out, stderr=subprocess.STDOUT, start_new_session=True)
+    url = f"http://127.0.0.1:{port}"
+    server = psutil.Process(proc.pid)
+    seen = set()
+
+    def up():
+        try:
+            seen.update(server.children(recursive=True))
+            with urllib.request.urlopen(f"{url}/api/status?token={token}", timeout=5) as r:
+                return r.status == 200
+        except (OSError, psutil.Error):
+            return False
+
+    try:
+        wait_until(up, "JupyterLab to answer", timeout=INDEX_DEADLINE_S, proc=proc, log=log)
+        yield url, token, ws, lambda: seen.update(server.children(recursive=True))
+    finally:
+        try:
+            seen.update(server.children(recursive=True))  # the kernel
+        except psutil.Error:
+            pass
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGTERM)
+            try:
+                proc.wait(timeout=20)
+            except subprocess.TimeoutExpired:
+                os.killpg(proc.pid, signal.SIGKILL)
+                proc.wait(timeout=10)
+        gone, alive = psutil.wait_procs(list(seen), timeout=10)
+        for p in alive:
+            p.kill()
+        psutil.wait_procs(alive, timeout=10)
+
+
+def test_an_index_opened_and_autosaved_in_jupyterlab_still_updates(lab_on_workspace, tmp_path, monkeypatch):
+    """End to end: the course index opened in JupyterLab (and autosaved there) still receives the course's updates.
+
+    The workspace is synced from the real course, JupyterLab is started on it
+    with the launcher's own command line (:func:`umirobot_edu.course.launcher.lab_command`)
+    and the index is opened in Debian's Chromium driven by Playwright. The index
+    names the course's kernel, so JupyterLab starts it without asking "Select
+    Kernel"; the kernel's ``language_info`` then changes the notebook's metadata and
+    JupyterLab autosaves it (the workspace's autosave interval is set to 1 s, so
+    the test waits for that save, polling the file, instead of JupyterLab's 120 s).
+    The course then changes its index (a lecture renamed), the workspace is synced
+    again, and the new index is in the file and, reloaded, in the page.
+    """
+    from playwright.sync_api import sync_playwright  # checked by the fixture
+    url, token, ws, note_children = lab_on_workspace
+    index = ws / course.INDEX
+    installed = _metadata(index)
+    assert installed["kernelspec"] == course.COURSE_KERNELSPEC
+    shot = tmp_path / "failure.png"
+    with sync_playwright() as pw:
+        browser = pw.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_ARGS, headless=True)
+        try:
+            page = browser.new_page(viewport={"width": 1400, "height": 1000})
+            page.set_default_timeout(INDEX_DEADLINE_S * 1000)
+            try:
+                _open_in_lab(page, url, token, course.INDEX)  # the course's kernel starts by itself: no "Select Kernel"
+                note_children()
+                assert page.locator(".jp-Dialog").count() == 0, page.locator(".jp-Dialog").inner_text()
+                page.locator(".jp-RenderedMarkdown", has_text="Welcome and the kit").first.wait_for()
+                # JupyterLab saves the kernel's language_info into the index: a metadata-only change
+                saved = wait_until(lambda: (m := _metadata(index)) is not None and m != installed and m,
+                                   "JupyterLab to autosave the index", timeout=INDEX_DEADLINE_S)
+                assert "version" in saved.get("language_info", {}), saved
+                page.close()  # the student closes JupyterLab; the course is updated; the launcher runs again
+
+                lectures = [(n, s, UPDATED_TITLE if n == 1 else t, g) for n, s, t, g in course.LECTURES]
+                monkeypatch.setattr(course, "LECTURES", lectures)
+                report = course.sync_workspace(ws)
+                assert course.INDEX in report.updated, report.summary()
+                assert f"kept (yours): {course.INDEX}" not in report.summary()
+                assert UPDATED_TITLE in "".join(nbformat.read(index, as_version=4).cells[0].source)
+
+                page = browser.new_page(viewport={"width": 1400, "height": 1000})
+                page.set_default_timeout(INDEX_DEADLINE_S * 1000)
+                page.goto(f"{url}/lab/tree/{course.INDEX}?token={token}")
+                page.locator(".jp-RenderedMarkdown", has_text=UPDATED_TITLE).first.wait_for()
+            except Exception as exc:
+                page.screenshot(path=str(shot))
+                raise AssertionError(f"the browser test failed ({exc}); screenshot of the page: {shot}") from exc
+        finally:
+            browser.close()

@@ -1,10 +1,12 @@
 """The thirteen lectures keep the course's shape (nbmake runs them; this checks their structure)."""
+import ast
 import importlib
 import re
 import sys
 from pathlib import Path
 
 import nbformat
+import numpy as np
 import pytest
 
 from umirobot_edu.course import launcher as course
@@ -103,3 +105,136 @@ def test_core_lecture_has_the_full_shape(stem):
     assert any(c.cell_type == "code" and re.search(r'^ARM = "sim"', c.source, re.M) for c in cells[real:]), \
         "the real-arm section runs on the simulated arm by default"
     assert re.search(r"show_quiz\(\"" + number, cells[-1].source), "the last cell shows the lecture's quiz"
+
+
+# -- hand answers (issue 28): the catalogue's by_hand and the exercise's text agree ---------------------
+HAND_NOTE = "2 significant figures are enough"
+
+
+def exercise_texts(nb):
+    """{k: the text of "**Exercise k.**" up to the next exercise or the end of its cell}."""
+    texts = {}
+    for c in nb.cells:
+        if c.cell_type == "markdown":
+            parts = re.split(r"(?=\*\*Exercise \d+)", c.source)
+            for part in parts:
+                m = re.match(r"\*\*Exercise (\d+)", part)
+                if m:
+                    texts[int(m.group(1))] = part
+    return texts
+
+
+@pytest.mark.parametrize("stem", LECTURES)
+def test_an_exercise_is_by_hand_exactly_when_its_text_says_so(stem):
+    nb = nbformat.read(ROOT / "lectures" / f"{stem}.ipynb", as_version=4)
+    number = stem[:2]
+    sys.path.insert(0, str(ROOT / "lectures"))
+    try:
+        catalogue = importlib.import_module(f"lecture_checks.lecture_{number}")
+    finally:
+        sys.path.remove(str(ROOT / "lectures"))
+    for k, text in exercise_texts(nb).items():
+        parts = [ex for ex in catalogue.EXERCISES if re.fullmatch(rf"{number}\.{k}[a-z]?", ex.id)]
+        by_hand = {ex.by_hand for ex in parts}
+        assert len(by_hand) <= 1, f"exercise {k}: its parts disagree on by_hand"
+        if by_hand == {True}:
+            assert HAND_NOTE in text, f"exercise {number}.{k} accepts hand roundings: its text must say '{HAND_NOTE}'"
+        else:
+            assert HAND_NOTE not in text, f"exercise {number}.{k} says '{HAND_NOTE}' but is not by_hand"
+            if re.search(r"(?i)by hand", text):  # worked by hand, yet exact: only whole-number answers
+                inputs = getattr(catalogue, "EXAMPLE_INPUTS", {})
+                for ex in parts:
+                    value = ex.expected(**inputs.get(ex.id, {}))
+                    assert np.allclose(value, np.rint(value), rtol=0, atol=1e-9), \
+                        f"exercise {ex.id} is asked by hand but not by_hand: {value} needs rounding"
+
+
+def test_lecture_13_exercise_4_checks_the_catalogues_recording():
+    nb = nbformat.read(ROOT / "lectures" / "13_teleoperation_challenge.ipynb", as_version=4)
+    cell = next(c.source for c in nb.cells if c.cell_type == "code" and 'check("13.4"' in c.source)
+    line = re.search(r"(?m)^q_rec = np\.array\((.*)\)$", cell).group(1)
+    sys.path.insert(0, str(ROOT / "lectures"))
+    try:
+        catalogue = importlib.import_module("lecture_checks.lecture_13")
+    finally:
+        sys.path.remove(str(ROOT / "lectures"))
+    assert np.array_equal(np.array(ast.literal_eval(line)), catalogue.EXAMPLE_INPUTS["13.4"]["q"])
+
+
+# -- readable figures (issue 28): nbmake runs every lecture with the auditing backend (tests/conftest.py) --
+sys.path.insert(0, str(ROOT / "tests" / "figure_audit"))
+import umirobot_figure_audit as audit  # noqa: E402 - the folder is the kernels' PYTHONPATH, not a package
+
+sys.path.remove(str(ROOT / "tests" / "figure_audit"))
+
+
+@pytest.mark.parametrize("stem", LECTURES)
+def test_every_figure_cell_shows_its_figure(stem):
+    """The audit runs in ``plt.show()``: a cell that draws a figure must call it (else it goes unchecked)."""
+    nb = nbformat.read(ROOT / "lectures" / f"{stem}.ipynb", as_version=4)
+    for i, c in enumerate(nb.cells):
+        if c.cell_type == "code" and re.search(r"plt\.(subplots|figure)\(|\.plot\(|figures\.\w+\(", c.source):
+            assert "plt.show()" in c.source, f"cell {i} draws a figure without plt.show(): the audit never sees it"
+
+
+def _figure(three_d: bool = False):
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=(5, 4))
+    return fig, fig.add_subplot(projection="3d" if three_d else None)
+
+
+def test_the_audit_passes_a_readable_figure():
+    fig, ax = _figure()
+    ax.plot([0, 1], [0, 1], label="a line")
+    ax.text(0.1, 0.8, "one label", fontsize=9)
+    ax.text(0.7, 0.2, "another", fontsize=10)
+    ax.legend(fontsize=9, loc="center right")
+    ax.set(title="fine", xlabel="x [m]")
+    assert audit.figure_problems(fig) == []
+
+
+def test_the_audit_names_a_small_legend_entry():
+    fig, ax = _figure()
+    ax.plot([0, 1], [0, 1], label="tiny entry")
+    ax.legend(fontsize=7, loc="center right")
+    assert audit.figure_problems(fig) == ["text 'tiny entry' is 7 pt (at least 9 pt)"]
+
+
+def test_the_audit_finds_two_frame_labels_drawn_at_one_origin_in_3d():
+    """Lecture 08's Fig. 1 before issue 28: frames 2 and 3 share an origin, each labelled there."""
+    fig, ax = _figure(three_d=True)
+    ax.plot([0, 0.1], [0, 0], [0, 0.1])
+    for name in ("2", "3"):
+        ax.text(0.05, 0.0, 0.05, name, fontsize=9)
+    ax.text(0.0, 0.0, 0.0, "0", fontsize=9)  # apart from both, in the projection
+    problems = audit.figure_problems(fig)
+    assert problems == ["labels '2' and '3' overlap (100 % of the smaller)"], problems
+
+
+def test_the_audit_finds_a_legend_over_an_axis_label():
+    """Lecture 08's Fig. 3 with its legend at 9 pt inside a narrow axes: it covered the y label."""
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=(3, 4.2))  # narrow, as that figure's equal-aspect axes were
+    ax = fig.add_subplot()
+    for k in range(6):
+        ax.plot([0, 1], [k, k], label=f"a long legend entry number {k} that reaches across")
+    ax.set(ylabel="z in the base frame [m]")
+    ax.legend(fontsize=9, loc="upper right")
+    assert any("the legend covers 'z in the base frame [m]'" in p for p in audit.figure_problems(fig))
+
+
+def test_the_audit_fails_the_cell_that_shows_the_figure(monkeypatch):
+    import matplotlib.pyplot as plt
+
+    shown = []
+    monkeypatch.setattr(audit._inline, "show", lambda close=None, block=None: shown.append(True))
+    fig = plt.figure()
+    try:
+        fig.gca().text(0.5, 0.5, "small", fontsize=6)
+        with pytest.raises(audit.FigureAuditError, match="'small' is 6 pt"):
+            audit.show()
+        assert shown == [True], "the figure is still displayed, then the cell fails"
+    finally:
+        plt.close(fig)

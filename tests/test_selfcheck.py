@@ -1,5 +1,6 @@
 """Self-checks that teach: hints name the likely mistake, never the value, until it is revealed."""
 import importlib
+import math
 import re
 import sys
 from pathlib import Path
@@ -7,7 +8,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from umirobot_edu.course import launcher
+from umirobot_edu.course import launcher, selfcheck
 from umirobot_edu.course.selfcheck import GENERIC_HINT, Checker, Exercise, Mistake, withhold_numbers
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -182,3 +183,118 @@ def test_the_workspace_receives_the_catalogues(tmp_path):
     launcher.sync_workspace(tmp_path / "ws")
     copied = {p.name for p in (tmp_path / "ws" / "lectures" / "lecture_checks").glob("*.py")}
     assert {"__init__.py", "lecture_02.py", "lecture_10.py"} <= copied
+
+
+# -- hand answers, units and the exercises that were too weak (issue 28) -------------------------------
+CATALOGUE = {ex.id: ex for ex in lecture_checks.EXERCISES}
+MODULES = {ex.id: module for module, ex in CASES}
+
+
+def catalogue_checker():
+    return Checker(lecture_checks.EXERCISES)
+
+
+@pytest.mark.parametrize("ex_id, answer", [
+    ("09.1", [0, 0.165, 0]),          # 0.16519 m/s
+    ("13.2", 0.36),                   # 0.357 s
+    ("11.1", [0.13, 0, 0, -0.5]),     # 0.134
+    ("08.4", 50),                     # 49.7 degrees: the whole number 50 has two figures
+    ("11.1", ["0.13", "0", "0", "-0.50"]),   # strings keep what was typed
+    ("07.1", [0.5, 0.29, 0.58, 0.58]),
+])
+def test_a_by_hand_exercise_accepts_the_value_rounded_to_the_figures_typed(ex_id, answer, capsys):
+    assert CATALOGUE[ex_id].by_hand
+    assert catalogue_checker().check(ex_id, answer) is True
+    assert "to the significant figures you gave" in capsys.readouterr().out
+
+
+@pytest.mark.parametrize("ex_id, answer", [
+    ("13.2", 0.4),                    # one figure is a guess, not a rounding
+    ("13.2", 0.35),                   # 0.357 rounds to 0.36
+    ("13.2", "0.360"),                # three figures typed: 0.357 to three figures is not 0.360
+    ("08.4", 50.0),                   # the float 50.0 reprs as '50.0': three figures
+    ("09.1", [0, 0.2, 0]),
+])
+def test_a_by_hand_exercise_refuses_a_wrong_rounding(ex_id, answer):
+    wrong_message(catalogue_checker(), ex_id, answer)
+
+
+def test_rounding_allowance_reads_the_typed_figures():
+    rounding_allowance = selfcheck.rounding_allowance
+    assert rounding_allowance(0.165).item() == pytest.approx(0.0005)
+    assert rounding_allowance(50).item() == pytest.approx(0.5)
+    assert rounding_allowance("0.360").item() == pytest.approx(0.0005)
+    assert rounding_allowance(1.5e-05).item() == pytest.approx(5e-07)
+    assert rounding_allowance([0.5, 0, True]).tolist() == [0.0, 0.0, 0.0]     # one figure, a zero, not a number
+    assert rounding_allowance(np.array([[0.25, 1.0]])).shape == (1, 2)
+
+
+def test_a_computed_answer_keeps_the_relative_tolerance():
+    assert not CATALOGUE["09.2"].by_hand and not CATALOGUE["09.3"].by_hand
+    reference = CATALOGUE["09.2"].expected()
+    wrong_message(catalogue_checker(), "09.2", [float(f"{x:.2g}") for x in reference])
+    assert catalogue_checker().check("09.2", reference * (1 + 5e-4))
+
+
+def test_an_answer_in_another_unit_gets_a_hint_naming_it():
+    assert "centimetres" in wrong_message(catalogue_checker(), "08.1", 8.375)
+    assert "centimetres" in wrong_message(catalogue_checker(), "08.1", 8.4)        # by hand, two figures
+    assert "mm/s" in wrong_message(catalogue_checker(), "09.2", [22.08, 0, -31.74])
+    assert "degrees" in wrong_message(catalogue_checker(), "13.4", math.degrees(CATALOGUE["13.4"].expected()))
+    with pytest.raises(ValueError, match="unknown quantity 'length_furlong'"):
+        Exercise(id="99.2", title="x", reference=lambda: 1.0, quantity="length_furlong")
+
+
+# every exercise that declares its kind, with each other unit of that kind
+UNIT_CASES = [(module, ex, unit, factor) for module, ex in CASES if getattr(ex, "quantity", None)
+              for unit, factor in selfcheck.QUANTITIES[ex.quantity][1].items()]
+
+
+@pytest.mark.parametrize("case", UNIT_CASES, ids=lambda c: f"{c[1].id}-{c[2]}")
+def test_every_exercise_of_a_kind_names_the_unit_of_a_unit_slip(case):
+    module, ex, unit, factor = case
+    inputs = inputs_for(module, ex)
+    reference = ex.expected(**inputs)
+    message = wrong_message(Checker([ex]), ex.id, reference * factor, **inputs)
+    assert unit.lower() in message.lower(), message
+    assert gives_away(message, reference) == []
+
+
+def test_lengths_speeds_and_angles_declare_their_kind():
+    kinds = {ex_id: ex.quantity for ex_id, ex in CATALOGUE.items()}
+    for ex_id in ("08.1", "08.3", "13.1"):
+        assert kinds[ex_id] == "length_m"
+    assert kinds["09.1"] == kinds["09.2"] == "speed_m_s"
+    assert kinds["08.4"] == kinds["07.2"] == kinds["11.2"] == "angle_deg" and kinds["13.4"] == "angle_rad"
+    assert kinds["01.3"] == "angle_deg" and kinds["01.1"] == "angle_rad"
+    assert kinds["10.2"] == kinds["12.1"] == "angular_speed_rad_s" and kinds["12.3"] == "speed_m_s"
+    assert kinds["03.3"] == "time_ms" and kinds["02.3"] == kinds["13.2"] == "time_s"
+
+
+def test_13_4_the_smallest_margin_is_to_a_lower_limit():
+    module = MODULES["13.4"]
+    q = module.EXAMPLE_INPUTS["13.4"]["q"]
+    upper_only = float(np.min(math.pi / 2 - q))
+    lower_only = float(np.min(q + math.pi / 2))
+    assert lower_only < upper_only                       # the data tells the one-sided answer apart
+    assert catalogue_checker().check("13.4", lower_only, q=q)
+    assert "lower limit" in wrong_message(catalogue_checker(), "13.4", upper_only, q=q)
+
+
+def test_07_1_tells_w_first_from_w_last():
+    reference = CATALOGUE["07.1"].expected()
+    w_last = np.roll(reference, -1)
+    assert not CATALOGUE["07.1"].matches(w_last, reference)
+    assert "[x, y, z, w]" in wrong_message(catalogue_checker(), "07.1", w_last)
+    assert "[x, y, z, w]" in wrong_message(catalogue_checker(), "07.1", [0.29, 0.58, 0.58, 0.5])   # by hand too
+
+
+def test_11_3_explains_the_sign_of_r_d():
+    from umirobot_edu.maths import quaternion as Q
+    from umirobot_edu.maths.umirobot import UMIRobot
+
+    r_d = Q.from_axis_angle([1, 0, 0], math.pi / 2)
+    J_r = UMIRobot().rotation_jacobian(np.array([0.1, 0.2, -0.3, 0.4, 0.5]))
+    with_minus_r_d = Q.hamilton_minus(-r_d) @ Q.C4 @ J_r
+    message = wrong_message(catalogue_checker(), "11.3", with_minus_r_d)
+    assert "-r_d" in message and "same orientation" in message

@@ -80,22 +80,27 @@ def _set_arm_visible(page, viewer: Viewer, visible: bool) -> None:
     _settle(page)
 
 
+def _ndc(page, points) -> np.ndarray:
+    """Normalised device coordinates (-1..1 across the view, y up) of base-frame points, by the browser's camera."""
+    return np.array(page.evaluate(
+        """(points) => points.map(([x, y, z]) => {
+            const v = viewer.camera.position.clone();
+            v.set(x, y, z);
+            // our subtree's world matrix: meshcat's z-up world in three.js' y-up scene, shifted to the view's centre
+            v.applyMatrix4(viewer.scene_tree.find(["meshcat", "umirobot"]).object.matrixWorld);
+            v.project(viewer.camera);
+            return [v.x, v.y];
+        })""",
+        [list(map(float, p)) for p in points],
+    ))
+
+
 def _screen_points(page, q) -> np.ndarray:
     """Pixel coordinates of the arm's joint origins and flange at q, through the browser's camera."""
     frames = UMIRobot().frames(q)
     points = [frames[i][:3, 3].tolist() for i in (2, 4, 5)]
     points.append((frames[5] @ np.array([0.0, -0.06, 0.0, 1.0]))[:3].tolist())  # between the fingers
-    ndc = page.evaluate(
-        """(points) => points.map(([x, y, z]) => {
-            const v = viewer.camera.position.clone();
-            v.set(x, y, z);
-            v.applyMatrix4(viewer.scene.matrixWorld);  // meshcat's z-up world inside three.js' y-up scene
-            v.project(viewer.camera);
-            return [v.x, v.y];
-        })""",
-        points,
-    )
-    ndc = np.array(ndc)
+    ndc = _ndc(page, points)
     return np.column_stack([(ndc[:, 0] + 1) / 2 * VIEWPORT["width"], (1 - ndc[:, 1]) / 2 * VIEWPORT["height"]])
 
 
@@ -138,6 +143,49 @@ def test_live_view_draws_the_arm_and_moves_it(browser):
                 assert _changed_near(moved, xy), f"nothing changed where the arm moved from ({xy})"
         finally:
             page.close()
+
+
+#: the panel's viewer in a JupyterLab cell on a laptop: the cell's width, the viewer's 480 px
+PANEL_VIEWPORT = {"width": 900, "height": 480}
+#: poses a student drives the arm through over the table (degrees): each must stay in the view
+OVER_THE_TABLE_DEG = {"home": [0, 0, 0, 0, 0], "turned left": [45, 0, 0, 0, 0], "turned right": [-45, 0, 0, 0, 0],
+                      "reaching down": [0, 20, -30, 0, 40], "folded up": [0, -60, 90, 0, 90],
+                      "stretched up": [0, -60, 0, 0, 0]}
+
+
+def _arm_points(q) -> list:
+    """The arm's outline at q (base frame): the base's foot on the table, every DH origin, between the fingers."""
+    from umirobot_edu.viz import scene
+
+    frames = UMIRobot().frames(q)
+    return ([[0.0, 0.0, scene.TABLE_TOP_Z]] + [F[:3, 3] for F in frames]
+            + [(frames[5] @ np.array([0.0, -0.06, 0.0, 1.0]))[:3]])
+
+
+def test_the_view_is_framed_on_the_arm(browser):
+    """Issue 28: the panel's viewer showed the arm small (a fifth of the view's height at q = 0)."""
+    from hub_support import robot_fraction
+
+    with Viewer(new_server=True, mode="local") as viewer:
+        page = browser.new_page(viewport=PANEL_VIEWPORT)
+        try:
+            page.goto(viewer.web_url)
+            page.wait_for_function("viewer.connection && viewer.connection.readyState === 1", timeout=20000)
+            home = np.zeros(5)
+            viewer.show(home)
+            _wait_for_flange(page, home)
+            at_home = _ndc(page, _arm_points(home))
+            orange = robot_fraction(_pixels(page))
+            outside = {name: round(float(np.abs(_ndc(page, _arm_points(np.deg2rad(q)))).max()), 2)
+                       for name, q in OVER_THE_TABLE_DEG.items()}
+        finally:
+            page.close()
+    height_share = float(np.ptp(at_home[:, 1])) / 2
+    print(f"\narm at q = 0: {100 * height_share:.0f} % of the view's height, printed parts "
+          f"{100 * orange:.1f} % of its pixels; furthest point per pose (|ndc|, 1 = the edge): {outside}")
+    assert height_share > 0.30, f"the arm at q = 0 spans only {100 * height_share:.0f} % of the view's height"
+    assert abs(float(at_home[:, 0].mean())) < 0.3 and abs(float(at_home[:, 1].mean())) < 0.3, "the arm is off centre"
+    assert all(v < 0.95 for v in outside.values()), f"a pose over the table leaves the view: {outside}"
 
 
 def test_static_page_renders_offline(browser):

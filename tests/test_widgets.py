@@ -17,7 +17,10 @@ from waiting import wait_until
 from umirobot_edu import UMIRobot
 from umirobot_edu.arms.base import Arm, ArmError, ArmState, Inputs
 from umirobot_edu.arms.sim import SimulatedArm
+from umirobot_edu.maths.description import GRASP_POINT_IN_FLANGE_M, TABLE_TOP_Z_M
+from umirobot_edu.teleop.limits import TABLE_GUARD_Z_M
 from umirobot_edu.ui.panel import ControlPanel, EmergencyStopActive
+from umirobot_edu.ui.sliders import slider_targets_above
 
 
 class RecordingViewer:
@@ -32,8 +35,8 @@ class RecordingViewer:
     def stop_following(self):
         self.calls.append(("stop_following",))
 
-    def set_target_ghost(self, pose_or_q):
-        self.calls.append(("ghost", np.asarray(pose_or_q)))
+    def set_target_ghost(self, pose_or_q=None):
+        self.calls.append(("ghost", None if pose_or_q is None else np.asarray(pose_or_q)))
 
     def _repr_html_(self):
         return "<div>viewer</div>"
@@ -474,3 +477,153 @@ def test_submit_button_asks_the_page_to_save_and_says_when_it_did_not(tmp_path, 
     assert uploaded[-1] == '{"saved": 1}' and "did not save" not in button.status.value
     with pytest.raises(ValueError, match="save_wait_s"):
         sb.SubmitButton("01_servo_maths", notebook, save_wait_s=-1)
+
+
+# -- the sliders keep the gripper above the table, as the jog does; the ghost shows every target sent --
+GUARD_ROBOT = UMIRobot()
+#: the issue's configuration: the middle of the fingers 22 mm under the table top
+UNDER_THE_TABLE_DEG = [45, 30, -40, 0, 60]
+
+
+def fingers_z(deg) -> float:
+    """Height (m) of the middle of the default gripper's fingers for joint targets ``deg``."""
+    T = GUARD_ROBOT.fkine(np.deg2rad(np.asarray(deg, dtype=float))).as_matrix()
+    return float((T @ np.array([*GRASP_POINT_IN_FLANGE_M, 1.0]))[2])
+
+
+def flange_z(deg) -> float:
+    """Height (m) of the flange, the point the table guard keeps above its plane."""
+    return float(np.asarray(GUARD_ROBOT.fkine(np.deg2rad(np.asarray(deg, dtype=float))).translation)[2])
+
+
+class RecordingArm(SimulatedArm):
+    """A stepped simulated arm that keeps every target it is sent (degrees)."""
+
+    def __init__(self):
+        super().__init__(realtime=False)
+        self.sent = []
+
+    def set_targets(self, q, gripper=None):
+        super().set_targets(q, gripper=gripper)
+        self.sent.append(self.target_degrees.copy())
+
+
+@pytest.fixture
+def recording_arm():
+    a = RecordingArm()
+    yield a
+    a.close()
+
+
+def test_the_issues_configuration_is_under_the_table():
+    assert fingers_z(UNDER_THE_TABLE_DEG) == pytest.approx(-0.0705, abs=5e-4)
+    assert fingers_z(UNDER_THE_TABLE_DEG) < TABLE_TOP_Z_M
+
+
+@pytest.mark.parametrize("how", ["method", "browser"])
+def test_sliders_cannot_put_the_fingers_under_the_table(recording_arm, how):
+    arm = recording_arm
+    panel = ControlPanel(arm, refresh_hz=0)
+    try:
+        held = []
+        for index, deg in enumerate(UNDER_THE_TABLE_DEG):
+            if how == "method":
+                panel.set_joint_slider(index, deg)
+            else:  # dragging the slider or typing into its readout sets its value
+                panel.joint_sliders[index].value = deg
+            sent = arm.target_degrees[:5]
+            assert panel.slider_degrees[:5].tolist() == sent.tolist()  # the sliders show what was sent
+            if sent[index] != deg:  # held at the table: the status line says where and why
+                held.append(index)
+                text = panel.status_text
+                assert f"q{index}" in text and f"held at {int(sent[index])} deg (asked {deg})" in text, text
+                assert "table guard" in text, text
+                # it stopped at the table, not short of it: one degree further would cross the guard
+                further = sent.copy()
+                further[index] += np.sign(deg - sent[index])
+                assert flange_z(further) < TABLE_GUARD_Z_M
+        assert held, f"nothing was held: {arm.target_degrees.tolist()}"
+        assert arm.target_degrees[:5].tolist() != UNDER_THE_TABLE_DEG
+        for target in arm.sent:
+            assert fingers_z(target[:5]) >= TABLE_TOP_Z_M - 1e-9, f"sent {target.tolist()}: fingers under the table"
+        # a move away from the table is sent as asked, and the message goes
+        panel.set_joint_slider(1, 0)
+        assert arm.target_degrees[1] == 0 and "held at" not in panel.status_text
+    finally:
+        panel.close()
+
+
+def test_without_a_table_guard_the_sliders_go_anywhere(recording_arm):
+    arm = recording_arm
+    panel = ControlPanel(arm, refresh_hz=0, table_guard_z_m=None)
+    try:
+        for index, deg in enumerate(UNDER_THE_TABLE_DEG):
+            panel.set_joint_slider(index, deg)
+        assert arm.target_degrees[:5].tolist() == UNDER_THE_TABLE_DEG
+    finally:
+        panel.close()
+
+
+def test_from_under_the_table_the_sliders_only_lift(recording_arm):
+    arm = recording_arm
+    arm.set_targets(np.deg2rad(UNDER_THE_TABLE_DEG), gripper=0.0)  # e.g. set by code before the panel
+    panel = ControlPanel(arm, refresh_hz=0)
+    try:
+        assert panel.slider_degrees[:5].tolist() == UNDER_THE_TABLE_DEG
+        start = flange_z(UNDER_THE_TABLE_DEG)
+        panel.set_joint_slider(1, 40)  # further down: refused, the slider goes back
+        assert flange_z(arm.target_degrees[:5]) >= start - 1e-9
+        assert panel.slider_degrees[1] == arm.target_degrees[1] == 30
+        assert "held at 30 deg (asked 40)" in panel.status_text
+        panel.set_joint_slider(1, 0)  # up, toward safety: sent
+        assert arm.target_degrees[1] == 0 and flange_z(arm.target_degrees[:5]) > start
+    finally:
+        panel.close()
+
+
+def test_the_ghost_follows_every_target_the_panel_sends(recording_arm):
+    arm = recording_arm
+    viewer = RecordingViewer()
+    panel = ControlPanel(arm, viewer=viewer, refresh_hz=0)
+
+    def ghosts():
+        return [args[0] for name, *args in viewer.calls if name == "ghost" and args[0] is not None]
+    try:
+        panel.joint_sliders[0].value = -25  # what typing -25 into the readout does
+        np.testing.assert_allclose(ghosts()[-1], np.deg2rad([-25, 0, 0, 0, 0]))
+        panel.set_joint_slider(1, 20)
+        np.testing.assert_allclose(ghosts()[-1], np.deg2rad([-25, 20, 0, 0, 0]))
+        # a held target: the ghost shows what was sent, not what was asked
+        for index, deg in enumerate(UNDER_THE_TABLE_DEG):
+            panel.joint_sliders[index].value = deg
+        np.testing.assert_allclose(ghosts()[-1], np.deg2rad(arm.target_degrees[:5]))
+        assert len(ghosts()) == len(arm.sent)  # one ghost per target sent
+    finally:
+        panel.close()
+
+
+def test_the_ghost_goes_once_the_arm_is_at_its_target(recording_arm):
+    """It shows where the arm is going; drawn over the arm that got there it would only tint it."""
+    arm = recording_arm
+    viewer = RecordingViewer()
+    panel = ControlPanel(arm, viewer=viewer, refresh_hz=0)
+    try:
+        panel.set_joint_slider(0, 30)
+        assert viewer.calls[-1][0] == "ghost" and viewer.calls[-1][1] is not None
+        panel.refresh()  # not there yet: the ghost stays
+        assert viewer.calls[-1][1] is not None
+        arm.stepping.step(200)  # one degree per firmware cycle: there long before
+        panel.refresh()
+        assert viewer.calls[-1] == ("ghost", None)
+        calls = len(viewer.calls)
+        panel.refresh()  # hidden once, not at every refresh
+        assert len(viewer.calls) == calls
+    finally:
+        panel.close()
+
+
+def test_slider_targets_above_checks_its_input():
+    with pytest.raises(ValueError, match="5 joint angles"):
+        slider_targets_above(GUARD_ROBOT, [0, 0, 0], [0, 0, 0, 0, 0], TABLE_GUARD_Z_M)
+    same, message = slider_targets_above(GUARD_ROBOT, [0] * 5, [10, 0, 0, 0, 0], TABLE_GUARD_Z_M)
+    assert same.tolist() == [10, 0, 0, 0, 0] and message is None

@@ -132,7 +132,7 @@ def task_errors_and_jacobians(q, td, rd):
     t, r, Jt, Jr = pose_and_jacobians(q)
     x = hamilton_product(conjugate(r), np.asarray(rd, dtype=float))
     one = np.array([1.0, 0.0, 0.0, 0.0])
-    e_r = x - one if np.linalg.norm(x - one) <= np.linalg.norm(x + one) else x + one
+    e_r = x - one if np.linalg.norm(x - one) < np.linalg.norm(x + one) else x + one
     e_t = np.concatenate([[0.0], t - np.asarray(td, dtype=float)])
     Je = hamilton_minus(rd) @ np.diag([1.0, -1.0, -1.0, -1.0]) @ Jr
     return e_t, e_r, Jt, Je

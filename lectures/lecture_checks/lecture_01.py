@@ -62,7 +62,7 @@ def _rate_hz() -> float:
 EXERCISES = (
     Exercise(
         id="01.1", title="elbow angle for z = 0.15 m",
-        reference=elbow_for_height,
+        reference=elbow_for_height, quantity="angle_rad",
         mistakes=(
             Mistake("degrees", lambda ref: math.degrees(ref), "The answer is asked in radians; that looks like degrees."),
             Mistake("above the table", lambda ref: elbow_for_height(0.15 + TABLE_TOP_Z_M),
@@ -74,7 +74,7 @@ EXERCISES = (
     ),
     Exercise(
         id="01.2", title="time until every joint arrived",
-        reference=arrival_time_s,
+        reference=arrival_time_s, quantity="time_s",
         rtol=1e-2, atol=0.006,   # seconds: one firmware cycle is 0.012 s
         mistakes=(
             Mistake("one after the other", lambda ref: sum(abs(g) for g in GOAL_DEG) / _rate_hz(),
@@ -88,7 +88,7 @@ EXERCISES = (
     ),
     Exercise(
         id="01.3", title="base angle after the emergency stop",
-        reference=base_after_stop_deg,
+        reference=base_after_stop_deg, quantity="angle_deg",
         rtol=0, atol=0,   # a whole number of degrees
         mistakes=(
             Mistake("kept going", lambda ref: 60,

@@ -126,13 +126,12 @@ EXERCISES = (
     ),
     Exercise(
         id="02.3", title="time from -60 to 45 degrees",
-        reference=lambda: _slewed_move_time_s(-60, 45),
+        reference=lambda: _slewed_move_time_s(-60, 45), by_hand=True, quantity="time_s",
         mistakes=(
             Mistake("lost the sign of -60", lambda ref: abs(45 - 60) / FIRMWARE_RATE_HZ,
                     "The move from -60 to 45 degrees is their difference with the sign of -60 kept."),
             Mistake("the original firmware's rate", lambda ref: ref * FIRMWARE_RATE_HZ / ORIGINAL_FIRMWARE_RATE_HZ,
                     "That is at the original firmware's 75 loops a second; ours runs FIRMWARE_RATE_HZ loops a second."),
-            Mistake("milliseconds", lambda ref: 1000 * ref, "The answer is asked in seconds, not milliseconds."),
             Mistake("loops, not seconds", lambda ref: ref * FIRMWARE_RATE_HZ,
                     "That is a number of loops (one degree each); divide by the loops per second."),
         ),

@@ -66,14 +66,13 @@ EXERCISES = (
     ),
     Exercise(
         id="03.3", title="time for the longest status line",
-        reference=lambda: _line_ms(len(longest_status_line())),
+        reference=lambda: _line_ms(len(longest_status_line())), quantity="time_ms",
         rtol=1e-3, atol=0.005,   # milliseconds: a hand answer to two decimals
         mistakes=(
             Mistake("8 bits a byte", lambda ref: _line_ms(len(longest_status_line()), bits=8),
                     "8N1 sends 10 bits per byte: a start bit, 8 data bits and a stop bit."),
             Mistake("forgot CR LF", lambda ref: _line_ms(len(longest_status_line()) - 2),
                     "Every status line ends with CR LF: two more bytes."),
-            Mistake("seconds", lambda ref: ref / 1000, "Give it in milliseconds, not seconds."),
             Mistake("bytes", lambda ref: float(len(longest_status_line())),
                     "That is the line's length in bytes; the question asks for its time on the wire."),
         ),

@@ -41,7 +41,7 @@ RADIANS = Mistake("radians", lambda ref: math.radians(ref), "The answer is asked
 EXERCISES = (
     Exercise(
         id="04.1", title="calibrated angle for 340 counts",
-        reference=lambda: correct_deg(READING_COUNTS),
+        reference=lambda: correct_deg(READING_COUNTS), quantity="angle_deg",
         mistakes=(
             RADIANS,
             Mistake("the original map", lambda ref: original_deg(READING_COUNTS),
@@ -57,7 +57,7 @@ EXERCISES = (
     ),
     Exercise(
         id="04.2a", title="original map for 340 counts",
-        reference=lambda: original_deg(READING_COUNTS),
+        reference=lambda: original_deg(READING_COUNTS), quantity="angle_deg",
         mistakes=(
             RADIANS,
             Mistake("the correct map", lambda ref: correct_deg(READING_COUNTS),
@@ -69,7 +69,7 @@ EXERCISES = (
     ),
     Exercise(
         id="04.2b", title="offset of the original map",
-        reference=lambda: original_deg(READING_COUNTS) - correct_deg(READING_COUNTS),
+        reference=lambda: original_deg(READING_COUNTS) - correct_deg(READING_COUNTS), quantity="angle_deg",
         up_to_sign=True,   # "by how many degrees": either order of the difference
         mistakes=(
             RADIANS,
@@ -82,7 +82,7 @@ EXERCISES = (
     ),
     Exercise(
         id="04.3", title="inverted and clamped",
-        reference=lambda: correct_deg(950, inverted=True),
+        reference=lambda: correct_deg(950, inverted=True), quantity="angle_deg",
         mistakes=(
             RADIANS,
             Mistake("not clamped", lambda ref: -90 + (1 - (950 - V_MIN_COUNTS) / SPAN_COUNTS) * 180,

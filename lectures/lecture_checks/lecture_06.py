@@ -79,7 +79,7 @@ EXERCISES = (
     ),
     Exercise(
         id="06.2a", title="angle of Rz(90) Ry(90)",
-        reference=lambda: math.degrees(_axis_angle(R_ZY)[1]),
+        reference=lambda: math.degrees(_axis_angle(R_ZY)[1]), by_hand=True, quantity="angle_deg",
         mistakes=(
             Mistake("radians", lambda ref: math.radians(ref), DEGREES_NOT_RADIANS),
             Mistake("forgot the - 1", lambda ref: math.degrees(math.acos(np.trace(R_ZY) / 2)),
@@ -92,7 +92,7 @@ EXERCISES = (
     ),
     Exercise(
         id="06.2b", title="axis of Rz(90) Ry(90)",
-        reference=lambda: _axis_angle(R_ZY)[0],
+        reference=lambda: _axis_angle(R_ZY)[0], by_hand=True,
         mistakes=(
             Mistake("negated", lambda ref: -ref,
                     "That axis points the other way (the transpose's axis): take the skew part of R - R^T, "
@@ -104,7 +104,7 @@ EXERCISES = (
     ),
     Exercise(
         id="06.3", title="Z-Y-X angles of the flange",
-        reference=lambda: np.rad2deg(euler_zyx(_flange_rotation())),
+        reference=lambda: np.rad2deg(euler_zyx(_flange_rotation())), quantity="angle_deg",
         atol=1e-2,   # degrees: two decimals of a hand answer
         mistakes=(
             Mistake("radians", lambda ref: np.deg2rad(ref), DEGREES_NOT_RADIANS),
@@ -119,7 +119,7 @@ EXERCISES = (
     ),
     Exercise(
         id="06.4", title="yaw with zero roll at gimbal lock",
-        reference=_yaw_at_lock,
+        reference=_yaw_at_lock, quantity="angle_deg",
         atol=0.05,   # degrees
         mistakes=(
             Mistake("added", lambda ref: 40 + 10,

@@ -13,7 +13,7 @@ import numpy as np
 
 from umirobot_edu.course.selfcheck import Exercise, Mistake
 
-__all__ = ["EXERCISES", "axis_angle", "product", "slerp", "R0_EX4", "R1_EX4", "S_EX4", "R_EX2"]
+__all__ = ["EXERCISES", "axis_angle", "product", "slerp", "R0_EX4", "R1_EX4", "S_EX4", "R_EX2", "AXIS_EX1"]
 
 R_EX2 = (-0.6, 0.0, 0.8, 0.0)                              # exercise 2's quaternion [w, x, y, z]
 R0_EX4 = (math.sqrt(0.5), math.sqrt(0.5), 0.0, 0.0)        # exercise 4: 90 degrees about x
@@ -57,25 +57,29 @@ HALF_ANGLE = "Use half the angle: r = cos(phi/2) + sin(phi/2) n."
 RADIANS = "The angle went in as degrees: math.cos and np.sin take radians."
 X, Z = (1, 0, 0), (0, 0, 1)
 QUARTER = math.pi / 2
+#: exercise 1's axis: its entries differ, so an answer written [x, y, z, w] cannot pass as [w, x, y, z]
+AXIS_EX1 = (1, 2, 2)
 
 EXERCISES = (
     Exercise(
-        id="07.1", title="quaternion of 120 degrees about (1, 1, 1)",
-        reference=lambda: axis_angle((1, 1, 1), math.radians(120)),
-        up_to_sign=True,
+        id="07.1", title="quaternion of 120 degrees about (1, 2, 2)",
+        reference=lambda: axis_angle(AXIS_EX1, math.radians(120)),
+        up_to_sign=True, by_hand=True,
         mistakes=(
-            Mistake("forgot the half angle", lambda ref: np.concatenate(
-                [[math.cos(math.radians(120))], math.sin(math.radians(120)) * np.ones(3) / math.sqrt(3)]), HALF_ANGLE),
-            Mistake("axis not normalised", lambda ref: np.concatenate([[ref[0]], ref[1:] * math.sqrt(3)]),
-                    "Normalise the axis first: n = (1, 1, 1)/sqrt(3), so that r is a unit quaternion."),
+            Mistake("w last", lambda ref: np.roll(ref, -1),
+                    "That is [x, y, z, w], the scalar last (SciPy's order): the course writes [w, x, y, z], "
+                    "the scalar part first."),
+            Mistake("forgot the half angle", lambda ref: axis_angle(AXIS_EX1, 2 * math.radians(120)), HALF_ANGLE),
+            Mistake("axis not normalised", lambda ref: np.concatenate([[ref[0]], ref[1:] * np.linalg.norm(AXIS_EX1)]),
+                    "Normalise the axis first: n = (1, 2, 2)/||(1, 2, 2)||, so that r is a unit quaternion."),
             Mistake("degrees for radians", lambda ref: np.concatenate(
-                [[math.cos(60)], math.sin(60) * np.ones(3) / math.sqrt(3)]), RADIANS),
+                [[math.cos(60)], math.sin(60) * np.asarray(AXIS_EX1) / np.linalg.norm(AXIS_EX1)]), RADIANS),
         ),
         hint="r = cos(phi/2) + sin(phi/2) n with the unit axis n; the answer is [w, x, y, z] and has norm one.",
     ),
     Exercise(
         id="07.2", title="the shortest rotation angle of r = (-0.6, 0, 0.8, 0)",
-        reference=lambda: _shortest_angle_deg(R_EX2),
+        reference=lambda: _shortest_angle_deg(R_EX2), quantity="angle_deg",
         mistakes=(
             Mistake("the long way", lambda ref: 360 - ref,
                     "That is the angle of r itself, more than half a turn. -r is the same rotation: "
@@ -84,7 +88,6 @@ EXERCISES = (
                     "w = cos(phi/2): the angle is twice the arc cosine of w."),
             Mistake("half of the shortest", lambda ref: ref / 2,
                     "That is half of it: w = cos(phi/2), so phi is twice the arc cosine of |w|."),
-            Mistake("radians", lambda ref: math.radians(ref), "The answer is asked in degrees; that looks like radians."),
         ),
         hint="phi = 2 atan2(||(x, y, z)||, w); r and -r are one rotation, so take the representative with w >= 0.",
     ),

@@ -62,13 +62,12 @@ HIGHEST_ABOVE_TABLE = D0 + math.hypot(A1, D3) - TABLE_TOP_Z_M
 EXERCISES = (
     Exercise(
         id="08.1", title="flange z of the paper's table at q = 0",
-        reference=lambda: D0_PAPER + A1,
+        reference=lambda: D0_PAPER + A1, by_hand=True, quantity="length_m",
         mistakes=(
             Mistake("the working table", lambda ref: D0 + A1,
                     "That is the working code's table (robot.dh); use the paper's, paper.dh, whose d_0 dropped a zero."),
             Mistake("above the table", lambda ref: ref - TABLE_TOP_Z_M,
                     "That is the height above the table top; the exercise asks for z in the base frame."),
-            Mistake("millimetres", lambda ref: 1000 * ref, "Give it in metres, not millimetres."),
             Mistake("forgot the upper arm", lambda ref: D0_PAPER,
                     "At q = 0 the upper arm (a_1, row 1) stands vertical: add its length to d_0."),
         ),
@@ -76,7 +75,7 @@ EXERCISES = (
     ),
     Exercise(
         id="08.2", title="A_1 at q1 = 0",
-        reference=lambda: dh(THETA1, 0.0, A1, ALPHA1),
+        reference=lambda: dh(THETA1, 0.0, A1, ALPHA1), by_hand=True,
         mistakes=(
             Mistake("forgot the offset", lambda ref: dh(0.0, 0.0, A1, ALPHA1),
                     "The joint angle is theta_1 + q_1: row 1 has the offset theta_1 = -pi/2, so Rz is not the identity."),
@@ -94,7 +93,7 @@ EXERCISES = (
     ),
     Exercise(
         id="08.3", title="highest flange above the table moving only q1",
-        reference=lambda: HIGHEST_ABOVE_TABLE,
+        reference=lambda: HIGHEST_ABOVE_TABLE, by_hand=True, quantity="length_m",
         mistakes=(
             Mistake("base frame", lambda ref: ref + TABLE_TOP_Z_M,
                     "That is z in the base frame; the table top is TABLE_TOP_Z_M below the base origin."),
@@ -103,7 +102,6 @@ EXERCISES = (
                     "is hypot(a_1, d_3), not a_1 + d_3."),
             Mistake("at q1 = 0", lambda ref: D0 + A1 - TABLE_TOP_Z_M,
                     "That is the height at q1 = 0; leaning the shoulder back (q1 < 0) raises the forearm."),
-            Mistake("millimetres", lambda ref: 1000 * ref, "Give it in metres, not millimetres."),
         ),
         hint="z = d_0 + a_1 cos q1 - d_3 sin q1 with only q1 moving: maximise it over the limits, then add the "
              "table's depth below the base origin.",
@@ -112,10 +110,10 @@ EXERCISES = (
         id="08.4", title="shoulder angle at which the flange reaches the table",
         reference=lambda: math.degrees(shoulder_angle_at(TABLE_TOP_Z_M)),
         rtol=1e-3, atol=0.05,   # degrees: a grid or a bisection to a twentieth of a degree
+        by_hand=True, quantity="angle_deg",
         mistakes=(
             Mistake("the base origin", lambda ref: math.degrees(shoulder_angle_at(0.0)),
                     "That is where the flange reaches z = 0, the base origin; the table top is lower, at TABLE_TOP_Z_M."),
-            Mistake("radians", lambda ref: math.radians(ref), "The answer is asked in degrees; that looks like radians."),
             Mistake("negated", lambda ref: -ref,
                     "Leaning back raises the flange: at q1 = 0 a positive q1 lowers it (dz/dq1 = -d_3)."),
             Mistake("the paper's table", lambda ref: math.degrees(shoulder_angle_at(TABLE_TOP_Z_M, D0_PAPER)),

@@ -58,19 +58,18 @@ COLUMNS_FROM_Q0 = ("That is another joint's column: columns count from q0, so q1
 EXERCISES = (
     Exercise(
         id="09.1", title="flange velocity when only q0 turns at 1 rad/s, at q = 0",
-        reference=lambda: _column(np.zeros(5), 0),
+        reference=lambda: _column(np.zeros(5), 0), by_hand=True, quantity="speed_m_s",
         mistakes=(
             Mistake("lever arm reversed", lambda ref: -ref,
                     "Negated: the velocity is z0 x (t - p0), the axis crossed with the lever from the joint to the flange."),
             Mistake("per degree", lambda ref: ref * math.pi / 180,
                     "The joint turns at 1 rad/s, not 1 degree per second."),
-            Mistake("millimetres", lambda ref: ref * 1000, "The answer is asked in m/s, that looks like mm/s."),
         ),
         hint="Joint q0 turns about the base's z axis through the origin: v = z0 x (t - p0), with t the flange at q = 0.",
     ),
     Exercise(
         id="09.2", title="flange velocity when only q1 turns at 10 deg/s",
-        reference=lambda: _column(Q_EX2, 1) * _rate(),
+        reference=lambda: _column(Q_EX2, 1) * _rate(), quantity="speed_m_s",
         mistakes=(
             Mistake("degrees for radians", lambda ref: _column(Q_EX2, 1) * RATE_EX2_DEG_S,
                     "The Jacobian takes joint speeds in rad/s: convert the degrees per second first."),

@@ -57,7 +57,7 @@ EXERCISES = (
     ),
     Exercise(
         id="10.2", title="DLS velocity with lambda = 0.05",
-        reference=lambda: dls_velocity(0.05),
+        reference=lambda: dls_velocity(0.05), quantity="angular_speed_rad_s",
         atol=1e-6,
         mistakes=(
             Mistake("the other damping", lambda ref: dls_velocity(0.01),

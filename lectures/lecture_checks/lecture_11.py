@@ -47,7 +47,7 @@ EXERCISES = (
     Exercise(
         id="11.1", title="switching error for 300 deg about z",
         reference=lambda: switching_error_of(),
-        atol=1e-6,
+        atol=1e-6, by_hand=True,
         mistakes=(
             Mistake("the other branch", lambda ref: switching_error_of(branch="-"),
                     "That is e- = r* r_d - 1; its norm is the larger one here. The real part of r* r_d is "
@@ -64,14 +64,12 @@ EXERCISES = (
     ),
     Exercise(
         id="11.2", title="angle where the error switches",
-        reference=lambda: 180.0,
+        reference=lambda: 180.0, quantity="angle_deg",
         mistakes=(
             Mistake("the quaternion's angle", lambda ref: ref / 2,
                     "That is the half angle inside the quaternion; the question asks for the rotation angle phi."),
             Mistake("the period", lambda ref: 2 * ref,
                     "At that angle the rotation is the identity again and e- is at its largest, not equal to e+."),
-            Mistake("radians", lambda ref: math.radians(ref),
-                    "That is in radians; give degrees."),
         ),
         hint="||e-||^2 = 2 - 2w and ||e+||^2 = 2 + 2w with w = cos(phi/2): when are they equal?",
     ),
@@ -89,6 +87,10 @@ EXERCISES = (
                     "r_d multiplies from the right in r* r_d: that is H-(r_d), not H+(r_d)."),
             Mistake("degrees for radians", lambda ref: error_jacobian(angle_rad=90.0),
                     "The angle of r_d went in as degrees where from_axis_angle takes radians: use math.pi / 2."),
+            Mistake("-r_d", lambda ref: -ref,
+                    "Negated, which is what J_e built with -r_d gives. -r_d is the same orientation, but not the same "
+                    "quaternion, and the error e = r* r_d - 1 (with H-(r_d), linear in r_d) depends on the "
+                    "sign: use r_d as Q.from_axis_angle([1, 0, 0], math.pi / 2) gives it (w = cos 45 degrees > 0)."),
         ),
         hint="vec4(r* r_d) = H-(r_d) C4 vec4(r): multiply robot.rotation_jacobian(q) by that 4 x 4 matrix.",
     ),

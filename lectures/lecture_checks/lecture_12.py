@@ -60,7 +60,7 @@ def table_row_rhs(height: float = H_EX3, per_step: bool = True) -> float:
 EXERCISES = (
     Exercise(
         id="12.1", title="largest q0 velocity at q0 = 1.5 rad with k = 1/T",
-        reference=lambda: upper_limit_velocity(),
+        reference=lambda: upper_limit_velocity(), quantity="angular_speed_rad_s",
         mistakes=(
             Mistake("the paper's gain", lambda ref: upper_limit_velocity(limit_gain=1.0),
                     "That is the row with the paper's k = 1 (the library's default); the exercise asks for the "
@@ -90,7 +90,7 @@ EXERCISES = (
     ),
     Exercise(
         id="12.3", title="table-plane right-hand side",
-        reference=lambda: table_row_rhs(),
+        reference=lambda: table_row_rhs(), quantity="speed_m_s",
         mistakes=(
             Mistake("forgot 1/T", lambda ref: table_row_rhs(per_step=False),
                     "That is the height difference z - h itself; the row bounds a velocity: divide by T."),

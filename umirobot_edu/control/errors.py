@@ -63,8 +63,11 @@ def branch_offset(re_p: float, one: float = 1.0) -> float:
     """The switching rule: the constant added to ``p = vec4(r* r_d)`` to make the error ``e``.
 
     ``||p -/+ 1||^2 = 2 -/+ 2 Re(p)`` for a unit ``p``, so ``e = p - 1`` (the smaller)
-    when ``Re(p) >= 0``, else ``e = p + 1``: the error always measures the short way
+    when ``Re(p) > 0``, else ``e = p + 1``: the error always measures the short way
     round, and ``r_d``, ``-r_d`` (the same rotation) give errors of the same norm.
+    At ``Re(p) = 0`` (a half turn away) both have norm ``sqrt(2)``; the strict ``>``
+    takes ``e = p + 1`` there, as the paper's and the original code's strict
+    ``||e-|| < ||e+||`` do.
 
     Parameters
     ----------
@@ -77,14 +80,14 @@ def branch_offset(re_p: float, one: float = 1.0) -> float:
     Returns
     -------
     float
-        ``-one`` if ``re_p >= 0`` else ``+one``.
+        ``-one`` if ``re_p > 0`` else ``+one``.
 
     Examples
     --------
     >>> branch_offset(0.3), branch_offset(-0.3)
     (-1.0, 1.0)
     """
-    return -one if re_p >= 0.0 else one
+    return -one if re_p > 0.0 else one
 
 
 def switch_branch(p: np.ndarray) -> np.ndarray:
@@ -102,7 +105,10 @@ def switch_branch(p: np.ndarray) -> np.ndarray:
 def switching_rotation_error(r, r_d) -> np.ndarray:
     """The switching rotation error ``vec4(e)`` between ``r`` and ``r_d``::
 
-        e = r* r_d - 1   if ||r* r_d - 1|| <= ||r* r_d + 1||,   else   e = r* r_d + 1
+        e = r* r_d - 1   if ||r* r_d - 1|| < ||r* r_d + 1||,   else   e = r* r_d + 1
+
+    (the strict ``<`` of the paper and the original code: a half turn away, where
+    both norms are ``sqrt(2)``, takes ``r* r_d + 1``).
 
     Parameters
     ----------

@@ -15,6 +15,16 @@ it. On each run a file is
 * **kept** when the student changed it (its hash differs from the manifest),
   and reported, so a newer course version never overwrites a student's notebook.
 
+A notebook is compared by its cells' sources, not its bytes: JupyterLab
+rewrites a notebook's metadata (the kernel's ``language_info``) when it opens
+it and autosaves that, and running cells saves outputs. The manifest also
+keeps a digest of each installed notebook's cell sources (type and source of
+every cell, in order); a notebook whose sources still equal the installed
+ones, however its metadata, outputs or execution counts changed, was not
+edited by the student and is updated when the course changes it.
+Every notebook the course ships carries the course's kernel
+(:data:`COURSE_NOTEBOOK_METADATA`), so JupyterLab never asks "Select Kernel".
+
 JupyterLab runs with the workspace's own user settings (``.jupyterlab/user-settings``:
 no "fetch Jupyter news?" pop-up over the course index) and, as root (Docker,
 Colab, WSL), with ``--allow-root``, which the launcher says it passes. The index
@@ -40,6 +50,13 @@ from umirobot_edu.course.safe_files import write_atomic
 
 MANIFEST = ".umirobot-course.json"
 INDEX = "index.ipynb"
+
+#: The kernel every shipped notebook names (ipykernel's default kernelspec, what ``pip install
+#: ipykernel`` installs): with it JupyterLab starts the kernel instead of asking "Select Kernel"
+#: and marking a fresh notebook changed.
+COURSE_KERNELSPEC: dict[str, str] = {"name": "python3", "display_name": "Python 3 (ipykernel)", "language": "python"}
+#: The notebook-level metadata shipped notebooks carry (the kernelspec and the language's name).
+COURSE_NOTEBOOK_METADATA: dict[str, dict] = {"kernelspec": COURSE_KERNELSPEC, "language_info": {"name": "python"}}
 
 #: (number, file stem, title, goals) of the thirteen lectures
 LECTURES: list[tuple[int, str, str, str]] = [
@@ -79,6 +96,38 @@ def default_workspace() -> Path:
 
 def _sha256(path: Path) -> str:
     return hashlib.sha256(path.read_bytes()).hexdigest()
+
+
+def with_course_kernel(nb: nbformat.NotebookNode) -> nbformat.NotebookNode:
+    """``nb`` with the course's kernelspec and language (:data:`COURSE_NOTEBOOK_METADATA`); changed in place.
+
+    Other metadata (e.g. a lecture's own keys) is kept; a ``language_info`` the
+    notebook already has keeps its other fields, with ``name`` set to python.
+    """
+    nb.metadata["kernelspec"] = nbformat.from_dict(dict(COURSE_KERNELSPEC))
+    language = dict(nb.metadata.get("language_info") or {})
+    language["name"] = COURSE_NOTEBOOK_METADATA["language_info"]["name"]
+    nb.metadata["language_info"] = nbformat.from_dict(language)
+    return nb
+
+
+def cell_sources_digest(path: Path) -> str | None:
+    """A digest of a notebook's cells (type and source of each, in order); ``None`` if ``path`` is no notebook.
+
+    Two notebooks with the same digest differ at most in metadata, outputs and
+    execution counts: nothing a student typed. A file that is not a readable
+    notebook (JSON with a ``cells`` list) gets ``None`` and is compared by its bytes.
+    """
+    if path.suffix != ".ipynb":
+        return None
+    try:
+        cells = json.loads(path.read_text(encoding="utf-8"))["cells"]
+        # nbformat allows a source as one string or a list of lines: the same text either way
+        sources = [[c["cell_type"], c["source"] if isinstance(c["source"], str) else "".join(c["source"])]
+                   for c in cells]
+    except (OSError, UnicodeDecodeError, ValueError, KeyError, TypeError):
+        return None
+    return hashlib.sha256(json.dumps(sources).encode("utf-8")).hexdigest()
 
 
 @dataclass
@@ -130,7 +179,7 @@ def _course_files(root: Path, staging: Path, quiz_mode: str = "local") -> dict[s
     _check_quiz_mode(quiz_mode)
     files: dict[str, Path] = {}
     for nb in sorted((root / "lectures").glob("*.ipynb")):
-        files[f"lectures/{nb.name}"] = nb
+        files[f"lectures/{nb.name}"] = _with_course_kernel_file(nb, staging / "lectures" / nb.name)
     for extra in sorted((root / "lectures").glob("*")):
         if extra.is_file() and extra.suffix in {".stl", ".png", ".md", ".csv", ".json"}:
             files[f"lectures/{extra.name}"] = extra
@@ -152,7 +201,7 @@ def _course_files(root: Path, staging: Path, quiz_mode: str = "local") -> dict[s
         # the student edition (umirobot-edu release) ships each assignment as its student version already
         # (the notebook and the files beside it that assignment.json lists: its provided module)
         for notebook in _edition_assignments(root).values():
-            files[notebook] = root / notebook
+            files[notebook] = _with_course_kernel_file(root / notebook, staging / notebook)
             for extra in _edition_assignment_files(root / notebook):
                 files[f"{Path(notebook).parent.as_posix()}/{extra.name}"] = extra
     # quizzes: the student version (answers as salted hashes only)
@@ -180,6 +229,17 @@ def _course_files(root: Path, staging: Path, quiz_mode: str = "local") -> dict[s
     nbformat.write(course_index(root, files=set(files) | {INDEX}), index)  # links only to what is installed
     files[INDEX] = index
     return files
+
+
+def _with_course_kernel_file(src: Path, out: Path) -> Path:
+    """``src`` itself if it already names the course's kernel, else a copy in ``out`` that does."""
+    nb = nbformat.read(str(src), as_version=4)
+    before = json.dumps(nb.metadata, sort_keys=True)
+    if json.dumps(with_course_kernel(nb).metadata, sort_keys=True) == before:
+        return src
+    out.parent.mkdir(parents=True, exist_ok=True)
+    nbformat.write(nb, str(out))
+    return out
 
 
 def _check_quiz_mode(quiz_mode: str) -> None:
@@ -268,7 +328,7 @@ def course_index(root: Path | None = None, files: set[str] | None = None) -> nbf
         "Your work lives in this folder. Running the course launcher again adds new course "
         "files but never overwrites a file you changed.",
     ]
-    nb = nbformat.v4.new_notebook()
+    nb = with_course_kernel(nbformat.v4.new_notebook())  # a kernel named: no "Select Kernel", no autosave
     cell = nbformat.v4.new_markdown_cell("\n".join(lines))
     cell.id = "course-index"  # fixed, so an unchanged index is byte-identical between runs
     nb.cells = [cell]
@@ -287,10 +347,15 @@ def sync_workspace(workspace: Path, root: Path | None = None, quiz_mode: str = "
     workspace.mkdir(parents=True, exist_ok=True)
     manifest_path = workspace / MANIFEST
     manifest: dict[str, str] = {}
+    sources: dict[str, str] = {}  # notebook -> the digest of the cell sources the course installed
     if manifest_path.exists():
         try:
-            manifest = json.loads(manifest_path.read_text())["files"]
-        except (ValueError, KeyError, TypeError) as exc:
+            recorded = json.loads(manifest_path.read_text())
+            manifest = recorded["files"]
+            sources = recorded.get("sources", {})  # a manifest from before sources were kept has none
+            if not isinstance(manifest, dict) or not isinstance(sources, dict):
+                raise TypeError("'files' and 'sources' must be objects")
+        except (ValueError, KeyError, TypeError, AttributeError) as exc:
             raise ValueError(
                 f"{manifest_path} is damaged ({exc}); move it away and run again "
                 "(no course file you changed will be overwritten: existing files are kept)"
@@ -304,7 +369,7 @@ def sync_workspace(workspace: Path, root: Path | None = None, quiz_mode: str = "
     with tempfile.TemporaryDirectory() as staging:
         for rel, src in _course_files(root, Path(staging), quiz_mode).items():
             dst = workspace / rel
-            new_hash = _sha256(src)
+            new_hash, new_sources = _sha256(src), cell_sources_digest(src)
             if not dst.exists():
                 report.added.append(rel)
             else:
@@ -312,17 +377,36 @@ def sync_workspace(workspace: Path, root: Path | None = None, quiz_mode: str = "
                 if current == new_hash:
                     report.unchanged.append(rel)
                     manifest[rel] = new_hash
+                    _record(sources, rel, new_sources)
                     continue
-                if manifest.get(rel) != current:  # the student edited it (or it was never ours)
+                if manifest.get(rel) == current:  # exactly as installed: the student did not touch it
+                    _record(sources, rel, cell_sources_digest(dst))  # (an older manifest lacks it)
+                # only metadata, outputs or execution counts differ from what was installed (JupyterLab's
+                # autosave, cells run): not the student's edit
+                as_installed = manifest.get(rel) == current or (
+                    rel in sources and cell_sources_digest(dst) == sources[rel])
+                if not as_installed:  # the student edited it (or it was never ours)
                     report.kept.append(rel)
+                    continue
+                if manifest.get(rel) == new_hash:  # the course did not change it: their outputs stay
+                    report.unchanged.append(rel)
                     continue
                 report.updated.append(rel)
             write_atomic(dst, src.read_bytes())
             os.chmod(dst, file_mode | (src.stat().st_mode & 0o111 & ~umask))  # scripts stay executable
             manifest[rel] = new_hash
-    write_atomic(manifest_path, json.dumps({"files": manifest}, indent=1, sort_keys=True))
+            _record(sources, rel, new_sources)
+    write_atomic(manifest_path, json.dumps({"files": manifest, "sources": sources}, indent=1, sort_keys=True))
     os.chmod(manifest_path, file_mode)
     return report
+
+
+def _record(sources: dict[str, str], rel: str, digest: str | None) -> None:
+    """Keep ``digest`` as the installed cell sources of ``rel`` (nothing for a file that is no notebook)."""
+    if digest is None:
+        sources.pop(rel, None)
+    else:
+        sources[rel] = digest
 
 
 #: JupyterLab settings the course workspace starts with (a student's later change is kept):
@@ -381,7 +465,49 @@ def lab(workspace: Path, open_browser: bool = True, extra: list[str] | None = No
     cmd = lab_command(workspace, open_browser, extra)
     if "--allow-root" in cmd and "--allow-root" not in (extra or []):
         print("Running as root (a container, Colab or WSL?): starting JupyterLab with --allow-root.")
-    return subprocess.call(cmd)
+    return run_child(cmd)
+
+
+def run_child(cmd: list[str]) -> int:
+    """Run ``cmd`` (JupyterLab) until it ends; stopping the launcher stops it too.
+
+    ``kill`` (SIGTERM), a closed terminal (SIGHUP) or Ctrl-Break on Windows sent
+    to the launcher is passed on to the child (``terminate``): JupyterLab shuts
+    down instead of running on without its launcher. Ctrl-C reaches both; the
+    launcher then waits for JupyterLab, which asks to confirm or stops.
+
+    Returns
+    -------
+    int
+        The child's exit code, or ``128 + signal`` when the launcher was stopped by one.
+    """
+    import signal
+    import threading
+
+    child = subprocess.Popen(cmd)
+    stopped: list[int] = []
+
+    def forward(signum, frame) -> None:
+        stopped.append(signum)
+        if child.poll() is None:
+            child.terminate()  # SIGTERM on POSIX, TerminateProcess on Windows
+
+    previous = {}
+    if threading.current_thread() is threading.main_thread():  # signal handlers live in the main thread only
+        for name in ("SIGTERM", "SIGHUP", "SIGBREAK"):
+            if hasattr(signal, name):
+                previous[name] = signal.signal(getattr(signal, name), forward)
+    try:
+        while True:
+            try:
+                code = child.wait()
+                break
+            except KeyboardInterrupt:
+                continue  # Ctrl-C reached JupyterLab too: wait for it to confirm or stop
+    finally:
+        for name, handler in previous.items():
+            signal.signal(getattr(signal, name), handler)
+    return 128 + int(stopped[0]) if stopped else code
 
 
 # -- doctor -------------------------------------------------------------------------

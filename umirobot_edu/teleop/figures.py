@@ -117,7 +117,10 @@ class SessionFigures:
             f"completion time      {self.completion_time_s:8.2f} s   (recording {self.duration_s:.2f} s)",
             f"flange path length   {self.path_length_m:8.3f} m",
             f"mean squared jerk    {self.mean_squared_jerk:8.3g} m^2/s^6  (smaller is smoother)",
-            f"dimensionless jerk   {self.dimensionless_jerk:8.3g}        (minimum-jerk motion: 720)",
+            # what the number means, beside it: students read this table in lecture 13
+            f"dimensionless jerk   {self.dimensionless_jerk:8.3g}        (D^5/L^2 * integral of |jerk|^2 dt, no "
+            f"unit: one smooth minimum-jerk reach scores 720; a whole run of stops, starts and 1-degree "
+            f"steps scores far more; compare runs of one route only)",
             f"closest to a limit   {self.min_joint_margin_rad:8.3f} rad  (q{self.min_margin_joint} "
             f"at t = {self.min_margin_time_s:.2f} s)",
         ])

@@ -7,7 +7,10 @@ cell to show it. It offers:
   the emulated UNO when simavr is installed, or one of the serial ports of
   this computer; connect / disconnect;
 * configuration-space control: one slider per joint and one for the gripper,
-  in integer degrees (-90..90) as the firmware uses them;
+  in integer degrees (-90..90) as the firmware uses them; a target that
+  would take the flange below the table guard stops at it
+  (:func:`~umirobot_edu.ui.sliders.slider_targets_above`), the slider shows
+  the value sent and the status line says why;
 * task-space jogging (:mod:`~umirobot_edu.ui.jog`): +/-x, y, z buttons run
   the QP controller (:class:`umirobot_edu.control.qp.QPController`) at its own
   sampling time from the current target to a point ``step`` metres away along
@@ -30,7 +33,8 @@ Every button has a method behind it (:meth:`ControlPanel.connect`,
 :meth:`ControlPanel.emergency_stop`, ...), so the logic is tested and usable
 without a browser. A viewer passed in follows the panel's arm. No command
 ever leaves the panel outside the joint limits (the sliders span +/- 90
-degrees, the jog ends on whole degrees inside the model's limits).
+degrees, the jog ends on whole degrees inside the model's limits) or, unless
+``table_guard_z_m=None``, with the flange below the table guard.
 """
 from __future__ import annotations
 
@@ -51,7 +55,7 @@ from .estop import StopControls
 from .jog import JogControls, check_jog, jog_configuration, jog_controller, jog_message
 from .master_inputs import SimulatedInputs
 from .readouts import InputReadouts
-from .sliders import ServoSliders
+from .sliders import ServoSliders, slider_targets_above
 from .status import status_html, status_line
 
 __all__ = ["ControlPanel", "EmergencyStopActive"]
@@ -71,7 +75,8 @@ class ControlPanel:
         panel's *Disconnect* closes it.
     viewer : umirobot_edu.viz.viewer.Viewer, optional
         A viewer that follows the panel's arm (``viewer.follow(arm)``) and
-        shows the jog targets as a ghost; it is shown under the panel.
+        shows every target the panel sends (slider, typed readout, jog) as a
+        ghost; it is shown under the panel.
     refresh_hz : float
         Rate of the readout refresh thread; 0 disables it (call
         :meth:`refresh` yourself, e.g. in tests).
@@ -87,8 +92,8 @@ class ControlPanel:
     stop_input : int, optional
         For a new latch: a master-device digital input (0..4) that stops when pressed (reads 0).
     table_guard_z_m : float or None
-        The jog keeps the flange above this plane (m, base frame); default the table top plus
-        a margin (:data:`~umirobot_edu.teleop.limits.TABLE_GUARD_Z_M`); ``None`` opts out.
+        The sliders and the jog keep the flange above this plane (m, base frame); default the
+        table top plus a margin (:data:`~umirobot_edu.teleop.limits.TABLE_GUARD_Z_M`); ``None`` opts out.
     """
 
     def __init__(self, arm: Arm | None = None, viewer=None, *, refresh_hz: float = 10.0,
@@ -105,6 +110,8 @@ class ControlPanel:
         self._robot = robot
         self._controller = None
         self.table_guard_z_m = table_guard_z_m
+        self._sent_degrees: np.ndarray | None = None  # the joint targets sent (or synced) last: the guard's start
+        self._ghost_q: np.ndarray | None = None  # the target the ghost shows, until the arm is there
         #: the emergency-stop latch (umirobot_edu.teleop.estop.EmergencyStop)
         self.estop = EmergencyStop(digital_input=stop_input) if estop is None else estop
         self._send_lock = threading.RLock()  # a hold from another thread never lands between check and send
@@ -294,13 +301,35 @@ class ControlPanel:
         with self._send_lock:  # the check and the command together: a stop cannot slip in between
             try:
                 self._require_commands()
-                deg = self.slider_degrees
-                self.arm.set_targets(np.deg2rad(deg[:N_JOINTS]), gripper=np.deg2rad(deg[N_JOINTS]))
+                deg = self._guarded_slider_degrees()
+                q = np.deg2rad(deg[:N_JOINTS].astype(float))
+                self.arm.set_targets(q, gripper=np.deg2rad(deg[N_JOINTS]))
+                self._sent_degrees = deg
             except Exception as exc:
                 if self.estop.engaged and self.arm is not None:  # a stop came first: show the held pose
                     self._sync_sliders()
                 self._show_error(str(exc))
                 raise
+        if self.viewer is not None:  # every target sent, however set (slider, readout, jog)
+            try:
+                self.viewer.set_target_ghost(q)
+                self._ghost_q = q
+            except Exception as exc:  # the arm has its target; a closed viewer must not hide that
+                self._show_error(f"the viewer could not draw the target: {exc}")
+
+    def _guarded_slider_degrees(self) -> np.ndarray:
+        """The sliders' values with the table guard applied; a held slider shows the value sent, the status why."""
+        deg = self.slider_degrees
+        message = None
+        if self.table_guard_z_m is not None and self._sent_degrees is not None:
+            joints, message = slider_targets_above(self.robot, self._sent_degrees[:N_JOINTS], deg[:N_JOINTS],
+                                                   self.table_guard_z_m)
+            if message is not None:
+                self.sliders.show(joints)  # the slider shows what the arm is sent
+                deg = self.slider_degrees
+        self._message = message or ""
+        self._update_status()
+        return deg
 
     def _sync_sliders(self) -> None:
         """Put the sliders where the arm's target is (or its servos, before any target); sends nothing."""
@@ -308,6 +337,7 @@ class ControlPanel:
         if deg is None:
             deg = np.asarray(self.arm.read().servo_degrees)
         self.sliders.show(deg)
+        self._sent_degrees = self.slider_degrees
 
     # -- task space -------------------------------------------------------------------
     @property
@@ -343,9 +373,8 @@ class ControlPanel:
                                  floor_z_m=self.table_guard_z_m)
         self.sliders.show(np.rint(np.rad2deg(sent)))
         self._send_sliders()
+        sent = np.deg2rad(self._sent_degrees[:N_JOINTS].astype(float))  # what the arm was sent
         self._message = jog_message(robot, q, sent, axis, direction, step, self.table_guard_z_m)
-        if self.viewer is not None:
-            self.viewer.set_target_ghost(sent)
         self._update_status()
         return sent
 
@@ -411,8 +440,24 @@ class ControlPanel:
         if state is not None:
             self.readouts.show(state)
             self.estop.watch(state)  # the master device's stop button, if one is configured
+            self._hide_ghost_on_arrival(state)
         self._update_status()
         return state
+
+    #: the arm is "at" the ghost's target within this (rad): the firmware moves in whole degrees
+    GHOST_ARRIVED_RAD = float(np.deg2rad(0.75))
+
+    def _hide_ghost_on_arrival(self, state) -> None:
+        """The ghost shows where the arm is going; once it is there the ghost would only tint it: hide it."""
+        target, viewer = self._ghost_q, self.viewer
+        if target is None or viewer is None:
+            return
+        if np.max(np.abs(np.asarray(state.q, dtype=float) - target)) <= self.GHOST_ARRIVED_RAD:
+            self._ghost_q = None
+            try:
+                viewer.set_target_ghost(None)
+            except Exception as exc:  # a closed viewer: the readouts still matter
+                self._error = f"the viewer could not hide the target: {exc}"
 
     def _refresh_loop(self, stop: threading.Event) -> None:
         period = 1.0 / self.refresh_hz

@@ -30,6 +30,16 @@ TRAIL_COLOR = 0xD81B60
 #: trail points closer than this (m) to the last one are not added
 TRAIL_MIN_STEP_M = 5e-4
 AXES_LENGTH_M = 0.04
+#: meshcat's orbit controls look at, and turn about, the world origin (this meshcat has no command
+#: to move that target): the drawing is shifted by minus this point (m, base frame), the middle of
+#: the arm's reach over the table, so the view is centred on the arm and orbits about it
+VIEW_CENTRE_M = (0.06, 0.0, 0.09)
+#: the camera 0.5 m from that centre, ahead-right-above (meshcat's camera frame is y-up), with a
+#: 42 degree field of view: with meshcat's 75 degrees the 0.3 m arm at q = 0 spanned a fifth of the
+#: view's height; now a third, and the arm stretched up or reaching the table stays in the view
+#: (tests/test_viz_browser.py measures both)
+CAMERA_POSITION = (0.304, 0.167, 0.360)
+CAMERA_FOV_DEG = 42.0
 
 
 @functools.lru_cache(maxsize=4096)
@@ -64,14 +74,22 @@ def mesh(geometry: g.Geometry, color: int, opacity: float = 1.0, **extra) -> g.M
 
 # -- the arm ------------------------------------------------------------------------------------
 def stage_commands() -> list:
-    """Clear our subtree; place the camera, hide meshcat's axes, put the grid at the table top."""
+    """Clear our subtree and centre it on the arm; place the camera, hide meshcat's axes, grid at the table top.
+
+    Everything the viewer draws lives under :data:`ROOT`, whose transform
+    moves :data:`VIEW_CENTRE_M` to meshcat's origin; inside it, coordinates
+    are the base frame's, as ``robot.fkine`` gives them.
+    """
+    centre = np.asarray(VIEW_CENTRE_M, dtype=float)
     grid = np.diag([0.05, 0.05, 0.05, 1.0])  # 1 m grid of 2.5 cm cells at the table top
-    grid[2, 3] = scene.TABLE_TOP_Z
+    grid[:3, 3] = np.array([0.0, 0.0, scene.TABLE_TOP_Z]) - centre
+    camera = "/Cameras/default/rotated/<object>"
     return [
         delete(ROOT),
-        # camera: orbit target near the arm, eye ahead-right-above (the camera frame is y-up)
-        set_transform("/Cameras/default", scene.transform(p=(0.10, 0.0, 0.04))),
-        set_property("/Cameras/default/rotated/<object>", "position", [0.26, 0.16, 0.30]),
+        set_transform(ROOT, scene.transform(p=tuple(-centre))),
+        set_transform("/Cameras/default", np.eye(4)),
+        set_property(camera, "position", list(CAMERA_POSITION)),
+        set_property(camera, "fov", CAMERA_FOV_DEG),  # meshcat updates the projection every frame
         set_property("/Axes", "visible", False),
         set_transform("/Grid", grid),
     ]

@@ -106,6 +106,9 @@ def student_notebook(assignment: Assignment) -> nbformat.NotebookNode:
             raise AssignmentError(f"{where}: solution markers are only supported in code cells")
         cells.append(cell)
     nb.cells = cells
+    from umirobot_edu.course.launcher import with_course_kernel
+
+    with_course_kernel(nb)  # the course's kernel named: JupyterLab opens it without "Select Kernel"
     defined = set()
     for cell in cells:
         if cell.cell_type != "code":

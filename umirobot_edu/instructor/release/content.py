@@ -52,8 +52,8 @@ INSTRUCTOR_TESTS = (
     "test_grading_folders.py", "test_similarity.py", "test_hub_demo_auth.py", "test_quiz_hub_mode.py",
     "test_assignment_policy.py", "test_hub_quotas.py", "test_grading_fairness.py", "test_joint_names.py",
 )
-#: what those tests import from beside them
-TEST_HELPERS = ("conftest.py", "fake_board.py", "waiting.py")
+#: what those tests import from beside them (and the figure audit conftest.py gives the lectures' kernels)
+TEST_HELPERS = ("conftest.py", "fake_board.py", "waiting.py", "figure_audit/umirobot_figure_audit.py")
 
 #: top-level files copied as they are; ``README.md`` is the edition's own (see :mod:`.docs`) and
 #: ``pyproject.toml`` is written without its instructor tables (:func:`edition_pyproject`)
@@ -151,8 +151,10 @@ def _lectures(root: Path, staging: Path) -> list[str]:
         if path.is_file() and path.suffix in LECTURE_ASSETS:
             nb_rel = f"lectures/{path.name}"
             if path.suffix == ".ipynb":
-                # shipped without outputs, whatever the instructor's copy holds
-                nb = nbformat.read(str(path), as_version=4)
+                from umirobot_edu.course.launcher import with_course_kernel
+
+                # shipped without outputs, whatever the instructor's copy holds, naming the course's kernel
+                nb = with_course_kernel(nbformat.read(str(path), as_version=4))
                 for cell in nb.cells:
                     if cell.cell_type == "code":
                         cell.outputs, cell.execution_count = [], None
