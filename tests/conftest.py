@@ -21,6 +21,36 @@ def require_tool(available: bool, what: str, install: str) -> None:
     pytest.skip(message)
 
 
+# -- the independent references: the only test dependencies a test may skip for, each with its reason ------
+#: import name -> (why it may be missing, how to install it)
+REFERENCE_LIBRARIES: dict[str, tuple[str, str]] = {
+    "dqrobotics": ("DQ Robotics publishes pre-releases only, not always for the newest Python",
+                   "pip install --pre dqrobotics"),
+    "pinocchio": ("pinocchio's wheels (pin, cmeel) come late for a new Python and not at all for Windows "
+                  "(pyproject.toml installs it only where it has them)", "pip install pin"),
+}
+
+
+def reference_library(module: str):
+    """Import ``module`` (a module of a :data:`REFERENCE_LIBRARIES` entry), or skip saying why it is missing.
+
+    In CI a missing reference fails, except pinocchio on Windows, which has no wheel.
+    """
+    import importlib
+    import sys
+
+    top = module.split(".")[0]
+    if top not in REFERENCE_LIBRARIES:
+        raise ValueError(f"{top} is not a reference library; only {sorted(REFERENCE_LIBRARIES)} may be missing")
+    try:
+        return importlib.import_module(module)
+    except ImportError:
+        why, install = REFERENCE_LIBRARIES[top]
+        if IN_CI and not (top == "pinocchio" and sys.platform == "win32"):
+            pytest.fail(f"CI must run this cross-check, but {top} is missing ({why}); {install}")
+        pytest.skip(f"{top} is missing ({why}); {install}")
+
+
 # -- where the run's time goes: printed at the end of every run (CI's log shows the hub test's time) --
 _FILE_SECONDS: dict[str, float] = {}
 

@@ -3,13 +3,13 @@
 Independent references: an exhaustive active-set solution of the box-constrained
 QP (exact, no solver), and a step built from DQ Robotics' kinematics and algebra.
 """
-import importlib
 import itertools
 import math
-import os
 
 import numpy as np
 import pytest
+
+from conftest import reference_library
 
 from umirobot_edu import QPController, UMIRobot, switching_rotation_error
 from umirobot_edu.maths import quaternion as Q
@@ -20,16 +20,6 @@ from umirobot_edu.control import (
 from umirobot_edu.control.joint_space import MAX_TRAJECTORY_STEPS
 
 T = 0.008
-
-
-def require(module: str, install: str):
-    """Import ``module``; off CI skip with an install hint, in CI (CI=true) fail."""
-    try:
-        return importlib.import_module(module)
-    except ImportError:
-        if os.environ.get("CI") == "true":
-            raise
-        pytest.skip(f"{module} is not installed: pip install {install}")
 
 
 @pytest.fixture(scope="module")
@@ -177,7 +167,7 @@ def dq_reference_step(ref, dqr, q, t_d, r_d, q_min, q_max, alpha=0.999, lam=0.01
 
 
 def test_step_matches_a_dq_robotics_reference(robot, ctrl):
-    dqr = require("dqrobotics.robot_modeling", "dqrobotics")
+    dqr = reference_library("dqrobotics.robot_modeling")
     dh = robot.dh
     ref = dqr.DQ_SerialManipulatorDH(np.array([dh.theta, dh.d, dh.a, dh.alpha, [0.0] * 5]))
     for q, t_d, r_d in random_states(100, seed=4, spread=1.55):

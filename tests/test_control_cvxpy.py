@@ -7,7 +7,7 @@ import pytest
 
 from umirobot_edu import QPController, UMIRobot
 from umirobot_edu.control import SolverError
-from umirobot_edu.control.qp_cvxpy import TIGHT_OPTIONS  # cvxpy (with OSQP, Clarabel) is a runtime dependency
+from umirobot_edu.control.qp_cvxpy import TIGHT_OPTIONS  # cvxpy (with OSQP, Clarabel): the [cvxpy] extra, in [test]
 
 
 @pytest.fixture(scope="module")
@@ -84,3 +84,14 @@ def test_importing_the_controller_does_not_import_cvxpy():
             "QPController(UMIRobot()).step([0]*5, [0.1, 0, 0.1], [1, 0, 0, 0]);"
             "assert 'cvxpy' not in sys.modules, 'cvxpy was imported'")
     subprocess.run([sys.executable, "-c", code], check=True)
+
+
+def test_without_cvxpy_the_cvxpy_solver_says_how_to_install_it_and_quadprog_still_works():
+    """The core install has no cvxpy ([cvxpy] adds it): an import of it that fails, in a fresh process."""
+    code = ("import sys; sys.modules['cvxpy'] = None\n"  # `import cvxpy` raises ModuleNotFoundError
+            "from umirobot_edu import QPController, UMIRobot\n"
+            "QPController(UMIRobot()).step([0]*5, [0.1, 0, 0.1], [1, 0, 0, 0])\n"
+            "try:\n    QPController(UMIRobot(), solver='cvxpy')\n"
+            "except ModuleNotFoundError as e:\n    print(e)\n")
+    out = subprocess.run([sys.executable, "-c", code], check=True, capture_output=True, text=True).stdout
+    assert "pip install 'umirobot-edu[cvxpy]'" in out and "solver='quadprog' needs nothing more" in out

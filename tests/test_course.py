@@ -2,10 +2,12 @@
 import json
 import os
 import re
+from pathlib import Path
 
 import nbformat
 import pytest
 
+from umirobot_edu.course import course_files, doctor
 from umirobot_edu.course import launcher as course
 
 
@@ -129,17 +131,17 @@ def test_a_stale_instructor_entry_point_does_not_break_the_launcher(monkeypatch)
 
 
 def test_doctor_reports_versions_and_ports(capsys):
-    checks = course.doctor_checks(start_viewer=False)
+    checks = doctor.doctor_checks(start_viewer=False)
     names = [c[0] for c in checks]
-    assert "python" in names and "numpy" in names and "serial" in names
+    assert "python" in names and "numpy" in names and "serial" in names and "course" in names
     assert all(isinstance(msg, str) and msg for _, _, msg in checks)
-    code = course.cli("doctor", ["--no-viewer"])
+    code = doctor.cli("doctor", ["--no-viewer"])
     out = capsys.readouterr().out
     assert "numpy" in out and code in (0, 1)
 
 
 def test_doctor_starts_the_viewer():
-    name, ok, message = course.check_viewer()
+    name, ok, message = doctor.check_viewer()
     assert ok, message
     assert "http://127.0.0.1:" in message
 
@@ -171,10 +173,19 @@ def test_index_links_only_installed_files(tmp_path):
     assert "Servo motors *(coming soon)*" in source
 
 
+def test_lab_without_jupyterlab_says_how_to_install_it(monkeypatch, tmp_path, capsys):
+    ran = []
+    monkeypatch.setattr(course, "run_child", lambda cmd: ran.append(cmd) or 0)
+    monkeypatch.setattr(course, "jupyterlab_installed", lambda: False)
+    assert course.lab(tmp_path / "ws", open_browser=False) == 2
+    assert ran == [] and "pip install 'umirobot-edu[lab]'" in capsys.readouterr().err
+
+
 def _capture_lab(monkeypatch, tmp_path, euid):
     calls = []
     monkeypatch.setattr(course.os, "geteuid", lambda: euid, raising=False)
     monkeypatch.setattr(course, "run_child", lambda cmd: calls.append(cmd) or 0)
+    monkeypatch.setattr(course, "jupyterlab_installed", lambda: True)  # the [lab] extra: not on every test venv
     root = tmp_path / "course"
     make_course(root, {"01_welcome_and_the_kit.ipynb": "v1"})
     monkeypatch.setattr(course, "course_root", lambda: root)
@@ -314,3 +325,83 @@ def test_stopping_the_launcher_stops_its_jupyterlab(tmp_path):
     finally:
         if launcher.poll() is None:
             launcher.kill()
+
+
+# -- where the course's files are (issue 24): a folder named, the clone, the wheel's copy -----------------
+
+
+@pytest.mark.parametrize("platform, expected", [
+    ("win32", ("LOCALAPPDATA", "umirobot-edu", "Cache")),
+    ("darwin", ("Library", "Caches", "umirobot-edu")),
+    ("linux", (".cache", "umirobot-edu")),
+])
+def test_the_user_cache_folder_on_each_system(platform, expected, monkeypatch, tmp_path):
+    monkeypatch.delenv("UMIROBOT_CACHE", raising=False)
+    monkeypatch.delenv("XDG_CACHE_HOME", raising=False)
+    monkeypatch.setenv("HOME", str(tmp_path))
+    monkeypatch.setenv("LOCALAPPDATA", str(tmp_path / "LOCALAPPDATA"))
+    got = course_files.user_cache_dir(platform)
+    assert got.parts[-len(expected):] == expected and str(got).startswith(str(tmp_path))
+    monkeypatch.setenv("UMIROBOT_CACHE", str(tmp_path / "mine"))
+    assert course_files.user_cache_dir(platform) == tmp_path / "mine"
+
+
+def test_the_course_root_is_named_then_the_clone_then_the_wheels(monkeypatch, tmp_path):
+    monkeypatch.delenv(course_files.ENV_COURSE, raising=False)
+    assert course_files.course_root() == course_files.source_tree() == Path(course.__file__).resolve().parents[2]
+    other = tmp_path / "other"
+    (other / "lectures").mkdir(parents=True)
+    assert course_files.course_root(other) == other.resolve()
+    monkeypatch.setenv(course_files.ENV_COURSE, str(other))
+    assert course_files.course_root() == other.resolve()
+    with pytest.raises(course_files.CourseFilesError, match=r"--course names .*nowhere, which has no lectures/"):
+        course_files.course_root(tmp_path / "nowhere")
+    monkeypatch.setenv(course_files.ENV_COURSE, str(tmp_path / "nowhere"))
+    with pytest.raises(course_files.CourseFilesError, match=r"\$UMIROBOT_COURSE names"):
+        course_files.course_root()
+    # no clone, no wheel copy: the message says where it looked and what to install
+    monkeypatch.delenv(course_files.ENV_COURSE)
+    monkeypatch.setattr(course_files, "source_tree", lambda: None)
+    monkeypatch.setattr(course_files, "packaged_course", lambda: tmp_path / "pkg" / "_course")
+    with pytest.raises(course_files.CourseFilesError, match=r"not installed: neither .* nor .*_course.*wheel"):
+        course_files.course_root()
+    (tmp_path / "pkg" / "_course" / "lectures").mkdir(parents=True)
+    assert course_files.course_root() == tmp_path / "pkg" / "_course"
+
+
+def test_stage_course_writes_the_students_files_only(tmp_path):
+    root = tmp_path / "tree"
+    (root / "lectures" / "lecture_checks").mkdir(parents=True)
+    (root / "lectures" / "01_welcome_and_the_kit.ipynb").write_text("{}")
+    (root / "lectures" / "notes.txt").write_text("not an asset")
+    (root / "lectures" / "lecture_checks" / "lecture_01.py").write_text("")
+    (root / "quizzes").mkdir()
+    (root / "quizzes" / "01_welcome_and_the_kit.quiz.json").write_text("{}")  # an edition's student file
+    for folder, files in {"01_servo_maths": ("manifest.json", "01_servo_maths.ipynb", "tests_hidden.py"),
+                          "02_quaternions": ("assignment.json", "02_quaternions.ipynb", "provided_02.py")}.items():
+        (root / "assignments" / folder).mkdir(parents=True)
+        for name in files:
+            (root / "assignments" / folder / name).write_text("x")
+    (root / "firmware" / "UMIRobot").mkdir(parents=True)
+    (root / "firmware" / "UMIRobot" / "UMIRobot.ino").write_text("")
+    (root / "firmware" / "build").mkdir()
+    (root / "firmware" / "build" / "UMIRobot.hex").write_text("")
+    written = course_files.stage_course(root, tmp_path / "out")
+    assert sorted(written) == ["assignments/02_quaternions/02_quaternions.ipynb",
+                               "assignments/02_quaternions/assignment.json",
+                               "assignments/02_quaternions/provided_02.py", "firmware/UMIRobot/UMIRobot.ino",
+                               "lectures/01_welcome_and_the_kit.ipynb", "lectures/lecture_checks/lecture_01.py",
+                               "quizzes/01_welcome_and_the_kit.quiz.json"]
+    with pytest.raises(course_files.CourseFilesError, match="not empty"):
+        course_files.stage_course(root, tmp_path / "out")
+    missing = course_files.missing_course_files(tmp_path / "out")
+    assert "lectures/: 1 lecture notebooks, expected 13" in missing and "firmware/emulator/umirobot_sim.c" in missing
+    assert course_files.missing_course_files(course_files.course_root()) == []
+
+
+def test_the_instructors_quiz_sources_are_staged_as_student_files_never_as_keys(tmp_path):
+    written = course_files.stage_course(course_files.course_root(), tmp_path / "out")
+    quizzes = [w for w in written if w.startswith("quizzes/")]
+    assert len(quizzes) == 13 and all(w.endswith(".quiz.json") for w in quizzes)
+    for w in quizzes:
+        assert "answer_hash" in (tmp_path / "out" / w).read_text() and '"correct"' not in (tmp_path / "out" / w).read_text()

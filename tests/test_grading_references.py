@@ -3,10 +3,11 @@ the umirobot_edu library and DQ Robotics. Each solution runs in its grading sand
 exactly as when it grades, and is called through the same proxy."""
 from __future__ import annotations
 
-import os
 
 import numpy as np
 import pytest
+
+from conftest import reference_library
 from grading_submissions.cases import ASSIGNMENTS
 
 from umirobot_edu import UMIRobot
@@ -36,12 +37,7 @@ def _same_up_to_sign(a, b, atol=1e-10):
 
 
 def _dq_robot():
-    try:
-        from dqrobotics.robot_modeling import DQ_SerialManipulatorDH
-    except ImportError:
-        if os.environ.get("CI") == "true":
-            raise
-        pytest.skip("install dqrobotics (pip install --pre dqrobotics) for this cross-check")
+    DQ_SerialManipulatorDH = reference_library("dqrobotics.robot_modeling").DQ_SerialManipulatorDH
     table = UMIRobot().dh.as_array()  # (5 joints, [theta, d, a, alpha])
     return DQ_SerialManipulatorDH(np.vstack([table.T, np.zeros(5)]))  # last row: all revolute
 

@@ -25,7 +25,7 @@ NAME = "umirobot_edu"
 ALLOWED: dict[str, set[str]] = {
     "maths": set(),
     "control": {"maths"},
-    "arms": {"maths"},
+    "arms": {"maths", "course.course_files"},  # where the firmware's sources are (a clone or the wheel)
     "teleop": {"maths", "control", "arms", "course.safe_files"},
     "viz": {"maths", "course.safe_files"},
     "ui": {"maths", "control", "arms", "teleop", "viz", "course"},
@@ -272,27 +272,127 @@ def canonical(name: str) -> str:
     return re.sub(r"[-_.]+", "-", name).lower()
 
 
-def declared_distributions() -> set[str]:
-    """Every distribution pyproject.toml names: the dependencies and every extra (normalised names)."""
+def declared() -> tuple[set[str], dict[str, set[str]]]:
+    """(the core dependencies, extra -> its distributions) of pyproject.toml, as normalised names.
+
+    Read with regular expressions, not a TOML parser, so the test needs nothing beyond Python 3.10.
+    """
     text = (ROOT / "pyproject.toml").read_text()
-    block = re.search(r"^dependencies = \[(.*?)^\]", text, re.M | re.S).group(1)
-    extras = text[text.index("[project.optional-dependencies]"):text.index("[project.scripts]")]
-    names = re.findall(r'^\s*"([A-Za-z0-9_.-]+)', block + extras, re.M)
-    return {canonical(n) for n in names} - {"umirobot-edu"}
+
+    def names(block: str) -> set[str]:
+        block = re.sub(r"#[^\n]*", "", block)  # comments may quote names
+        return {canonical(re.match(r"[A-Za-z0-9_.-]+", r).group(0)) for r in re.findall(r'"([^"]+)"', block)}
+
+    core = names(re.search(r"^dependencies = \[(.*?)^\]", text, re.M | re.S).group(1))
+    section = re.search(r"^\[project\.optional-dependencies\]\n(.*?)^\[", text, re.M | re.S).group(1)
+    extras = {m.group(1): names(m.group(2)) - {"umirobot-edu"}
+              for m in re.finditer(r"^([a-z][a-z0-9-]*) = \[(.*?)\]\s*$", section, re.M | re.S)}
+    return core, extras
 
 
-def test_every_third_party_import_is_declared():
+#: declared yet never imported: run or named instead (and where)
+NOT_IMPORTED = {
+    "jupyterlab": "[lab]: run as `python -m jupyter lab` (course/launcher.py)",
+    "jupyterhub-nativeauthenticator": "[hub]: named by deploy/jupyterhub/jupyterhub_config.py",
+    "setuptools": "[instructor]: release/edition.py builds the edition's wheel with its PEP 517 hook",
+}
+#: extra -> the modules (or subpackages) whose imports it serves; the rest of the library is the core
+EXTRA_MODULES = {
+    "cvxpy": ("umirobot_edu.control.qp_cvxpy",),
+    "instructor": ("umirobot_edu.instructor",),
+    "hub": ("umirobot_edu.instructor.hub",),
+}
+
+
+#: import name -> distribution, where they differ: packages_distributions() does not know every install
+#: (pyzmq's wheel on Python 3.10 lists no top-level names, for one)
+IMPORT_NAMES = {"zmq": "pyzmq", "serial": "pyserial", "umsgpack": "u-msgpack-python", "IPython": "ipython"}
+
+
+def _third_party(modules_imports) -> dict[str, str]:
+    """Distribution (normalised) -> where it is first imported, for ``(where, imported module)`` pairs."""
     import sys
     from importlib.metadata import packages_distributions
 
     owners = packages_distributions()
-    imported = {}
-    for m in MODULES:
-        for line, target, _ in imports_of(m):
-            top = target.split(".")[0]
-            if top and top != NAME and top not in sys.stdlib_module_names and top != "__future__":
-                imported.setdefault(top, f"{m}:{line}")
-    declared = declared_distributions()
-    undeclared = {top: where for top, where in imported.items()
-                  if not {canonical(d) for d in owners.get(top, [top])} & declared}
-    assert not undeclared, f"imported but not declared in pyproject.toml (import -> first use): {undeclared}"
+    found: dict[str, str] = {}
+    for where, target in modules_imports:
+        top = target.split(".")[0]
+        # lecture_checks: the lectures' own catalogues, beside them in the workspace
+        # tomllib: the standard library's from 3.11 (3.10 imports tomli instead, the [instructor] extra)
+        if top and top not in (NAME, "lecture_checks", "__future__", "tomllib") and top not in sys.stdlib_module_names:
+            for dist in owners.get(top) or [IMPORT_NAMES.get(top, top)]:
+                found.setdefault(canonical(dist), where)
+    return found
+
+
+def _module_imports(select) -> list[tuple[str, str]]:
+    return [(f"{m}:{line}", target) for m in MODULES if select(m) for line, target, _ in imports_of(m)]
+
+
+def _lecture_imports() -> list[tuple[str, str]]:
+    """What the lectures and their exercise catalogues import (the course ships them with the package)."""
+    import nbformat
+
+    out = []
+    sources = [(p.name, p.read_text()) for p in sorted((ROOT / "lectures" / "lecture_checks").glob("*.py"))]
+    for nb in sorted((ROOT / "lectures").glob("*.ipynb")):
+        for i, cell in enumerate(nbformat.read(nb, as_version=4).cells):
+            if cell.cell_type == "code":  # without IPython's magics and shell escapes
+                code = "\n".join(line for line in cell.source.splitlines() if not line.lstrip().startswith(("%", "!")))
+                sources.append((f"{nb.name} cell {i}", code))
+    for where, code in sources:
+        for node in ast.walk(ast.parse(code)):
+            if isinstance(node, ast.Import):
+                out += [(where, a.name) for a in node.names]
+            elif isinstance(node, ast.ImportFrom) and not node.level and node.module:
+                out.append((where, node.module))
+    return out
+
+
+def _in_extra(module: str) -> str | None:
+    """The extra whose modules ``module`` belongs to (the most specific), or None for the core."""
+    best = None
+    for extra, prefixes in EXTRA_MODULES.items():
+        for prefix in prefixes:
+            if (module == prefix or module.startswith(prefix + ".")) and (best is None or len(prefix) > best[1]):
+                best = (extra, len(prefix))
+    return best[0] if best else None
+
+
+def test_the_core_dependencies_are_what_the_library_and_the_lectures_import():
+    core, _ = declared()
+    imported = _third_party(_module_imports(lambda m: _in_extra(m) is None) + _lecture_imports())
+    imported.pop("cvxpy", None)  # lecture 12 imports it when installed: the [cvxpy] extra (next test)
+    undeclared = {d: w for d, w in imported.items() if d not in core}
+    unused = core - set(imported) - set(NOT_IMPORTED)
+    assert not undeclared, f"imported but not a core dependency in pyproject.toml (-> first use): {undeclared}"
+    assert not unused, f"core dependencies nothing imports (move them to an extra, or drop them): {sorted(unused)}"
+
+
+def test_each_extra_is_what_its_modules_import():
+    core, extras = declared()
+    assert {"lab", "cvxpy", "hub", "instructor", "test"} <= set(extras)
+    assert extras["lab"] == {"jupyterlab"} and extras["cvxpy"] == {"cvxpy"}
+    for extra in EXTRA_MODULES:
+        mine = _third_party(_module_imports(lambda m: _in_extra(m) == extra))
+        wanted = set(mine) - core
+        given = extras[extra] - set(NOT_IMPORTED)
+        if extra == "instructor":  # the hub's modules are instructor modules too: their own extra
+            given |= extras["hub"] - set(NOT_IMPORTED)
+            wanted |= set(_third_party(_module_imports(lambda m: _in_extra(m) == "hub"))) - core
+        assert wanted == given, f"[{extra}]: imported {sorted(wanted)}, declared {sorted(given)}"
+    lecture_12 = _third_party([(w, t) for w, t in _lecture_imports() if w.startswith("12_")])
+    assert "cvxpy" in lecture_12, "lecture 12's modelling part is what [cvxpy] is for"
+
+
+def test_requires_python_and_the_classifiers_name_exactly_the_tested_pythons():
+    from test_pythons import SUPPORTED
+
+    text = (ROOT / "pyproject.toml").read_text()
+    listed = re.findall(r'"Programming Language :: Python :: (3\.\d+)"', text)
+    assert tuple(listed) == SUPPORTED, listed
+    low, high = SUPPORTED[0], SUPPORTED[-1]
+    upper = f"3.{int(high.split('.')[1]) + 1}"
+    assert re.search(rf'^requires-python = ">={re.escape(low)},<{re.escape(upper)}"$', text, re.M), \
+        "requires-python must be exactly the tested range"

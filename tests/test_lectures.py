@@ -238,3 +238,23 @@ def test_the_audit_fails_the_cell_that_shows_the_figure(monkeypatch):
         assert shown == [True], "the figure is still displayed, then the cell fails"
     finally:
         plt.close(fig)
+
+
+def test_lecture_12_runs_without_cvxpy_and_says_how_to_add_it():
+    """cvxpy is the [cvxpy] extra: without it every quadprog part runs and each cvxpy cell says what it needs."""
+    from nbclient import NotebookClient
+
+    nb = nbformat.read(ROOT / "lectures" / "12_constrained_control_qp.ipynb", as_version=4)
+    hide = nbformat.v4.new_code_cell("import sys\nsys.modules['cvxpy'] = None  # `import cvxpy` fails, as without it")
+    nb.cells.insert(0, hide)
+    NotebookClient(nb, timeout=120, kernel_name="python3",
+                   resources={"metadata": {"path": str(ROOT / "lectures")}}).execute()  # raises on a failing cell
+    needing = [c for c in nb.cells if c.cell_type == "code" and c.source.startswith("%%needs cvxpy")]
+    assert len(needing) >= 5
+    for cell in needing:
+        text = "".join(o.get("text", "") for o in cell.outputs)
+        assert "skipped: this cell needs cvxpy" in text and 'pip install "umirobot-edu[cvxpy]"' in text, text
+    first = "".join(o.get("text", "") for o in nb.cells[2].outputs)
+    assert "cvxpy is not installed" in first, first
+    timing = next(c for c in nb.cells if c.cell_type == "code" and "per_step_qp = time_steps" in c.source)
+    assert "us per step" in "".join(o.get("text", "") for o in timing.outputs)  # quadprog's part ran

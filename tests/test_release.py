@@ -161,8 +161,14 @@ def test_the_edition_holds_student_files_only(edition):
     assert not {"tests/test_grading.py", "tests/test_quiz_grade.py", "tests/test_release.py"} & paths
     assert not [p for p in paths if p.startswith("tests/grading_submissions")]
     for required in ("course", "README.md", "pyproject.toml", "lectures/lecture_checks/__init__.py",
-                     "firmware/UMIRobot/UMIRobot.ino", "deploy/jupyterhub/image/postBuild", "docs/robot-facts.md"):
+                     "firmware/UMIRobot/UMIRobot.ino", "deploy/jupyterhub/image/postBuild", "docs/robot-facts.md",
+                     "LICENSE", "LICENSES/CC-BY-4.0.txt", "CITATION.cff", "CHANGELOG.md", "docs/serial-ports.md"):
         assert required in paths, required
+    # the edition's own README: every relative link leads to a file the edition has
+    readme = (edition / "README.md").read_text()
+    links = [t.split("#")[0] for t in re.findall(r"\]\(([^)\s]+)\)", readme) if not re.match(r"[a-z]+:|#", t)]
+    assert "docs/serial-ports.md" in links and "LICENSES/CC-BY-4.0.txt" in links
+    assert not [t for t in links if not (edition / t).is_file()], links
     assert (edition / "course").stat().st_mode & 0o111  # still executable
     for quiz in sorted(ROOT.glob("quizzes/[0-9][0-9]_*.md")):
         data = json.loads((edition / "quizzes" / f"{quiz.stem}.quiz.json").read_text())
@@ -434,6 +440,22 @@ def test_the_editions_wheel_holds_no_instructor_module(edition, tmp_path):
     entry_points = next(n for n in names if n.endswith(".dist-info/entry_points.txt"))
     text = zipfile.ZipFile(wheel).read(entry_points).decode()
     assert "umirobot_edu.viewer_transports" in text and "instructor" not in text
+    # the edition's pyproject keeps the licence and its files: both texts in the wheel's metadata
+    dist_info = entry_points.rsplit("/", 1)[0]
+    metadata = zipfile.ZipFile(wheel).read(f"{dist_info}/METADATA").decode()
+    assert "License-Expression: MIT AND CC-BY-4.0" in metadata.splitlines()
+    assert {f"{dist_info}/licenses/LICENSE", f"{dist_info}/licenses/LICENSES/CC-BY-4.0.txt"} <= set(names)
+    # and it is the course (issue 24): the lectures, their checks, the quizzes' student files, the released
+    # assignments' student versions and the firmware, staged by the edition's own setup.py
+    course = [n[len("umirobot_edu/_course/"):] for n in names if n.startswith("umirobot_edu/_course/")]
+    assert len([n for n in course if n.startswith("lectures/") and n.endswith(".ipynb")]) == 13
+    assert "lectures/lecture_checks/lecture_08.py" in course and "firmware/UMIRobot/UMIRobot.ino" in course
+    assert len([n for n in course if n.startswith("quizzes/") and n.endswith(".quiz.json")]) == 13
+    shipped = {p.relative_to(edition).as_posix() for folder in (edition / "assignments").iterdir()
+               if (folder / "assignment.json").is_file() for p in folder.iterdir() if p.is_file()}
+    assert shipped and {n for n in course if n.startswith("assignments/")} == shipped
+    assert not [n for n in course if n.endswith(".md") and n.startswith("quizzes/")]
+    assert not [n for n in course if "tests_hidden" in n or n.endswith("manifest.json")]
 
 
 def test_the_wheel_and_sdist_a_release_builds_are_scanned_member_by_member(tmp_path, monkeypatch, secrets):

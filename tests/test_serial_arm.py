@@ -769,6 +769,55 @@ def test_find_unos_uses_list_ports_fields(monkeypatch):
         SerialArm("/nonexistent/ttyACM0")
 
 
+def test_open_errors_name_the_ports_of_the_students_system(monkeypatch):
+    """Students use Linux, macOS and Windows: a failed open names that system's ports and its usual fix."""
+    import sys
+
+    from umirobot_edu.arms.serial import errors
+
+    monkeypatch.setattr(serial.tools.list_ports, "comports", lambda: [])  # no UNO visible
+
+    def message(platform, port, exc):
+        monkeypatch.setattr(sys, "platform", platform)
+        return str(errors.open_failed(port, exc))
+
+    missing = FileNotFoundError(2, "No such file or directory")
+    mac = message("darwin", "/dev/ttyACM0", missing)  # the lectures' example, copied on a Mac
+    assert "/dev/ttyACM0 is a Linux name; on macOS" in mac
+    assert all(name in mac for name in ("/dev/cu.usbmodem", "/dev/cu.usbserial-", "/dev/cu.wchusbserial",
+                                        "WCH's driver", "docs/serial-ports.md"))
+    assert "'/dev/cu.usbmodem1101', not the tty. one" in message("darwin", "/dev/tty.usbmodem1101", missing)
+
+    # pyserial's words on Windows for a port another program has open
+    held = serial.SerialException("could not open port 'COM3': PermissionError(13, 'Access is denied.', None, 5)")
+    win = message("win32", "COM3", held)
+    assert "one program at a time" in win and "Serial Monitor" in win
+    assert "Device Manager" in win and "Ports (COM & LPT)" in win and "CH340 driver" in win
+    assert "is a Linux name; on Windows" in message("win32", "/dev/ttyUSB0", missing)
+
+    denied = serial.SerialException(13, "could not open port /dev/ttyACM0: [Errno 13] Permission denied")
+    linux = message("linux", "/dev/ttyACM0", denied)
+    assert "sudo usermod -aG dialout $USER" in linux and "/dev/ttyACM0" in linux and "/dev/ttyUSB0" in linux
+    assert "Linux name" not in message("linux", "/dev/ttyUSB0", missing)
+    assert "usermod" not in message("linux", "socket://localhost:1", denied)  # a URL: no device advice
+    # an UNO in sight: its name, whatever the system
+    monkeypatch.setattr(serial.tools.list_ports, "comports", lambda: [_uno("/dev/cu.usbmodem1101")])
+    assert "Ports that look like an Arduino: /dev/cu.usbmodem1101." in message("darwin", "/dev/ttyACM0", missing)
+
+
+def _uno(device):
+    from serial.tools.list_ports_common import ListPortInfo
+
+    p = ListPortInfo(device, skip_link_detection=True)
+    p.vid, p.pid, p.description = 0x2341, 0x0043, "Arduino Uno"
+    return p
+
+
+def test_connect_without_a_target_names_each_systems_port():
+    with pytest.raises(ValueError, match=r"/dev/ttyACM0.*/dev/cu\.usbmodem1101.*COM3"):
+        connect("")
+
+
 def test_list_serial_ports_runs_on_this_machine():
     for p in list_serial_ports():
         assert isinstance(p.device, str)

@@ -1,10 +1,11 @@
 """robot.to_urdf() read by pinocchio (an independent URDF parser and kinematics library)."""
 import math
-import os
 import xml.etree.ElementTree as ET
 
 import numpy as np
 import pytest
+
+from conftest import reference_library
 
 from umirobot_edu import UMIRobot
 from umirobot_edu.maths import quaternion as Q
@@ -12,10 +13,7 @@ from umirobot_edu.maths.description import JOINT_LIMIT_RAD, JOINT_SERVOS
 from umirobot_edu.maths.dh import DHTable, SerialManipulator
 from umirobot_edu.maths.urdf import to_urdf
 
-if os.environ.get("CI") == "true":
-    import pinocchio as pin  # in the test extra: CI must not skip this file
-else:
-    pin = pytest.importorskip("pinocchio", reason="pinocchio is in the test extra: pip install -e .[test]")
+pin = reference_library("pinocchio")  # in the test extra (not on Windows: tests/conftest.py says why)
 
 ROBOTS = {"umirobot": UMIRobot, "paper": UMIRobot.paper}
 

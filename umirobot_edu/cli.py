@@ -19,7 +19,7 @@ import sys
 #: the students' commands: command -> (module, one-line help)
 COMMANDS: dict[str, tuple[str, str]] = {
     "lab": ("umirobot_edu.course.launcher", "open JupyterLab on your course workspace (the default)"),
-    "doctor": ("umirobot_edu.course.launcher", "check your set-up and say what to fix"),
+    "doctor": ("umirobot_edu.course.doctor", "check your set-up and say what to fix"),
     "firmware": ("umirobot_edu.arms.firmware.build", "build the UNO firmware, or flash it to a kit"),
     "board": ("umirobot_edu.arms.firmware.emulator", "run the emulated UNO (--emulate) on a pty"),
     "share": ("umirobot_edu.arms.remote.cli", "serve an arm to one remote client over RFC 2217"),

@@ -18,7 +18,8 @@ def connect(target: str = "sim", **options) -> Arm:
     target : str
         ``"sim"`` for a :class:`~umirobot_edu.arms.sim.SimulatedArm`; ``"emulated"``
         for our firmware running on an emulated UNO (simavr); otherwise a
-        serial device path (``/dev/ttyACM0``, ``COM3``) or a pyserial URL
+        serial device (``/dev/ttyACM0``, ``/dev/cu.usbmodem1101``, ``COM3``: see
+        ``docs/serial-ports.md``) or a pyserial URL
         (``loop://``, ``socket://host:port``, ``rfc2217://host:port``) for the
         real arm's serial driver.
     **options
@@ -27,7 +28,9 @@ def connect(target: str = "sim", **options) -> Arm:
         in the URL).
     """
     if not isinstance(target, str) or not target:
-        raise ValueError(f"connect() needs a target string such as 'sim' or '/dev/ttyACM0', got {target!r}")
+        raise ValueError("connect() needs a target string such as 'sim', or the arm's serial port: "
+                         "'/dev/ttyACM0' on Linux, '/dev/cu.usbmodem1101' on macOS, 'COM3' on Windows "
+                         f"(docs/serial-ports.md); got {target!r}")
     if target == "sim":
         from umirobot_edu.arms.sim import SimulatedArm
 

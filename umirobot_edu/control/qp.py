@@ -180,8 +180,15 @@ class QPController:
                                       self._q_lo, self._q_hi, self._constraints, self._tol)
         self._cvx = None
         if solver == "cvxpy":
-            from .qp_cvxpy import CvxpyQP  # imports cvxpy (~1 s), only when asked for
-
+            try:
+                from .qp_cvxpy import CvxpyQP  # imports cvxpy (~1 s), only when asked for
+            except ModuleNotFoundError as exc:
+                if exc.name != "cvxpy":
+                    raise
+                raise ModuleNotFoundError(
+                    "solver='cvxpy' needs cvxpy, an optional part of the course: pip install "
+                    "'umirobot-edu[cvxpy]' (the course's launcher installs it); solver='quadprog' needs nothing more",
+                    name="cvxpy") from None
             self._cvx = CvxpyQP(self.n, alpha, damping, gain, cvxpy_solver, solver_options)
 
     alpha = property(lambda self: self._alpha, doc="Translation weight ``alpha``.")

@@ -35,6 +35,7 @@ from __future__ import annotations
 import argparse
 import hashlib
 import importlib.metadata
+import importlib.util
 import json
 import os
 import subprocess
@@ -46,6 +47,8 @@ from typing import Callable
 
 import nbformat
 
+from umirobot_edu.course import course_files
+from umirobot_edu.course.course_files import ENV_COURSE, CourseFilesError
 from umirobot_edu.course.safe_files import write_atomic
 
 MANIFEST = ".umirobot-course.json"
@@ -79,15 +82,13 @@ LECTURES: list[tuple[int, str, str, str]] = [
 ASSIGNMENT_AFTER_LECTURE: dict[str, int] = {"01": 4, "02": 7, "03": 8, "04": 9, "05": 11, "06": 12}
 
 
-def course_root() -> Path:
-    """The folder holding ``lectures/``, ``assignments/`` and ``quizzes/`` (the repository)."""
-    root = Path(__file__).resolve().parents[2]
-    if not (root / "lectures").is_dir():
-        raise FileNotFoundError(
-            f"the course files were not found next to the package ({root}/lectures); "
-            "install umirobot-edu from a clone of its repository (pip install -e .)"
-        )
-    return root
+def course_root(explicit: str | os.PathLike | None = None) -> Path:
+    """The folder holding ``lectures/``, ``quizzes/`` and ``firmware/``: named, the clone, or the wheel's copy.
+
+    See :func:`umirobot_edu.course.course_files.course_root` (raises
+    :class:`~umirobot_edu.course.course_files.CourseFilesError` naming where it looked).
+    """
+    return course_files.course_root(explicit)
 
 
 def default_workspace() -> Path:
@@ -457,9 +458,18 @@ def lab_command(workspace: Path, open_browser: bool = True, extra: list[str] | N
     return cmd + list(extra or [])
 
 
-def lab(workspace: Path, open_browser: bool = True, extra: list[str] | None = None) -> int:
-    """Sync the workspace and run JupyterLab on it, opened at the course index."""
-    report = sync_workspace(workspace)
+def jupyterlab_installed() -> bool:
+    """Whether JupyterLab is installed: the ``[lab]`` extra, not the core (``pip install 'umirobot-edu[lab]'``)."""
+    return importlib.util.find_spec("jupyterlab") is not None
+
+
+def lab(workspace: Path, open_browser: bool = True, extra: list[str] | None = None, root: Path | None = None) -> int:
+    """Sync the workspace from ``root`` (default :func:`course_root`) and run JupyterLab on it, at the course index."""
+    if not jupyterlab_installed():
+        print("JupyterLab is not installed: run the course's launcher again (python course.py), or "
+              "pip install 'umirobot-edu[lab]'", file=sys.stderr)
+        return 2
+    report = sync_workspace(workspace, root)
     print(f"Your course workspace: {workspace}\n{report.summary()}")
     lab_settings(workspace)
     cmd = lab_command(workspace, open_browser, extra)
@@ -510,77 +520,22 @@ def run_child(cmd: list[str]) -> int:
     return 128 + int(stopped[0]) if stopped else code
 
 
-# -- doctor -------------------------------------------------------------------------
-PACKAGES = ["numpy", "sympy", "cvxpy", "quadprog", "matplotlib", "meshcat", "pyserial", "ipywidgets", "jupyterlab"]
-
-
-def doctor_checks(start_viewer: bool = True) -> list[tuple[str, bool, str]]:
-    """(check, ok, message) for a student's set-up; messages say what to fix."""
-    checks: list[tuple[str, bool, str]] = []
-    ok_py = sys.version_info >= (3, 10)
-    checks.append(("python", ok_py, f"Python {sys.version.split()[0]}" + ("" if ok_py else ": install Python >= 3.10")))
-    for name in PACKAGES:
-        try:
-            checks.append((name, True, f"{name} {importlib.metadata.version(name)}"))
-        except importlib.metadata.PackageNotFoundError:
-            checks.append((name, False, f"{name} is missing: run ./course again, or pip install -e . in the course folder"))
-    if start_viewer:
-        checks.append(check_viewer())
-    checks.extend(check_serial_ports())
-    return checks
-
-
-def check_viewer() -> tuple[str, bool, str]:
-    """Start and close the meshcat viewer in a child process; ``("viewer", ok, message)``."""
-    code = "from umirobot_edu.viz.viewer import Viewer\nv = Viewer()\nprint(v.web_url, v.mode)\nv.close()\n"
-    try:
-        out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
-    except subprocess.TimeoutExpired:
-        return ("viewer", False, "the meshcat viewer did not start within 60 s")
-    if out.returncode != 0:
-        last = (out.stderr.strip().splitlines() or ["no message"])[-1]
-        return ("viewer", False, f"the meshcat viewer failed to start: {last}")
-    return ("viewer", True, f"the meshcat viewer starts ({out.stdout.strip().splitlines()[-1] if out.stdout.strip() else 'ok'})")
-
-
-def check_serial_ports() -> list[tuple[str, bool, str]]:
-    """One ``("serial", ok, message)`` per serial port: can this user open it, and if not, how to fix it."""
-    from serial.tools import list_ports
-
-    ports = list(list_ports.comports())
-    if not ports:
-        return [("serial", True, "no serial ports found (fine without a kit; plug the UNO in to use the real arm)")]
-    out = []
-    for p in ports:
-        label = f"{p.device} ({p.description})"
-        if sys.platform.startswith("linux") and not os.access(p.device, os.R_OK | os.W_OK):
-            out.append((
-                "serial", False,
-                f"{label}: you may not open it; add yourself to the dialout group: "
-                "sudo usermod -aG dialout $USER, then log out and in again",
-            ))
-        else:
-            out.append(("serial", True, f"{label}: can be opened"))
-    return out
-
-
 def cli(command: str, argv: list[str]) -> int:
     parser = argparse.ArgumentParser(prog=f"umirobot-edu {command}")
-    if command == "doctor":
-        parser.add_argument("--no-viewer", action="store_true", help="skip starting the viewer")
-        args = parser.parse_args(argv)
-        checks = doctor_checks(start_viewer=not args.no_viewer)
-        for name, ok, message in checks:
-            print(f"[{'ok' if ok else 'FIX'}] {message}")
-        bad = [c for c in checks if not c[1]]
-        print("All good." if not bad else f"{len(bad)} thing(s) to fix, see [FIX] above.")
-        return 0 if not bad else 1
     parser.add_argument("--workspace", type=Path, default=default_workspace(), help="your course folder (default %(default)s)")
+    parser.add_argument("--course", type=Path, default=None,
+                        help="the course's files to install from: a clone of the course or of its student edition "
+                             f"(default: ${ENV_COURSE}, else the clone this package is in, else the installed course)")
     parser.add_argument("--no-browser", action="store_true", help="do not open a browser")
     parser.add_argument("--sync-only", action="store_true", help="update the workspace and exit")
     args, extra = parser.parse_known_args(argv)
     workspace = args.workspace.expanduser().resolve()
+    try:
+        root = course_root(args.course)
+    except CourseFilesError as exc:
+        print(f"umirobot-edu {command}: {exc}", file=sys.stderr)
+        return 2
     if args.sync_only:
-        print(sync_workspace(workspace).summary())
+        print(sync_workspace(workspace, root).summary())
         return 0
-    return lab(workspace, open_browser=not args.no_browser, extra=extra)
+    return lab(workspace, open_browser=not args.no_browser, extra=extra, root=root)

@@ -12,8 +12,9 @@ RUN apt-get update -qq \
  && rm -rf /var/lib/apt/lists/* /tmp/apt.txt
 
 COPY . /tmp/course
-# a normal install (not -e): nothing in the image points back at the build folder
-RUN pip install --no-cache-dir -r /tmp/course/deploy/jupyterhub/image/requirements.txt /tmp/course \
+# a normal install (not -e): nothing in the image points back at the build folder; with JupyterLab and
+# cvxpy, the two extras the core install leaves out (environment.py's STUDENT_EXTRAS)
+RUN pip install --no-cache-dir -r /tmp/course/deploy/jupyterhub/image/requirements.txt "/tmp/course[lab,cvxpy]" \
  && cd /tmp/course \
  && UMIROBOT_COURSE_TEMPLATE=/opt/umirobot-course bash deploy/jupyterhub/image/postBuild \
  && chmod -R a+rX /opt/umirobot-course \

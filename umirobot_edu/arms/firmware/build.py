@@ -28,11 +28,22 @@ from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 
-REPO_ROOT = Path(__file__).resolve().parents[3]  # build.py -> firmware -> arms -> umirobot_edu -> repository
-FIRMWARE_DIR = REPO_ROOT / "firmware"
+from umirobot_edu.course.course_files import packaged_course, source_tree, user_cache_dir
+
+
+
+def _firmware_home() -> tuple[Path, Path]:
+    """(the firmware's sources, where its builds go): a clone's ``firmware/`` and ``firmware/build``
+    (git-ignored), or, from a wheel's install, the course's copy in the package and this user's
+    cache folder (an installed package is no place for build output)."""
+    tree = source_tree()
+    if tree is not None:
+        return tree / "firmware", tree / "firmware" / "build"
+    return packaged_course() / "firmware", user_cache_dir() / "firmware-build"
+
+
+FIRMWARE_DIR, BUILD_DIR = _firmware_home()
 SKETCH_DIR = FIRMWARE_DIR / "UMIRobot"
-#: Build artefacts (git-ignored, never committed).
-BUILD_DIR = FIRMWARE_DIR / "build"
 
 ARDUINO_AVR = Path("/usr/share/arduino/hardware/arduino/avr")
 MCU = "atmega328p"
@@ -278,7 +289,8 @@ def flash(port: str, hex: str | Path | None = None) -> None:  # noqa: A002 - the
     firmware first.
     """
     if not port:
-        raise FirmwareError("flash() needs the UNO's serial port, e.g. /dev/ttyACM0 or COM3")
+        raise FirmwareError("flash() needs the UNO's serial port, e.g. /dev/ttyACM0 (Linux), "
+                            "/dev/cu.usbmodem1101 (macOS) or COM3 (Windows)")
     if hex is None:
         hex = build_if_needed().hex
     hex = Path(hex)
@@ -307,7 +319,8 @@ def cli(command: str, argv: list[str]) -> int:
     b.add_argument("--sketch", default=str(SKETCH_DIR), help="sketch folder (default: %(default)s)")
     b.add_argument("--out", default=str(BUILD_DIR), help="build folder (default: %(default)s)")
     f = sub.add_parser("flash", help="upload the firmware to an UNO with avrdude")
-    f.add_argument("--port", required=True, help="the UNO's serial port, e.g. /dev/ttyACM0 or COM3")
+    f.add_argument("--port", required=True,
+                   help="the UNO's serial port, e.g. /dev/ttyACM0, /dev/cu.usbmodem1101 or COM3")
     f.add_argument("--hex", default=None, help="HEX file to upload (default: build firmware/UMIRobot)")
     args = parser.parse_args(argv)
     try:

@@ -386,7 +386,8 @@ def cli(command: str, argv: list[str]) -> int:
         description="Run the UMIRobot firmware on an emulated Arduino UNO (simavr). The serial device "
                     "is printed alone on the first line; connect to it like to a kit. Ctrl-C stops it.")
     parser.add_argument("--emulate", action="store_true", required=True,
-                        help="emulate the UNO (a real kit is reached with connect('/dev/ttyACM0'))")
+                        help="emulate the UNO (a real kit is reached with connect(PORT), e.g. "
+                             "connect('/dev/ttyACM0'), connect('/dev/cu.usbmodem1101'), connect('COM3'))")
     parser.add_argument("--elf", default=None, help="firmware ELF to run (default: build firmware/UMIRobot)")
     parser.add_argument("--speed", type=float, default=1.0, help="1 = real time (default), 0 = unthrottled")
     args = parser.parse_args(argv)

@@ -83,8 +83,8 @@ def cli(command: str, argv: list[str]) -> int:
                     f"Reach it from afar through an SSH tunnel (step by step: {GUIDE}); the client opens "
                     "connect('rfc2217://127.0.0.1:PORT', token=TOKEN) with the token it prints "
                     f"(a fixed one: set {TOKEN_ENV}).")
-    parser.add_argument("port", help="the arm's serial port (/dev/ttyACM0, COM3), a pyserial URL, "
-                                     "or 'emulated' for the emulated UNO")
+    parser.add_argument("port", help="the arm's serial port (/dev/ttyACM0, /dev/cu.usbmodem1101, COM3), "
+                                     "a pyserial URL, or 'emulated' for the emulated UNO")
     parser.add_argument("--tcp-port", type=int, default=DEFAULT_TCP_PORT,
                         help=f"TCP port to listen on (default {DEFAULT_TCP_PORT}; 0 = any free port)")
     parser.add_argument("--bind", default="127.0.0.1",

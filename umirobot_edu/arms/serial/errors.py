@@ -5,6 +5,9 @@ raises, so the wording lives in one place and the driver stays about the link.
 """
 from __future__ import annotations
 
+import errno
+import sys
+
 from umirobot_edu.arms.base import ArmDisconnected, ArmError
 from umirobot_edu.arms.serial.ports import port_hint
 from umirobot_edu.arms.serial.usb_identity import port_holders
@@ -14,6 +17,8 @@ __all__ = ["open_failed", "no_first_line", "unplugged", "silent", "never_connect
 #: Bytes of a failed start shown in its message.
 SHOWN_BYTES = 120
 _EBUSY = 16
+#: a Linux name (the lectures' example) given on macOS or Windows
+_LINUX_NAMES = ("/dev/ttyACM", "/dev/ttyUSB")
 
 
 def _holders(port: str, exc: BaseException) -> str:
@@ -26,9 +31,32 @@ def _holders(port: str, exc: BaseException) -> str:
     return f". The port is in use by {who}: close the port there (or quit it) first."
 
 
+def _system_advice(port: str, exc: BaseException) -> str:
+    """What this system (``sys.platform``) makes of the failure: the group on Linux, the cu. device on macOS,
+    one program at a time on Windows, and a Linux name given on another system."""
+    if "://" in port:
+        return ""
+    text = str(exc).lower()
+    if sys.platform.startswith("linux"):
+        if getattr(exc, "errno", None) == errno.EACCES or "permission denied" in text:
+            return (". You may not open it: add yourself to its group (dialout on Debian and Ubuntu): "
+                    "sudo usermod -aG dialout $USER, then log out and in again.")
+        return ""
+    system = {"darwin": "macOS", "win32": "Windows"}.get(sys.platform)
+    if system and port.startswith(_LINUX_NAMES):
+        return f". {port} is a Linux name; on {system} the port has another one."
+    if sys.platform == "darwin" and port.startswith("/dev/tty."):
+        return f". On macOS open the cu. device, {'/dev/cu.' + port[len('/dev/tty.'):]!r}, not the tty. one."
+    if sys.platform == "win32" and ("access is denied" in text or "permissionerror" in text):
+        return (". On Windows a port is open in one program at a time: close the Arduino IDE's Serial "
+                "Monitor (or the notebook, share or other program that has it open) first.")
+    return ""
+
+
 def open_failed(port: str, exc: BaseException) -> ArmError:
     """The port could not be opened."""
-    return ArmError(f"cannot open the serial port {port!r}: {exc}{_holders(port, exc)}{port_hint()}")
+    advice = _holders(port, exc) or _system_advice(port, exc)  # one cause named, the likelier first
+    return ArmError(f"cannot open the serial port {port!r}: {exc}{advice}{port_hint()}")
 
 
 def no_first_line(port: str, waited_s: float, received: bytes, baudrate: int) -> ArmError:

@@ -6,11 +6,15 @@
 """
 from __future__ import annotations
 
+import sys
 from dataclasses import dataclass
 
 from serial.tools import list_ports
 
-__all__ = ["SerialPortInfo", "list_serial_ports", "find_unos", "port_hint"]
+__all__ = ["SerialPortInfo", "list_serial_ports", "find_unos", "port_hint", "port_names", "GUIDE"]
+
+#: the page that says, for Linux, macOS and Windows, how the arm's port is named and found
+GUIDE = "docs/serial-ports.md"
 
 # USB vendor ids of UNOs and their usual clones' USB-serial chips
 _UNO_VENDORS = {
@@ -76,4 +80,26 @@ def port_hint() -> str:
         return ""
     if unos:
         return f" Ports that look like an Arduino: {', '.join(unos)}."
-    return " No Arduino-like USB port is visible (umirobot_edu.arms.serial.ports.list_serial_ports() lists all)."
+    names = port_names()
+    return (f" No Arduino-like USB port is visible.{' ' + names if names else ''} "
+            f"umirobot_edu.arms.serial.ports.list_serial_ports() lists every port; {GUIDE} says more.")
+
+
+def port_names(platform: str | None = None) -> str:
+    """One sentence: the names this system (``sys.platform`` by default) gives a genuine UNO and a CH340 clone.
+
+    Linux, macOS (``darwin``) and Windows (``win32``); ``""`` for any other system.
+    """
+    platform = sys.platform if platform is None else platform
+    if platform == "darwin":
+        return ("On macOS a genuine UNO is /dev/cu.usbmodem..., a CH340 clone /dev/cu.usbserial-... "
+                "(macOS's own driver) or /dev/cu.wchusbserial... (WCH's driver, which older macOS "
+                "versions need); use the cu. device, not the tty. one.")
+    if platform == "win32":
+        return ("On Windows the arm is a COM port (COM3, COM4, ...): Device Manager lists it under "
+                "Ports (COM & LPT); a CH340 clone listed under Other devices needs WCH's CH340 driver.")
+    if platform.startswith("linux"):
+        return ("On Linux a genuine UNO is /dev/ttyACM0 (ttyACM1, ...), a CH340 clone /dev/ttyUSB0 "
+                "(ttyUSB1, ...); opening one needs membership of its group (dialout on Debian and Ubuntu; "
+                "ls -l names it).")
+    return ""

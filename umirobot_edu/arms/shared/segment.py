@@ -101,8 +101,11 @@ def segment_name(name: str) -> str:
 
 
 def _posix() -> bool:
-    """Whether uids, modes and POSIX shared memory apply (a function: tests fake other systems)."""
-    return os.name == "posix"
+    """Whether uids, modes and POSIX shared memory apply (a function: tests fake other systems).
+
+    ``os.getuid`` is POSIX only: without it there are no uids to check, whatever ``os.name`` says.
+    """
+    return os.name == "posix" and hasattr(os, "getuid")
 
 
 def _owner_name(uid: int) -> str:

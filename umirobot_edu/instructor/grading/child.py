@@ -134,7 +134,19 @@ def dumps(message) -> bytes:
 
 
 # -- the child's side -------------------------------------------------------------------
+def not_posix_message(platform: str | None = None) -> str:
+    """Why grading needs a POSIX system (Linux, macOS) and where to grade on another one (Windows)."""
+    return (f"grading needs a POSIX system (Linux or macOS), and this is {platform or sys.platform}: even without "
+            "the sandbox (--unsafe-no-sandbox), each submission runs in a child process limited with POSIX-only "
+            "calls (resource limits, a process group of its own, select() on its pipes, a check of its uid), "
+            "which Windows does not have. Grade on Linux instead: WSL or a Linux virtual machine on Windows, a "
+            "Linux container, or the Gradescope autograder (umirobot-edu assign writes it)")
+
+
 def _apply_limits(limits: dict) -> None:
+    if not hasattr(os, "geteuid"):  # no uids, no rlimits (Windows): student code would run unlimited
+        sys.stderr.write(f"grading child: refusing to run: {not_posix_message()}\n")
+        os._exit(97)
     import resource
 
     def cap(which, soft, hard=None):

@@ -38,6 +38,7 @@ from pathlib import Path
 import nbformat
 
 from umirobot_edu.course.safe_files import write_atomic
+from umirobot_edu.instructor.grading.child import not_posix_message
 from umirobot_edu.instructor.grading.gradebook import has_results, rebuild
 from umirobot_edu.instructor.grading.isolation import IsolationUnavailable, require_isolation, require_runs_as
 from umirobot_edu.instructor.grading.lock import OutputBusy, output_lock
@@ -58,6 +59,14 @@ BEGIN, END = "### BEGIN SOLUTION", "### END SOLUTION"
 STUDENT_TEXT = "your code here"
 
 __all__ = ["assign", "grade", "student_notebook", "cli", "AssignmentError"]
+
+
+class GradingUnavailable(IsolationUnavailable):
+    """Grading cannot run on this system at all, sandbox or not; ``str()`` says why and where to grade.
+
+    A subclass of :class:`IsolationUnavailable`, so whatever reports that
+    (``umirobot-edu grade`` prints it and exits 2) reports this too.
+    """
 
 
 # -- the student version ----------------------------------------------------------------
@@ -239,7 +248,10 @@ def grade(src_dir, submissions, out_dir, jobs: int | None = None, overwrite: boo
     out = Path(out_dir)
     if unsafe_no_sandbox:
         limit_overrides["isolate"] = False
-        if os.geteuid() == 0 and not limit_overrides.get("user"):
+        geteuid = getattr(os, "geteuid", None)  # POSIX only
+        if geteuid is None:  # Windows: no root to drop, but no POSIX child either; refuse before anything runs
+            raise GradingUnavailable(not_posix_message())
+        if geteuid() == 0 and not limit_overrides.get("user"):
             require_runs_as("nobody")  # what root runs submissions as, without the sandbox
     else:
         require_isolation()  # refuse before anything runs, naming the cause and the fix

@@ -105,6 +105,12 @@ def _misconfigured(assignment, why: str) -> dict:
                       for t in assignment.tests]}
 
 
+def _euid() -> int | None:
+    """This process's effective uid, or ``None`` where there are no uids (``os.geteuid`` is POSIX only)."""
+    geteuid = getattr(os, "geteuid", None)
+    return None if geteuid is None else geteuid()
+
+
 def sandbox_overrides() -> tuple[dict | None, str]:
     """How student code runs here: ``(limit overrides, "")``, or ``(None, why it cannot run)``.
 
@@ -116,7 +122,12 @@ def sandbox_overrides() -> tuple[dict | None, str]:
     problem = isolation_problem()
     if problem is None:
         return {}, ""
-    if os.geteuid() != 0:
+    euid = _euid()
+    if euid is None:  # not POSIX: the grading child cannot be limited here at all (Gradescope runs Linux)
+        from umirobot_edu.instructor.grading.child import not_posix_message
+
+        return None, f"the namespace sandbox is unavailable ({problem}), and {not_posix_message()}"
+    if euid != 0:
         return {"isolate": False}, ""
     if can_run_as("nobody"):
         return {"isolate": False, "user": "nobody"}, ""
@@ -129,7 +140,7 @@ def run(root: Path) -> dict:
     from umirobot_edu.instructor.grading.runner import Assignment, Reference, grade_notebook
 
     source, bundle = root / "source", root / "source" / "grading"
-    if os.geteuid() == 0 and source.is_dir():
+    if _euid() == 0 and source.is_dir():  # no uids (not POSIX): no root, nothing to hide from other users
         # before any student code runs: the bundle (solutions, hidden tests) is root's alone
         os.chmod(source, 0o700)
         if bundle.is_dir():

@@ -36,6 +36,9 @@ from pathlib import Path
 
 from umirobot_edu.course.quiz.student import QUIZ_MODES, STUDENT_SUFFIX, load_student_quiz
 
+#: the extras a student's server needs besides the core: JupyterLab, and cvxpy for lecture 12 (the Dockerfile
+#: installs the same: ``/tmp/course[lab,cvxpy]``)
+STUDENT_EXTRAS = "lab,cvxpy"
 #: where the image's install files live inside a source folder
 IMAGE_DIR = Path("deploy") / "jupyterhub" / "image"
 #: what a source copy leaves out: version control, local environments, build output
@@ -132,7 +135,9 @@ def _dependency_key(src: Path) -> str:
         import tomllib  # Python >= 3.11; on 3.10 the whole file decides
 
         project = tomllib.loads(text).get("project", {})
-        text = json.dumps([project.get("dependencies", []), project.get("requires-python", "")])
+        extras = project.get("optional-dependencies", {})
+        text = json.dumps([project.get("dependencies", []), project.get("requires-python", ""),
+                           [extras.get(name, []) for name in STUDENT_EXTRAS.split(",")]])
     except ImportError:
         pass
     digest.update(text.encode())
@@ -218,7 +223,7 @@ def build_environment(source: Path, cache_dir: Path | None = None, log=print,
         if fresh:
             # a normal install (never -e): the environment holds a copy, not a path to the source
             _run("installing the requirements and the package",
-                 pip + ["-r", str(src / IMAGE_DIR / "requirements.txt"), str(wheel)])
+                 pip + ["-r", str(src / IMAGE_DIR / "requirements.txt"), f"{wheel}[{STUDENT_EXTRAS}]"])
             marker.write_text(json.dumps({"dependencies": True}))
         else:  # same dependencies (else the key, and so the folder, would differ): the course only
             _run("reinstalling the package", pip + ["--force-reinstall", "--no-deps", str(wheel)])

@@ -51,19 +51,27 @@ INSTRUCTOR_TESTS = (
     "test_hub_load.py", "test_release.py", "test_grading_no_library.py", "test_grading_seccomp.py",
     "test_grading_folders.py", "test_similarity.py", "test_hub_demo_auth.py", "test_quiz_hub_mode.py",
     "test_assignment_policy.py", "test_hub_quotas.py", "test_grading_fairness.py", "test_joint_names.py",
+    "test_wheel.py", "test_pythons.py",
+    "test_course_launcher.py",  # it also tests the grading's POSIX guards, which the edition has not
+    "test_licences.py",  # it builds a wheel from this tree's pyproject.toml and reads the instructor README
 )
 #: what those tests import from beside them (and the figure audit conftest.py gives the lectures' kernels)
 TEST_HELPERS = ("conftest.py", "fake_board.py", "waiting.py", "figure_audit/umirobot_figure_audit.py")
 
 #: top-level files copied as they are; ``README.md`` is the edition's own (see :mod:`.docs`) and
-#: ``pyproject.toml`` is written without its instructor tables (:func:`edition_pyproject`)
-TOP_FILES = ("course", "LICENSE", ".gitignore")
-WRITTEN_TOP_FILES = ("pyproject.toml",)
+#: ``pyproject.toml`` is written without its instructor tables (:func:`edition_pyproject`);
+#: ``course.py`` is the launcher on every system (``./course`` runs it), ``.gitattributes`` keeps
+#: both LF in a Windows checkout; ``CITATION.cff`` and ``CHANGELOG.md`` as the instructor's (``LICENSES/`` below)
+TOP_FILES = ("course", "course.py", "LICENSE", ".gitignore", ".gitattributes", "CITATION.cff", "CHANGELOG.md",
+             "setup.py")  # setup.py: the build hook that makes the edition's wheel the course too
+#: ``MANIFEST.in`` is the instructor's plus the released assignments (:func:`edition_manifest`)
+WRITTEN_TOP_FILES = ("pyproject.toml", "MANIFEST.in")
 #: folders copied whole (with these suffixes), never their build output or caches
 TREES: dict[str, tuple[str, ...]] = {
     "umirobot_edu": (".py", ".json", ".typed", ".js"),
     "firmware": (".ino", ".cpp", ".c", ".h", ".md"),
     "docs": (".md", ".png", ".svg"),
+    "LICENSES": (".txt",),  # the licence texts pyproject.toml's license-files names (LICENSE is in TOP_FILES)
     "deploy/jupyterhub/image": ("",),  # requirements.txt, apt.txt, postBuild, Dockerfile
 }
 #: the instructor's package (this module's grandparent): in no edition, whatever it holds
@@ -124,6 +132,16 @@ def edition_pyproject(text: str) -> str:
         raise EditionContentError(f"pyproject.toml names {INSTRUCTOR_MODULE} outside a table of its own; "
                                   "the edition cannot drop it: move it into a table of its own")
     return out
+
+
+def edition_manifest(text: str) -> str:
+    """The instructor's ``MANIFEST.in`` plus the edition's assignments (student versions only).
+
+    The instructor's sdist leaves the assignments out (solutions, hidden
+    tests); the edition's folders hold only what students get, and its wheel,
+    built from its sdist, carries them (``course/course_files.stage_course``).
+    """
+    return text.rstrip("\n") + "\n# the edition: its released assignments, student versions only\ngraft assignments\n"
 
 
 #: the extra of the instructor's own dependencies (grading, similarity, the course file): not the edition's
@@ -237,6 +255,7 @@ def stage_edition(root: Path, staging: Path, release: dict, assignments: list[st
     for name in TOP_FILES:
         _copy(root / name, staging / name)
     (staging / "pyproject.toml").write_text(edition_pyproject((root / "pyproject.toml").read_text()))
+    (staging / "MANIFEST.in").write_text(edition_manifest((root / "MANIFEST.in").read_text()))
     written = [*TOP_FILES, *WRITTEN_TOP_FILES]
     (staging / "README.md").write_text(docs.EDITION_README)
     written.append("README.md")

@@ -17,12 +17,17 @@ release a new version during the term; `git pull` gets it.
 
 ## The two commands
 
-On Linux or macOS with Python >= 3.10 (Debian: `python3-venv`):
+With Python 3.10 to 3.13 (Windows and macOS: from python.org; Debian:
+`python3-venv`), in this folder, one line per system:
 
-```bash
-./course          # set up .venv, install the package, open the course in JupyterLab
-./course test     # set up .venv (+ test extras, + Debian tools when root), run the tests
+```text
+Windows (cmd or PowerShell):  py course.py         py course.py test
+macOS:                        python3 course.py    python3 course.py test
+Linux:                        ./course             ./course test     (or python3 course.py [test])
 ```
+
+The first sets up `.venv`, installs the package with JupyterLab and cvxpy and
+opens the course in JupyterLab; the second runs the tests.
 
 `./course` copies the course into your workspace (default `~/umirobot-course`)
 and opens JupyterLab at its index. Work there, not in this folder: after
@@ -34,12 +39,12 @@ installs the Debian packages some tests need (Chromium, the AVR toolchain,
 simavr); as a normal user it says which are missing and those tests skip.
 Extra arguments go to pytest: `./course test -k quaternion -x`.
 
-On Windows (or by hand anywhere):
+By hand (cmd, PowerShell or a shell; `.venv/bin/python` outside Windows):
 
-```bash
-python -m venv .venv
-.venv/Scripts/python -m pip install -e .        # .venv/bin/python elsewhere
-.venv/Scripts/python -m umirobot_edu            # the course launcher
+```text
+py -m venv .venv
+.venv\\Scripts\\python -m pip install -e ".[lab,cvxpy]"
+.venv\\Scripts\\python -m umirobot_edu
 ```
 
 ## The library in one screen
@@ -54,6 +59,12 @@ with connect("sim") as arm:           # or connect("/dev/ttyACM0") for the real 
     arm.set_targets([0, 0.3, 0, 0, 0], gripper=0.5)
     print(arm.read().q)
 ```
+
+The real arm's port is `/dev/ttyACM0` or `/dev/ttyUSB0` on Linux,
+`/dev/cu.usbmodem...`, `/dev/cu.usbserial-...` or `/dev/cu.wchusbserial...` on
+macOS and `COM3` (or another COM number) on Windows: how to find it, the
+`dialout` group and the CH340 driver of clone boards are in
+[docs/serial-ports.md](docs/serial-ports.md).
 
 ## Commands
 
@@ -77,11 +88,25 @@ with connect("sim") as arm:           # or connect("/dev/ttyACM0") for the real 
   `tests/` the library's tests; `deploy/jupyterhub/image/` what the course's
   JupyterHub installs.
 
-## Licence and sources
+## Sources
 
-Our own code, MIT-licensed. The robot's facts come from the UMIRobot paper
-(Marinho, Lin, Zhao) and its public documentation (`docs/robot-facts.md`); the
-original UMIRobot software is GPL-3.0 and no line of it is copied here.
+The robot's facts come from the UMIRobot paper (Marinho, Lin, Zhao) and its
+public documentation (`docs/robot-facts.md`); the original UMIRobot software is
+GPL-3.0 and no line of it is copied here. [CHANGELOG.md](CHANGELOG.md) says
+what changed.
+
+## Licence
+
+- **Code: MIT** ([LICENSE](LICENSE)): the library, the firmware, the tests, the
+  course scripts, and the code cells of the notebooks.
+- **Text: CC BY 4.0** ([LICENSES/CC-BY-4.0.txt](LICENSES/CC-BY-4.0.txt)): the
+  text of the lecture notebooks (their Markdown cells), the quizzes' text and
+  the documentation (`docs/` and the README files).
+
+To reuse the text, credit "the umirobot-edu authors", name the licence with a
+link to it (<https://creativecommons.org/licenses/by/4.0/>), say where the
+original is, and say what you changed. To cite the software, or the UMIRobot
+paper it is built on, use [CITATION.cff](CITATION.cff).
 """
 
 ASSIGNMENTS_README = """\
