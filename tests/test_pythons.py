@@ -55,12 +55,22 @@ def _venv(version: str, python: Path) -> Path:
     if vpython.exists() and stamp.is_file() and stamp.read_text().strip() == want:
         return vpython
     subprocess.run([str(python), "-m", "venv", "--clear", str(venv)], check=True, timeout=INSTALL_TIMEOUT_S)
-    subprocess.run([str(vpython), "-m", "pip", "install", "-q", "--upgrade", "pip"], check=True,
-                   timeout=INSTALL_TIMEOUT_S)
-    subprocess.run([str(vpython), "-m", "pip", "install", "-q", "-e", ".[test-core]"], cwd=ROOT, check=True,
-                   timeout=INSTALL_TIMEOUT_S)
+    # --no-compile: the tests byte-compile only what they import (a third of the install's time, measured)
+    subprocess.run([str(vpython), "-m", "pip", "install", "-q", "--no-compile", "--disable-pip-version-check",
+                    "-e", ".[test-core]"], cwd=ROOT, check=True, timeout=INSTALL_TIMEOUT_S)
     stamp.write_text(want + "\n")
     return vpython
+
+
+@pytest.fixture(scope="module")
+def venvs() -> dict[str, Path | None]:
+    """Every other version's venv, made at once: the downloads and unpacking of one overlap another's."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    found = {v: pyenv_python(v) for v in _other_versions()}
+    with ThreadPoolExecutor(max_workers=len(found) or 1) as pool:
+        made = {v: pool.submit(_venv, v, p) for v, p in found.items() if p is not None}
+        return {v: made[v].result() if v in made else None for v in found}
 
 
 def _other_versions() -> list[str]:
@@ -73,10 +83,9 @@ def test_this_python_is_a_supported_one():
 
 
 @pytest.mark.parametrize("version", _other_versions())
-def test_the_library_and_lectures_08_and_12_on(version):
-    python = pyenv_python(version)
-    require_tool(python is not None, f"Python {version}", f"pyenv install {version}")
-    vpython = _venv(version, python)
+def test_the_library_and_lectures_08_and_12_on(version, venvs):
+    vpython = venvs[version]
+    require_tool(vpython is not None, f"Python {version}", f"pyenv install {version}")
     env = {k: v for k, v in os.environ.items() if k not in ("PYTHONPATH", "VIRTUAL_ENV")}
     env["CI"] = "true"  # nothing skips for a missing tool: only a reference library may (reported below)
     done = subprocess.run([str(vpython), "-m", "pytest", *LIBRARY_TESTS, *LECTURES, "umirobot_edu/maths",
