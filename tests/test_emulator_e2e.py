@@ -52,6 +52,15 @@ class OriginalHost:
                 return tuple([int(v) for v in g.split()] for g in m.groups())
         raise AssertionError(f"no valid status line; last was {line!r}")
 
+    def status_until(self, done, what: str, max_lines: int = 400):
+        """Read status lines until ``done(q, pots, din)`` holds: the harness applies an input between two
+        of the firmware's loops, and a loaded machine may report a few lines from before it."""
+        for _ in range(max_lines):
+            got = self.status()
+            if done(*got):
+                return got
+        raise AssertionError(f"{what} never came back in {max_lines} status lines; the last was {got}")
+
     def send(self, targets) -> None:
         self.ser.write((" ".join(str(int(t)) for t in targets) + "\n").encode())
 
@@ -196,23 +205,22 @@ def test_potentiometer_voltages_come_back_in_the_status_line(host, board):
     volts = [0.0, 1.0, 2.5, 3.3, 4.2, 5.0]
     for i, v in enumerate(volts):
         board.set_potentiometer_volts(i, v)
-    for _ in range(3):
-        _, pots, _ = host.status()
+    exact = [int(round(v * 1000)) * 1023 // 5000 for v in volts]
+    _, pots, _ = host.status_until(lambda q, p, d: p == exact, f"the voltages {volts}")
     np.testing.assert_allclose(np.array(pots) * 5.0 / 1023, volts, atol=5.0 / 1023)
-    assert pots == [int(round(v * 1000)) * 1023 // 5000 for v in volts]  # simavr's ADC, exactly
-    for i, c in enumerate([0, 1, 511, 512, 1022, 1023]):
+    assert pots == exact  # simavr's ADC, exactly
+    counts = [0, 1, 511, 512, 1022, 1023]
+    for i, c in enumerate(counts):
         board.set_potentiometer_counts(i, c)
-    for _ in range(3):
-        _, pots, _ = host.status()
-    assert pots == [0, 1, 511, 512, 1022, 1023]
+    _, pots, _ = host.status_until(lambda q, p, d: p == counts, f"the counts {counts}")
+    assert pots == counts
 
 
 def test_digital_inputs_come_back_in_the_status_line(host, board):
     for pattern in ([1, 1, 1, 1, 1], [0, 1, 0, 1, 0], [1, 0, 1, 0, 1], [0, 0, 0, 0, 0], [1, 1, 1, 1, 1]):
         for i, v in enumerate(pattern):
             board.set_digital_input(i, v)
-        for _ in range(3):
-            _, _, din = host.status()
+        _, _, din = host.status_until(lambda q, p, d: d == pattern, f"the inputs {pattern}")
         assert din == pattern
 
 
