@@ -231,3 +231,17 @@ def test_flash_uploads_the_hex_through_the_uno_bootloader_protocol(built):
     expected = _intel_hex_bytes(built.hex)
     assert {a: bootloader.flash[a] for a in expected} == expected
     assert 0x64 in bootloader.commands and 0x74 in bootloader.commands  # written, then read back
+
+
+@pytest.mark.parametrize("platform, says", [
+    ("darwin", ("macOS does not have", "Arduino IDE", "UMIRobot.ino", "Sketch > Upload")),
+    ("win32", ("Windows does not have", "Arduino IDE", "WSL")),
+    ("linux", ("sudo apt-get install -y gcc-avr avr-libc arduino-core-avr",)),
+])
+def test_a_missing_toolchain_says_what_to_do_on_each_system(platform, says, monkeypatch):
+    assert all(s in firmware.toolchain_hint(platform) for s in says), firmware.toolchain_hint(platform)
+    monkeypatch.setattr(firmware.sys, "platform", platform)
+    monkeypatch.setattr(firmware.shutil, "which", lambda name: None)
+    with pytest.raises(firmware.ToolMissing, match="'avr-gcc' was not found on PATH") as err:
+        firmware._tool("avr-gcc")
+    assert says[0] in str(err.value)

@@ -56,6 +56,22 @@ UPLOAD_BAUD = 115200
 
 APT_HINT = "install the AVR toolchain: sudo apt-get install -y gcc-avr avr-libc arduino-core-avr"
 
+
+def toolchain_hint(platform: str | None = None) -> str:
+    """How to get the firmware onto a kit on this system (``sys.platform`` by default).
+
+    The build uses Debian's AVR toolchain and Arduino core (:data:`APT_HINT`);
+    macOS and Windows have neither, but the Arduino IDE builds and uploads the
+    same sketch folder.
+    """
+    platform = sys.platform if platform is None else platform
+    if platform in ("darwin", "win32"):
+        system = "macOS" if platform == "darwin" else "Windows"
+        return (f"this build uses Debian's AVR toolchain, which {system} does not have: open "
+                f"{SKETCH_DIR / 'UMIRobot.ino'} in the Arduino IDE (board: Arduino Uno) and upload it with "
+                "Sketch > Upload, or build here in WSL or a Linux virtual machine")
+    return APT_HINT
+
 _COMMON_DEFINES = [
     f"-mmcu={MCU}",
     f"-DF_CPU={F_CPU}L",
@@ -113,7 +129,7 @@ class BuildResult:
 def _tool(name: str) -> str:
     path = shutil.which(name)
     if path is None:
-        raise ToolMissing(f"'{name}' was not found on PATH; {APT_HINT}")
+        raise ToolMissing(f"'{name}' was not found on PATH; {toolchain_hint()}")
     return path
 
 
@@ -142,7 +158,7 @@ def _core_dir() -> tuple[Path, Path]:
     core = ARDUINO_AVR / "cores" / "arduino"
     variant = ARDUINO_AVR / "variants" / "standard"
     if not (core / "Arduino.h").is_file() or not (variant / "pins_arduino.h").is_file():
-        raise ToolMissing(f"the Arduino AVR core is not at {ARDUINO_AVR}; {APT_HINT}")
+        raise ToolMissing(f"the Arduino AVR core is not at {ARDUINO_AVR}; {toolchain_hint()}")
     return core, variant
 
 

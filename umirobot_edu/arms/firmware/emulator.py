@@ -76,7 +76,7 @@ def missing_requirements() -> str | None:
     if _simavr_prefix() is None:
         return f"simavr is not installed; {SIMAVR_HINT}"
     if shutil.which("avr-gcc") is None or shutil.which("avr-g++") is None:
-        return f"the AVR compiler is not installed; {firmware.APT_HINT}"
+        return f"the AVR compiler is not installed; {firmware.toolchain_hint()}"
     return None
 
 
