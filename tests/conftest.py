@@ -21,6 +21,18 @@ def require_tool(available: bool, what: str, install: str) -> None:
     pytest.skip(message)
 
 
+def working_tree_files(root: Path) -> list[str]:
+    """The files of this checkout as they are now: tracked and untracked-but-not-ignored (relative, sorted).
+
+    What a clean clone would hold once the change is committed: the wheel and the CRLF clone are built from it.
+    """
+    import subprocess
+
+    listed = subprocess.run(["git", "-C", str(root), "ls-files", "-z", "--cached", "--others", "--exclude-standard"],
+                            capture_output=True, check=True).stdout.decode().split("\0")
+    return sorted(p for p in listed if p and (root / p).is_file())  # a deleted, uncommitted file is not there
+
+
 # -- the independent references: the only test dependencies a test may skip for, each with its reason ------
 #: import name -> (why it may be missing, how to install it)
 REFERENCE_LIBRARIES: dict[str, tuple[str, str]] = {

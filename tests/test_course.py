@@ -405,3 +405,22 @@ def test_the_instructors_quiz_sources_are_staged_as_student_files_never_as_keys(
     assert len(quizzes) == 13 and all(w.endswith(".quiz.json") for w in quizzes)
     for w in quizzes:
         assert "answer_hash" in (tmp_path / "out" / w).read_text() and '"correct"' not in (tmp_path / "out" / w).read_text()
+
+
+def test_doctor_reads_what_the_course_needs_from_the_packages_metadata(monkeypatch):
+    """pyproject.toml names the packages once: a missing core or [lab] package fails, a missing cvxpy is reported."""
+    wanted = doctor.requirements()
+    assert wanted["numpy"] is None and wanted["jupyterlab"] == "lab" and wanted["cvxpy"] == "cvxpy"
+    assert "pytest" not in wanted and "jupyterhub" not in wanted  # the tests' and the hub's extras are not a student's
+    real = doctor.importlib.metadata.version
+
+    def version(name):
+        if name in ("jupyterlab", "cvxpy"):
+            raise doctor.importlib.metadata.PackageNotFoundError(name)
+        return real(name)
+
+    monkeypatch.setattr(doctor.importlib.metadata, "version", version)
+    checks = {name: (ok, msg) for name, ok, msg in doctor.check_packages()}
+    assert checks["jupyterlab"][0] is False and "python course.py" in checks["jupyterlab"][1]
+    assert checks["cvxpy"][0] is True and "pip install 'umirobot-edu[cvxpy]'" in checks["cvxpy"][1]
+    assert checks["numpy"][0] is True

@@ -30,7 +30,7 @@ import time
 from pathlib import Path, PureWindowsPath
 
 import pytest
-from conftest import require_tool
+from conftest import require_tool, working_tree_files
 
 ROOT = Path(__file__).resolve().parents[1]
 COURSE_PY = ROOT / "course.py"
@@ -521,12 +521,6 @@ def test_the_shared_arm_without_uids_checks_no_owner(tmp_path, monkeypatch):
 
 
 # -- a Windows checkout (core.autocrlf=true) keeps the launchers LF and ./course runs ------------------
-def _working_tree_files() -> list[str]:
-    listed = subprocess.run(["git", "-C", str(ROOT), "ls-files", "-z", "--cached", "--others", "--exclude-standard"],
-                            capture_output=True, check=True).stdout.decode().split("\0")
-    return sorted(p for p in listed if p and (ROOT / p).is_file())  # colleagues' deletions come and go
-
-
 def _venv_reusing_our_packages(clone: Path) -> Path:
     """The clone's .venv without pip, seeing this repository's installed packages (as test_release's shim)."""
     venv = clone / ".venv"
@@ -545,7 +539,7 @@ def test_a_checkout_with_autocrlf_keeps_the_launchers_lf_and_course_runs(tmp_pat
     require_tool(shutil.which("bash") is not None, "bash (./course is a bash script)", "sudo apt-get install bash")
     started = time.monotonic()
     src, clone, ws = tmp_path / "src", tmp_path / "clone", tmp_path / "ws"
-    files = _working_tree_files()
+    files = working_tree_files(ROOT)
     assert {"course", "course.py", ".gitattributes", "README.md"} <= set(files)
     for rel in files:
         (src / rel).parent.mkdir(parents=True, exist_ok=True)

@@ -176,17 +176,24 @@ def lab(tmp_path):
                         f"{url}/api/kernels/{k['id']}?token={token}", method="DELETE"), timeout=10).close()
         except OSError:
             pass  # the server may already be gone; the kill below still happens
-        if proc.poll() is None:
-            proc.send_signal(signal.SIGTERM)
-            try:
-                proc.wait(timeout=20)
-            except subprocess.TimeoutExpired:
-                os.killpg(proc.pid, signal.SIGKILL)
-                proc.wait(timeout=10)
-        gone, alive = psutil.wait_procs(list(seen), timeout=10)
-        for p in alive:
-            p.kill()
-        psutil.wait_procs(alive, timeout=10)
+        _stop_lab(proc, seen, lambda: proc.send_signal(signal.SIGTERM))
+
+
+def _stop_lab(proc, seen: set, terminate) -> None:
+    """Stop JupyterLab (``terminate``, then SIGKILL to its group after 20 s) and every process seen under it."""
+    import psutil  # checked by the fixtures
+
+    if proc.poll() is None:
+        terminate()
+        try:
+            proc.wait(timeout=20)
+        except subprocess.TimeoutExpired:
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait(timeout=10)
+    gone, alive = psutil.wait_procs(list(seen), timeout=10)
+    for p in alive:
+        p.kill()
+    psutil.wait_procs(alive, timeout=10)
 
 
 def _open_in_lab(page, url: str, token: str, path: str) -> None:
@@ -389,17 +396,7 @@ def lab_on_workspace(tmp_path):
             seen.update(server.children(recursive=True))  # the kernel
         except psutil.Error:
             pass
-        if proc.poll() is None:
-            os.killpg(proc.pid, signal.SIGTERM)
-            try:
-                proc.wait(timeout=20)
-            except subprocess.TimeoutExpired:
-                os.killpg(proc.pid, signal.SIGKILL)
-                proc.wait(timeout=10)
-        gone, alive = psutil.wait_procs(list(seen), timeout=10)
-        for p in alive:
-            p.kill()
-        psutil.wait_procs(alive, timeout=10)
+        _stop_lab(proc, seen, lambda: os.killpg(proc.pid, signal.SIGTERM))
 
 
 def test_an_index_opened_and_autosaved_in_jupyterlab_still_updates(lab_on_workspace, tmp_path, monkeypatch):

@@ -24,7 +24,7 @@ from pathlib import Path
 
 import pytest
 
-from conftest import require_tool
+from conftest import require_tool, working_tree_files
 from umirobot_edu.course.course_files import N_LECTURES
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -33,13 +33,9 @@ TIMEOUT_S = 300
 
 def _tracked_copy(dst: Path) -> Path:
     """The tracked files of this checkout (as they are in the working tree), copied to ``dst``."""
-    files = subprocess.run(["git", "ls-files", "-z", "--cached", "--others", "--exclude-standard"], cwd=ROOT,
-                           capture_output=True, check=True).stdout.decode().split("\0")
-    for rel in filter(None, files):
-        src = ROOT / rel
-        if src.is_file():
-            (dst / rel).parent.mkdir(parents=True, exist_ok=True)
-            shutil.copy2(src, dst / rel)
+    for rel in working_tree_files(ROOT):
+        (dst / rel).parent.mkdir(parents=True, exist_ok=True)
+        shutil.copy2(ROOT / rel, dst / rel)
     return dst
 
 

@@ -23,7 +23,7 @@ import sys
 from pathlib import Path
 
 __all__ = ["PACKAGED_DIR", "ENV_COURSE", "CourseFilesError", "course_root", "packaged_course", "source_tree",
-           "missing_course_files", "stage_course", "user_cache_dir"]
+           "missing_course_files", "stage_course", "student_quiz_files", "user_cache_dir"]
 
 #: the course's folder inside the installed package (what the wheel carries)
 PACKAGED_DIR = "_course"
@@ -134,14 +134,11 @@ def stage_course(root: str | os.PathLike, out: str | os.PathLike) -> list[str]:
             _copy(f, out / "lectures" / f.name, written, out)
     for f in sorted((root / "lectures" / "lecture_checks").glob("*.py")):
         _copy(f, out / "lectures" / "lecture_checks" / f.name, written, out)
-    quizzes = root / "quizzes"
-    if list(quizzes.glob("[0-9][0-9]_*.md")):  # the instructor's sources: keys inside, so only the student files
-        from umirobot_edu.course.quiz.student import write_student_quizzes
-
-        report = write_student_quizzes(quizzes, out / "quizzes")
-        written += [p.relative_to(out).as_posix() for p in report.written]
-    for f in sorted(quizzes.glob("[0-9][0-9]_*.quiz.json")):
-        _copy(f, out / "quizzes" / f.name, written, out)
+    for f in student_quiz_files(root / "quizzes", out / "quizzes"):
+        if f.parent == out / "quizzes":  # written there from the instructor's source
+            written.append(f.relative_to(out).as_posix())
+        else:  # an edition's own student file
+            _copy(f, out / "quizzes" / f.name, written, out)
     assignments = root / "assignments"
     for folder in sorted(assignments.iterdir()) if assignments.is_dir() else []:
         if (folder / "assignment.json").is_file() and not (folder / "manifest.json").is_file():
@@ -155,6 +152,18 @@ def stage_course(root: str | os.PathLike, out: str | os.PathLike) -> list[str]:
     if (root / "firmware" / "README.md").is_file():
         _copy(root / "firmware" / "README.md", out / "firmware" / "README.md", written, out)
     return written
+
+
+def student_quiz_files(quizzes: Path, out: Path) -> list[Path]:
+    """Each quiz's student file: written into ``out`` from an instructor's ``NN_name.md`` (salted hashes,
+    never the key), or an edition's ``NN_name.quiz.json`` where it is. The launcher and the wheel both use it."""
+    from umirobot_edu.course.quiz.student import STUDENT_SUFFIX, write_student_quizzes  # standard library only
+
+    found: list[Path] = []
+    if quizzes.is_dir() and any(quizzes.glob("[0-9][0-9]_*.md")):
+        write_student_quizzes(quizzes, out)
+        found = sorted(out.glob(f"[0-9][0-9]_*{STUDENT_SUFFIX}"))
+    return found + sorted(quizzes.glob(f"[0-9][0-9]_*{STUDENT_SUFFIX}"))
 
 
 def user_cache_dir(platform: str | None = None) -> Path:

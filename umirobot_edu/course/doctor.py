@@ -12,45 +12,55 @@ from __future__ import annotations
 import argparse
 import importlib.metadata
 import os
+import re
 import subprocess
 import sys
 
 from umirobot_edu.course.course_files import CourseFilesError, course_root, missing_course_files
 
-__all__ = ["REQUIRED", "OPTIONAL", "doctor_checks", "check_packages", "check_course_files", "check_viewer",
+__all__ = ["NEEDED_EXTRAS", "OPTIONAL_EXTRAS", "requirements", "doctor_checks", "check_packages", "check_course_files", "check_viewer",
            "check_serial_ports", "cli", "main"]
 
-#: distribution -> what it is for; a missing one is a failure
-REQUIRED: dict[str, str] = {
-    "numpy": "the maths", "sympy": "the symbolic DH lecture", "quadprog": "the QP controller",
-    "scipy": "the fast QP step", "matplotlib": "the figures", "meshcat": "the 3-D viewer",
-    "pyserial": "the real arm over USB", "nbformat": "the course index",
-    "ipywidgets": "the widget view and the control panel", "anywidget": "the widget view",
-    "jupyterlab": "the course in the browser",
-}
-#: distribution -> (what it is for, how to add it); a missing one is reported, not a failure
-OPTIONAL: dict[str, tuple[str, str]] = {
-    "cvxpy": ("lecture 12's QP written in a modelling language (its quadprog parts run without it)",
-              "pip install 'umirobot-edu[cvxpy]'"),
+#: the extras a student's course needs besides the core (the launcher installs them): a missing one fails
+NEEDED_EXTRAS = ("lab",)
+#: extra -> what it is for; a missing one is reported, not a failure
+OPTIONAL_EXTRAS: dict[str, str] = {
+    "cvxpy": "lecture 12's QP written in a modelling language (its quadprog parts run without it)",
 }
 INSTALL_HINT = "run the course's launcher again (python course.py), or pip install 'umirobot-edu[lab,cvxpy]'"
+_EXTRA = re.compile(r"""extra\s*==\s*["']([A-Za-z0-9_.-]+)["']""")
 
 Check = tuple[str, bool, str]
 
 
+def requirements(dist: str = "umirobot-edu") -> dict[str, str | None]:
+    """Distribution -> the extra that adds it (``None``: the core), from the installed package's metadata:
+    pyproject.toml says it once, this reads it."""
+    out: dict[str, str | None] = {}
+    for line in importlib.metadata.requires(dist) or []:
+        name = re.match(r"[A-Za-z0-9_.-]+", line).group(0)
+        extra = _EXTRA.search(line)
+        if extra is None or extra.group(1) in NEEDED_EXTRAS + tuple(OPTIONAL_EXTRAS):
+            out.setdefault(name, extra.group(1) if extra else None)
+    return out
+
+
 def check_packages() -> list[Check]:
-    """One check per required and optional distribution: its version, or what it is for and how to add it."""
+    """One check per distribution the course needs (its version, or how to add it); cvxpy's is only reported."""
+    try:
+        wanted = requirements()
+    except importlib.metadata.PackageNotFoundError:
+        return [("umirobot-edu", False, f"umirobot-edu itself is not installed: {INSTALL_HINT}")]
     checks: list[Check] = []
-    for name, purpose in REQUIRED.items():
+    for name, extra in wanted.items():
         try:
             checks.append((name, True, f"{name} {importlib.metadata.version(name)}"))
         except importlib.metadata.PackageNotFoundError:
-            checks.append((name, False, f"{name} is missing ({purpose}): {INSTALL_HINT}"))
-    for name, (purpose, how) in OPTIONAL.items():
-        try:
-            checks.append((name, True, f"{name} {importlib.metadata.version(name)}"))
-        except importlib.metadata.PackageNotFoundError:
-            checks.append((name, True, f"{name} is not installed (optional: {purpose}); to add it: {how}"))
+            if extra in OPTIONAL_EXTRAS:
+                checks.append((name, True, f"{name} is not installed (optional: {OPTIONAL_EXTRAS[extra]}); "
+                                           f"to add it: pip install 'umirobot-edu[{extra}]'"))
+            else:
+                checks.append((name, False, f"{name} is missing: {INSTALL_HINT}"))
     return checks
 
 

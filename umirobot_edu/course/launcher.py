@@ -182,7 +182,7 @@ def _course_files(root: Path, staging: Path, quiz_mode: str = "local") -> dict[s
     for nb in sorted((root / "lectures").glob("*.ipynb")):
         files[f"lectures/{nb.name}"] = _with_course_kernel_file(nb, staging / "lectures" / nb.name)
     for extra in sorted((root / "lectures").glob("*")):
-        if extra.is_file() and extra.suffix in {".stl", ".png", ".md", ".csv", ".json"}:
+        if extra.is_file() and extra.suffix in course_files.LECTURE_ASSETS and extra.suffix != ".ipynb":
             files[f"lectures/{extra.name}"] = extra
     # the exercises' catalogues: the lectures do `from lecture_checks import check`
     for catalogue in sorted((root / "lectures" / "lecture_checks").glob("*.py")):
@@ -206,16 +206,7 @@ def _course_files(root: Path, staging: Path, quiz_mode: str = "local") -> dict[s
             for extra in _edition_assignment_files(root / notebook):
                 files[f"{Path(notebook).parent.as_posix()}/{extra.name}"] = extra
     # quizzes: the student version (answers as salted hashes only)
-    quizzes = root / "quizzes"
-    if quizzes.is_dir() and any(quizzes.glob("[0-9][0-9]_*.md")):
-        from umirobot_edu.course.quiz.student import write_student_quizzes
-
-        out = staging / "quizzes"
-        write_student_quizzes(quizzes, out)
-        for f in sorted(out.rglob("*")):
-            if f.is_file():
-                files[f"quizzes/{f.relative_to(out).as_posix()}"] = f
-    for f in sorted(quizzes.glob("[0-9][0-9]_*.quiz.json")):  # the edition's: student files already
+    for f in course_files.student_quiz_files(root / "quizzes", staging / "quizzes"):
         files[f"quizzes/{f.name}"] = f
     if quiz_mode == "hub":
         from umirobot_edu.course.quiz.student import hub_text, load_student_quiz
@@ -380,12 +371,12 @@ def sync_workspace(workspace: Path, root: Path | None = None, quiz_mode: str = "
                     manifest[rel] = new_hash
                     _record(sources, rel, new_sources)
                     continue
+                digest = cell_sources_digest(dst)
                 if manifest.get(rel) == current:  # exactly as installed: the student did not touch it
-                    _record(sources, rel, cell_sources_digest(dst))  # (an older manifest lacks it)
+                    _record(sources, rel, digest)  # (an older manifest lacks it)
                 # only metadata, outputs or execution counts differ from what was installed (JupyterLab's
                 # autosave, cells run): not the student's edit
-                as_installed = manifest.get(rel) == current or (
-                    rel in sources and cell_sources_digest(dst) == sources[rel])
+                as_installed = manifest.get(rel) == current or (rel in sources and digest == sources[rel])
                 if not as_installed:  # the student edited it (or it was never ours)
                     report.kept.append(rel)
                     continue

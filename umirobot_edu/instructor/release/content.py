@@ -20,6 +20,7 @@ from pathlib import Path
 
 import nbformat
 
+from umirobot_edu.course.course_files import FIRMWARE_SUFFIXES, LECTURE_ASSETS
 from umirobot_edu.instructor.release import docs
 
 #: the marker that makes a folder an edition: ``repo`` refuses any other folder
@@ -69,7 +70,7 @@ WRITTEN_TOP_FILES = ("pyproject.toml", "MANIFEST.in")
 #: folders copied whole (with these suffixes), never their build output or caches
 TREES: dict[str, tuple[str, ...]] = {
     "umirobot_edu": (".py", ".json", ".typed", ".js"),
-    "firmware": (".ino", ".cpp", ".c", ".h", ".md"),
+    "firmware": FIRMWARE_SUFFIXES,
     "docs": (".md", ".png", ".svg"),
     "LICENSES": (".txt",),  # the licence texts pyproject.toml's license-files names (LICENSE is in TOP_FILES)
     "deploy/jupyterhub/image": ("",),  # requirements.txt, apt.txt, postBuild, Dockerfile
@@ -79,8 +80,6 @@ INSTRUCTOR_MODULE = __name__.rsplit(".", 2)[0]
 INSTRUCTOR_PACKAGE = INSTRUCTOR_MODULE.replace(".", "/")
 #: never copied, whatever their suffix: build output and caches
 SKIPPED_PARTS = {"__pycache__", "build", ".ipynb_checkpoints", ".pytest_cache", ".hypothesis"}
-#: the lectures' own files beside the notebooks (figures, meshes, data)
-LECTURE_ASSETS = {".ipynb", ".stl", ".png", ".svg", ".md", ".csv", ".json"}
 
 
 class EditionContentError(RuntimeError):
