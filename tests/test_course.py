@@ -424,3 +424,18 @@ def test_doctor_reads_what_the_course_needs_from_the_packages_metadata(monkeypat
     assert checks["jupyterlab"][0] is False and "python course.py" in checks["jupyterlab"][1]
     assert checks["cvxpy"][0] is True and "pip install 'umirobot-edu[cvxpy]'" in checks["cvxpy"][1]
     assert checks["numpy"][0] is True
+
+
+def test_a_notebook_cut_short_by_a_killed_save_is_kept_and_reported_not_replaced(tmp_path):
+    """A full disk or a killed JupyterLab can leave a truncated notebook: the sync cannot read its cells,
+    so it cannot tell the student's work from ours, keeps the bytes and says so; the next good sync still works."""
+    root, ws = tmp_path / "course", tmp_path / "ws"
+    make_course(root, {"01_welcome_and_the_kit.ipynb": "v1"})
+    course.sync_workspace(ws, root)
+    cut = ws / "lectures" / "01_welcome_and_the_kit.ipynb"
+    damaged = cut.read_bytes()[: len(cut.read_bytes()) // 2] + b"\xff\xfe"
+    cut.write_bytes(damaged)
+    make_course(root, {"01_welcome_and_the_kit.ipynb": "v2"})
+    report = course.sync_workspace(ws, root)
+    assert "lectures/01_welcome_and_the_kit.ipynb" in report.kept and cut.read_bytes() == damaged
+    assert course.cell_sources_digest(cut) is None
