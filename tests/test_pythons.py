@@ -38,6 +38,16 @@ INSTALL_TIMEOUT_S = 900
 RUN_TIMEOUT_S = 900
 
 
+def _yield_the_cpu() -> None:
+    """Run at a lower priority (nice 10): these installs and runs share two cores with the main suite,
+    whose timing-sensitive tests (grading fairness, serial pacing) must not be starved by them."""
+    os.nice(10)
+
+
+#: for every subprocess of this file, on systems that have nice (the Pythons here are pyenv's, POSIX)
+NICE = {"preexec_fn": _yield_the_cpu} if hasattr(os, "nice") else {}
+
+
 def pyenv_python(version: str) -> Path | None:
     """The newest ``~/.pyenv/versions/<version>.*`` interpreter, or ``None``."""
     root = Path(os.environ.get("PYENV_ROOT", Path.home() / ".pyenv")) / "versions"
@@ -54,10 +64,10 @@ def _venv(version: str, python: Path) -> Path:
     want = hashlib.sha256((ROOT / "pyproject.toml").read_bytes()).hexdigest()[:16] + " .[test-core]"
     if vpython.exists() and stamp.is_file() and stamp.read_text().strip() == want:
         return vpython
-    subprocess.run([str(python), "-m", "venv", "--clear", str(venv)], check=True, timeout=INSTALL_TIMEOUT_S)
+    subprocess.run([str(python), "-m", "venv", "--clear", str(venv)], check=True, timeout=INSTALL_TIMEOUT_S, **NICE)
     # --no-compile: the tests byte-compile only what they import (a third of the install's time, measured)
     subprocess.run([str(vpython), "-m", "pip", "install", "-q", "--no-compile", "--disable-pip-version-check",
-                    "-e", ".[test-core]"], cwd=ROOT, check=True, timeout=INSTALL_TIMEOUT_S)
+                    "-e", ".[test-core]"], cwd=ROOT, check=True, timeout=INSTALL_TIMEOUT_S, **NICE)
     stamp.write_text(want + "\n")
     return vpython
 
@@ -91,7 +101,7 @@ def test_the_library_and_lectures_08_and_12_on(version, venvs):
     done = subprocess.run([str(vpython), "-m", "pytest", *LIBRARY_TESTS, *LECTURES, "umirobot_edu/maths",
                            "--doctest-modules", "--nbmake", "--nbmake-timeout=120", "-p", "no:cacheprovider",
                            "-q", "-rs", "-n", "0"], cwd=ROOT, env=env, capture_output=True, text=True,
-                          timeout=RUN_TIMEOUT_S)
+                          timeout=RUN_TIMEOUT_S, **NICE)
     tail = done.stdout[-4000:] + done.stderr[-2000:]
     assert done.returncode == 0, f"Python {version}:\n{tail}"
     summary = done.stdout.strip().splitlines()[-1]
