@@ -402,7 +402,7 @@ def test_stage_course_writes_the_students_files_only(tmp_path):
 def test_the_instructors_quiz_sources_are_staged_as_student_files_never_as_keys(tmp_path):
     written = course_files.stage_course(course_files.course_root(), tmp_path / "out")
     quizzes = [w for w in written if w.startswith("quizzes/")]
-    assert len(quizzes) == 13 and all(w.endswith(".quiz.json") for w in quizzes)
+    assert len(quizzes) == 13 + 2 and all(w.endswith(".quiz.json") for w in quizzes)  # + the on-demand A, B
     for w in quizzes:
         assert "answer_hash" in (tmp_path / "out" / w).read_text() and '"correct"' not in (tmp_path / "out" / w).read_text()
 

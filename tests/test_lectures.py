@@ -258,3 +258,108 @@ def test_lecture_12_runs_without_cvxpy_and_says_how_to_add_it():
     assert "cvxpy is not installed" in first, first
     timing = next(c for c in nb.cells if c.cell_type == "code" and "per_step_qp = time_steps" in c.source)
     assert "us per step" in "".join(o.get("text", "") for o in timing.outputs)  # quadprog's part ran
+
+
+# -- the on-demand lectures (issue 29): lectures/on_demand/L_name.ipynb, as deep as 10-13 ----------------------
+ON_DEMAND = [stem for _, stem, _, _ in course.ON_DEMAND]
+ON_DEMAND_DIR = ROOT / "lectures" / "on_demand"
+
+
+def test_the_on_demand_lectures_exist_and_nothing_else():
+    assert sorted(p.stem for p in ON_DEMAND_DIR.glob("*.ipynb")) == sorted(ON_DEMAND)
+    assert [letter for letter, stem, _, _ in course.ON_DEMAND] == [stem[0] for stem in ON_DEMAND] == ["A", "B"]
+
+
+def _parts(nb):
+    """{k: the code of part k} for the numbered parts '## k. Title' (up to the next '## ' heading)."""
+    parts, current = {}, None
+    for c in nb.cells:
+        if c.cell_type == "markdown":
+            for line in c.source.splitlines():
+                if line.startswith("## "):
+                    m = re.match(r"## (\d+)\. \S", line)
+                    current = int(m.group(1)) if m else None
+                    if current is not None:
+                        parts.setdefault(current, "")
+        elif current is not None:
+            parts[current] += "\n" + c.source
+    return parts
+
+
+@pytest.mark.parametrize("stem", ON_DEMAND)
+def test_on_demand_lecture_has_the_full_shape(stem):
+    nb = nbformat.read(ON_DEMAND_DIR / f"{stem}.ipynb", as_version=4)
+    nbformat.validate(nb)
+    letter = stem[0]
+    cells = nb.cells
+    code = [c.source for c in cells if c.cell_type == "code"]
+    source = "\n".join(code)
+    assert not any(c.outputs or c.execution_count for c in cells if c.cell_type == "code"), "outputs cleared"
+    first = cells[0].source
+    assert first.startswith(f"# Lecture {letter}: ") and "(on demand)" in first.splitlines()[0] and "Goals" in first
+    assert "differs from the paper" in first, "say where the lecture's choices differ from the paper"
+    # the catalogues live one folder up: the first code cell reaches them and imports the self-check
+    assert 'sys.path.insert(0, "..")' in code[0] and "from lecture_checks import check" in code[0]
+    # named parts, each with a derivation checked numerically (an assert in the part's code)
+    parts = _parts(nb)
+    assert sorted(parts) == list(range(1, len(parts) + 1)) and len(parts) >= 4, f"parts {sorted(parts)}"
+    for k, part in parts.items():
+        assert re.search(r"(?m)^\s*assert ", part), f"part {k} checks nothing numerically"
+    figures = sum(len(re.findall(r"plt\.show\(\)", c)) for c in code)
+    assert figures >= 2, f"{figures} figure(s)"
+    for i, c in enumerate(cells):
+        if c.cell_type == "code" and re.search(r"plt\.(subplots|figure)\(|\.plot\(", c.source):
+            assert "plt.show()" in c.source, f"cell {i} draws a figure without plt.show()"
+    # four exercises, each checked by its id against the catalogue, the answer starting as None
+    numbers = [int(k) for c in cells if c.cell_type == "markdown" for k in re.findall(r"\*\*Exercise (\d+)", c.source)]
+    assert numbers == [1, 2, 3, 4], numbers
+    ids = set(re.findall(rf'(?m)^\s*(?:_ = )?check\("({letter}\.\d+[a-z]?)"', source))
+    assert {i.rstrip("abcdefgh") for i in ids} == {f"{letter}.{k}" for k in numbers}, sorted(ids)
+    sys.path.insert(0, str(ROOT / "lectures"))
+    try:
+        catalogue = importlib.import_module(f"lecture_checks.lecture_{letter}")
+    finally:
+        sys.path.remove(str(ROOT / "lectures"))
+    assert ids <= {ex.id for ex in catalogue.EXERCISES}
+    for i, c in enumerate(cells):
+        if c.cell_type == "code" and re.search(rf'check\("{letter}\.', c.source):
+            assert re.search(r"= None\b", c.source), f"cell {i}: the answer starts as None"
+            assert not re.search(r"check\([^)]*,[^)]*,", c.source), f"cell {i}: check(id, answer) only"
+    for k, text in exercise_texts(nb).items():
+        by_hand = {ex.by_hand for ex in catalogue.EXERCISES if re.fullmatch(rf"{letter}\.{k}[a-z]?", ex.id)}
+        assert (HAND_NOTE in text) == (by_hand == {True}), f"exercise {letter}.{k}: by_hand and its text disagree"
+    # the real arm on the simulated one by default, then the summary, then the practice quiz
+    real = next(i for i, c in enumerate(cells) if c.cell_type == "markdown" and "## Try it on the real arm" in c.source)
+    assert any(c.cell_type == "code" and re.search(r'^ARM = "sim"', c.source, re.M) for c in cells[real:])
+    quiz = re.search(r'show_quiz\("([^"]+)", quizzes_dir="\.\./\.\./quizzes"\)', cells[-1].source)
+    assert quiz and quiz.group(1) == stem and (ROOT / "quizzes" / f"{stem}.md").is_file()
+    assert "### BEGIN SOLUTION" not in source
+
+
+def test_on_demand_quizzes_are_formative_and_not_graded_items():
+    from umirobot_edu.course.quiz import format as qz
+
+    tomllib = pytest.importorskip("tomllib")  # Python 3.11+; the course file is read the same way elsewhere
+    graded = {a["id"] for a in tomllib.loads((ROOT / "course.toml").read_text()).get("assessment", [])}
+    for letter, stem, title, _ in course.ON_DEMAND:
+        quiz = qz.parse_quiz(ROOT / "quizzes" / f"{stem}.md")
+        assert quiz.number == letter and quiz.lecture == f"{letter} {title}" and len(quiz.questions) == 5
+        assert stem not in graded, f"{stem} is an on-demand practice quiz: not a graded item of course.toml"
+    assert [p.stem for p in qz.quiz_files([ROOT / "quizzes"])][-2:] == ON_DEMAND
+
+
+def test_the_index_the_wheel_and_the_workspace_carry_the_on_demand_lectures(tmp_path):
+    from umirobot_edu.course import course_files
+
+    index = course.course_index(ROOT).cells[0].source
+    for letter, stem, title, _ in course.ON_DEMAND:
+        assert f"| {letter} | [{title}](lectures/on_demand/{stem}.ipynb)" in index
+    assert "## On demand" in index and "not graded" in index
+    staged = set(course_files.stage_course(ROOT, tmp_path / "wheel"))
+    assert course_files.missing_course_files(tmp_path / "wheel") == []
+    for stem in ON_DEMAND:
+        assert f"lectures/on_demand/{stem}.ipynb" in staged and f"quizzes/{stem}.quiz.json" in staged
+        assert f"lectures/lecture_checks/lecture_{stem[0]}.py" in staged
+    report = course.sync_workspace(tmp_path / "ws", root=ROOT)
+    for stem in ON_DEMAND:
+        assert f"lectures/on_demand/{stem}.ipynb" in report.added and f"quizzes/{stem}.quiz.json" in report.added

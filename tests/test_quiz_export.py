@@ -87,7 +87,7 @@ def test_moodle_xml_is_well_formed_with_required_elements(shipped):
     assert root.tag == "quiz"
     questions = root.findall("question[@type='multichoice']")
     assert len(questions) == sum(len(q.questions) for q in shipped)
-    assert len(root.findall("question[@type='category']")) == 13
+    assert len(root.findall("question[@type='category']")) == 15  # 13 weekly + 2 on-demand
     source = [(quiz, q) for quiz in shipped for q in quiz.questions]
     for el, (quiz, q) in zip(questions, source):
         assert el.findtext("name/text") == f"{quiz.lecture[:2]} {q.id}"
@@ -230,7 +230,7 @@ def test_gift_of_shipped_quizzes_parses(shipped):
     for got, (quiz, q) in zip(parsed, source):
         assert got["text"] == qe.markdown_to_html(q.text)
         assert sum(w for w, _ in got["answers"] if w > 0) == pytest.approx(100, abs=1e-3)
-    assert text.count("$CATEGORY:") == 13
+    assert text.count("$CATEGORY:") == 15  # 13 weekly + 2 on-demand
 
 
 def test_markdown_subset():

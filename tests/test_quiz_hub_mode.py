@@ -2,7 +2,7 @@
 
 A *local* student file (:func:`umirobot_edu.course.quiz.student.student_version`)
 gives every answer to whoever hashes the candidate selections with its salt:
-the offline "crack" below does it for all 90 questions. A *hub* file
+the offline "crack" below does it for all 100 questions. A *hub* file
 (:func:`~umirobot_edu.course.quiz.student.hub_version`) keeps only ids, stems,
 choices, titles and the digest, so the same crack finds nothing, and a quiz
 with other correct letters and explanations gives the same bytes. The launcher
@@ -53,7 +53,7 @@ def private_key_dir(tmp_path, monkeypatch):
 @pytest.fixture(scope="module")
 def quizzes():
     found = qz.load_quizzes([QUIZ_DIR])
-    assert len(found) == 13 and sum(len(q.questions) for q in found) == 90  # every quiz of the course
+    assert len(found) == 15 and sum(len(q.questions) for q in found) == 100  # 13 weekly + 2 on-demand
     return found
 
 
@@ -165,7 +165,7 @@ def test_the_offline_crack_recovers_every_answer_from_local_files_and_none_from_
             assert qs.unseal(lq["explanation_sealed"], local["salt"], q.id, found[q.id]) == q.explanation
         recovered += len(found)
         assert crack(json.loads(qs.hub_text(local))) == {}, quiz.name
-    assert recovered == 90
+    assert recovered == 100  # every question of the 15 quizzes
 
 
 def test_a_hub_file_names_a_bad_mode_and_a_local_file_still_needs_its_salt(tmp_path, quizzes):

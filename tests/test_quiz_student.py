@@ -77,14 +77,14 @@ def test_salts_differ_between_quizzes_and_are_stable(quizzes):
 
 def test_write_student_quizzes_never_overwrites(tmp_path):
     first = qs.write_student_quizzes(QUIZ_DIR, tmp_path)
-    assert len(first.written) == 13 and not first.kept_modified
+    assert len(first.written) == 15 and not first.kept_modified  # 13 weekly + 2 on-demand
     changed = tmp_path / "03_electronics_and_arduino.quiz.json"
     changed.write_text('{"my": "notes"}\n', encoding="utf-8")
     (tmp_path / "04_master_interfaces.quiz.json").unlink()
     second = qs.write_student_quizzes(QUIZ_DIR, tmp_path)
     assert second.written == [tmp_path / "04_master_interfaces.quiz.json"]
     assert second.kept_modified == [changed]
-    assert len(second.unchanged) == 11
+    assert len(second.unchanged) == 13  # 15 less the two changed
     assert changed.read_text(encoding="utf-8") == '{"my": "notes"}\n'
     assert str(changed) in second.summary()
 
@@ -129,7 +129,7 @@ def test_crash_during_write_leaves_the_old_file(tmp_path, monkeypatch):
 
 def test_cli_student_writes_files(tmp_path, capsys):
     assert quiz_cli.cli("quiz", ["student", str(QUIZ_DIR), "-o", str(tmp_path)]) == 0
-    assert "wrote 13" in capsys.readouterr().out
+    assert "wrote 15" in capsys.readouterr().out
     data = qs.load_student_quiz(tmp_path / "07_quaternions.quiz.json")
     assert data["quiz"] == "07_quaternions"
 

@@ -132,7 +132,7 @@ def test_inputs_reach_the_reference_and_bad_inputs_or_ids_are_named():
 def test_catalogues_are_found_and_every_id_belongs_to_its_lecture():
     assert {m.__name__.rsplit("_", 1)[1] for m in lecture_checks.CATALOGUES} >= {"02", "04", "06", "10"}
     for module, ex in CASES:
-        assert ex.id[:2] == module.__name__.rsplit("_", 1)[1], f"{ex.id} is in {module.__name__}"
+        assert ex.id.split(".")[0] == module.__name__.rsplit("_", 1)[1], f"{ex.id} is in {module.__name__}"
         assert ex.rtol <= 1e-2 and ex.title
 
 

@@ -82,8 +82,8 @@ def test_the_wheel_carries_the_course_and_no_secret(installed):
     names = zipfile.ZipFile(wheel).namelist()
     course = [n for n in names if n.startswith("umirobot_edu/_course/")]
     lectures = [n for n in course if n.startswith("umirobot_edu/_course/lectures/") and n.endswith(".ipynb")]
-    assert len(lectures) == N_LECTURES
-    assert len([n for n in course if n.endswith(".quiz.json")]) == N_LECTURES
+    assert len(lectures) == N_LECTURES + 2  # and the on-demand A and B in lectures/on_demand/
+    assert len([n for n in course if n.endswith(".quiz.json")]) == N_LECTURES + 2
     for needed in ("lectures/lecture_checks/lecture_08.py", "firmware/UMIRobot/UMIRobot.ino",
                    "firmware/emulator/umirobot_sim.c"):
         assert f"umirobot_edu/_course/{needed}" in names

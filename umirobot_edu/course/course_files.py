@@ -1,6 +1,7 @@
 """Where the course's files are: a folder named, a clone of the repository, or the copy in the wheel.
 
-The course is more than the library: thirteen lecture notebooks and their
+The course is more than the library: thirteen lecture notebooks (and the
+on-demand ones in ``lectures/on_demand/``) and their
 exercise catalogues, the quizzes' student files, the firmware sketch and the
 emulator's harness. A clone of the repository (or of the student edition)
 holds them beside the package; a wheel carries them inside it, in
@@ -22,7 +23,7 @@ import shutil
 import sys
 from pathlib import Path
 
-__all__ = ["PACKAGED_DIR", "ENV_COURSE", "CourseFilesError", "course_root", "packaged_course", "source_tree",
+__all__ = ["PACKAGED_DIR", "ENV_COURSE", "ON_DEMAND_DIR", "QUIZ_NAME_GLOBS", "CourseFilesError", "course_root", "packaged_course", "source_tree",
            "missing_course_files", "stage_course", "student_quiz_files", "user_cache_dir"]
 
 #: the course's folder inside the installed package (what the wheel carries)
@@ -33,8 +34,13 @@ ENV_COURSE = "UMIROBOT_COURSE"
 LECTURE_ASSETS = (".ipynb", ".stl", ".png", ".svg", ".md", ".csv", ".json")
 #: the firmware's files a build and the emulator need: the sketch and the simavr harness
 FIRMWARE_SUFFIXES = (".ino", ".cpp", ".c", ".h", ".md")
-#: the number of lecture notebooks a complete course has
+#: the number of lecture notebooks a complete course has (the weekly ones, ``lectures/NN_*.ipynb``)
 N_LECTURES = 13
+#: the on-demand lectures' folder, ``lectures/on_demand/L_name.ipynb`` (``L`` a capital letter): topics that
+#: depend on the students' background, outside the weekly sequence, with a formative quiz each
+ON_DEMAND_DIR = "on_demand"
+#: the quizzes' names: a weekly lecture's two-digit number or an on-demand lecture's letter, then ``_name``
+QUIZ_NAME_GLOBS = ("[0-9][0-9]_*", "[A-Z]_*")
 
 _PACKAGE = Path(__file__).resolve().parents[1]  # .../umirobot_edu
 
@@ -87,14 +93,15 @@ def missing_course_files(root: Path) -> list[str]:
     lectures = sorted((root / "lectures").glob("[0-9][0-9]_*.ipynb"))
     if len(lectures) != N_LECTURES:
         missing.append(f"lectures/: {len(lectures)} lecture notebooks, expected {N_LECTURES}")
-    for nb in lectures:
-        catalogue = root / "lectures" / "lecture_checks" / f"lecture_{nb.name[:2]}.py"
+    on_demand = sorted((root / "lectures" / ON_DEMAND_DIR).glob("[A-Z]_*.ipynb"))
+    for nb in lectures + on_demand:
+        catalogue = root / "lectures" / "lecture_checks" / f"lecture_{nb.name.split('_')[0]}.py"
         if not catalogue.is_file():
             missing.append(catalogue.relative_to(root).as_posix())
     if not (root / "lectures" / "lecture_checks" / "__init__.py").is_file():
         missing.append("lectures/lecture_checks/__init__.py")
     quizzes = root / "quizzes"
-    if not (list(quizzes.glob("[0-9][0-9]_*.quiz.json")) or list(quizzes.glob("[0-9][0-9]_*.md"))):
+    if not [f for pattern in QUIZ_NAME_GLOBS for f in [*quizzes.glob(f"{pattern}.quiz.json"), *quizzes.glob(f"{pattern}.md")]]:
         missing.append("quizzes/: no quiz files")
     for rel in ("firmware/UMIRobot/UMIRobot.ino", "firmware/emulator/umirobot_sim.c"):
         if not (root / rel).is_file():
@@ -111,8 +118,8 @@ def _copy(src: Path, dst: Path, written: list[str], out: Path) -> None:
 def stage_course(root: str | os.PathLike, out: str | os.PathLike) -> list[str]:
     """Write the course's student files from the tree ``root`` into ``out``; return them (relative paths).
 
-    What a wheel carries: the lectures with their assets and exercise
-    catalogues; each quiz's student file (from an instructor's ``NN_name.md``,
+    What a wheel carries: the lectures (the on-demand ones in ``lectures/on_demand/``)
+    with their assets and exercise catalogues; each quiz's student file (from an instructor's ``NN_name.md``,
     salted hashes only, never the key; an edition's ``.quiz.json`` as it is);
     the student edition's released assignments (folders with an
     ``assignment.json`` and no instructor ``manifest.json``: never a solution);
@@ -129,9 +136,10 @@ def stage_course(root: str | os.PathLike, out: str | os.PathLike) -> list[str]:
     if out.exists() and any(out.iterdir()):
         raise CourseFilesError(f"{out} is not empty: the course is staged into a new folder")
     written: list[str] = []
-    for f in sorted((root / "lectures").iterdir()):
-        if f.is_file() and f.suffix in LECTURE_ASSETS:
-            _copy(f, out / "lectures" / f.name, written, out)
+    for folder in ("lectures", f"lectures/{ON_DEMAND_DIR}"):
+        for f in sorted((root / folder).iterdir()) if (root / folder).is_dir() else []:
+            if f.is_file() and f.suffix in LECTURE_ASSETS:
+                _copy(f, out / folder / f.name, written, out)
     for f in sorted((root / "lectures" / "lecture_checks").glob("*.py")):
         _copy(f, out / "lectures" / "lecture_checks" / f.name, written, out)
     for f in student_quiz_files(root / "quizzes", out / "quizzes"):
@@ -160,10 +168,10 @@ def student_quiz_files(quizzes: Path, out: Path) -> list[Path]:
     from umirobot_edu.course.quiz.student import STUDENT_SUFFIX, write_student_quizzes  # standard library only
 
     found: list[Path] = []
-    if quizzes.is_dir() and any(quizzes.glob("[0-9][0-9]_*.md")):
+    if quizzes.is_dir() and any(f for pattern in QUIZ_NAME_GLOBS for f in quizzes.glob(f"{pattern}.md")):
         write_student_quizzes(quizzes, out)
-        found = sorted(out.glob(f"[0-9][0-9]_*{STUDENT_SUFFIX}"))
-    return found + sorted(quizzes.glob(f"[0-9][0-9]_*{STUDENT_SUFFIX}"))
+        found = [f for pattern in QUIZ_NAME_GLOBS for f in sorted(out.glob(f"{pattern}{STUDENT_SUFFIX}"))]
+    return found + [f for pattern in QUIZ_NAME_GLOBS for f in sorted(quizzes.glob(f"{pattern}{STUDENT_SUFFIX}"))]
 
 
 def user_cache_dir(platform: str | None = None) -> Path:

@@ -78,6 +78,17 @@ LECTURES: list[tuple[int, str, str, str]] = [
     (13, "13_teleoperation_challenge", "Task-space teleoperation and the challenge", "the teleoperation loop, latency, recording, judging"),
 ]
 
+#: (letter, file stem, title, goals) of the on-demand lectures, ``lectures/on_demand/<stem>.ipynb``: topics that
+#: depend on the students' background (the paper's course taught some on demand), each with a formative quiz
+ON_DEMAND: list[tuple[str, str, str, str]] = [
+    ("A", "A_inverse_kinematics", "Inverse kinematics of the UMIRobot",
+     "the wrist point in closed form with its branches, the reachable orientations, damped Gauss-Newton, "
+     "the QP as IK with limits, where the cake can be"),
+    ("B", "B_angular_velocity", "Angular velocity and the geometric Jacobian",
+     "omega from the quaternion rate, the geometric Jacobian from vec4(r_dot) and from the axes, "
+     "manipulability, joint speeds for a turn"),
+]
+
 #: assignment number -> the lecture it follows
 ASSIGNMENT_AFTER_LECTURE: dict[str, int] = {"01": 4, "02": 7, "03": 8, "04": 9, "05": 11, "06": 12}
 
@@ -181,6 +192,9 @@ def _course_files(root: Path, staging: Path, quiz_mode: str = "local") -> dict[s
     files: dict[str, Path] = {}
     for nb in sorted((root / "lectures").glob("*.ipynb")):
         files[f"lectures/{nb.name}"] = _with_course_kernel_file(nb, staging / "lectures" / nb.name)
+    on_demand = f"lectures/{course_files.ON_DEMAND_DIR}"
+    for nb in sorted((root / on_demand).glob("*.ipynb")):
+        files[f"{on_demand}/{nb.name}"] = _with_course_kernel_file(nb, staging / on_demand / nb.name)
     for extra in sorted((root / "lectures").glob("*")):
         if extra.is_file() and extra.suffix in course_files.LECTURE_ASSETS and extra.suffix != ".ipynb":
             files[f"lectures/{extra.name}"] = extra
@@ -293,10 +307,13 @@ def course_index(root: Path | None = None, files: set[str] | None = None) -> nbf
     """
     root = root or course_root()
     quizzes = root / "quizzes"
-    quiz_numbers = {p.name[:2] for p in [*quizzes.glob("[0-9][0-9]_*.md"), *quizzes.glob("[0-9][0-9]_*.quiz.json")]}
+    quiz_numbers = {p.name.split("_")[0] for pattern in course_files.QUIZ_NAME_GLOBS
+                    for p in [*quizzes.glob(f"{pattern}.md"), *quizzes.glob(f"{pattern}.quiz.json")]}
     assignments = _assignment_notebooks(root)
+    on_demand = f"lectures/{course_files.ON_DEMAND_DIR}"
     if files is None:
-        files = {f"lectures/{nb.name}" for nb in (root / "lectures").glob("*.ipynb")} | set(assignments.values())
+        files = ({f"lectures/{nb.name}" for nb in (root / "lectures").glob("*.ipynb")}
+                 | {f"{on_demand}/{nb.name}" for nb in (root / on_demand).glob("*.ipynb")} | set(assignments.values()))
     lines = [
         "# Teleoperated robots: the basics of design, fabrication, and control",
         "",
@@ -315,6 +332,23 @@ def course_index(root: Path | None = None, files: set[str] | None = None) -> nbf
         has_quiz = exists and f"{number:02d}" in quiz_numbers
         q_link = f"[quiz {number:02d}]({lecture}) (the lecture's last cell)" if has_quiz else ""
         lines.append(f"| {number:02d} | {link} | {goals} | {a_link} | {q_link} |")
+    offered = [(letter, stem, title, goals) for letter, stem, title, goals in ON_DEMAND
+               if f"{on_demand}/{stem}.ipynb" in files]
+    if offered:
+        lines += [
+            "",
+            "## On demand",
+            "",
+            "Topics for when your project needs them (a master device in task space needs both), at the depth of "
+            "lectures 10 to 13. Their quizzes are for practice: they are not graded.",
+            "",
+            "| | Lecture | Goals | Quiz |",
+            "|---|---|---|---|",
+        ]
+        for letter, stem, title, goals in offered:
+            lecture = f"{on_demand}/{stem}.ipynb"
+            q_link = f"[quiz {letter}]({lecture}) (practice, the lecture's last cell)" if letter in quiz_numbers else ""
+            lines.append(f"| {letter} | [{title}]({lecture}) | {goals} | {q_link} |")
     lines += [
         "",
         "Your work lives in this folder. Running the course launcher again adds new course "

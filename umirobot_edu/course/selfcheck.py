@@ -101,7 +101,8 @@ class Exercise:
     ----------
     id : str
         ``"NN.k"``: the lecture's number and the exercise's (``"**Exercise k**"``);
-        a letter may follow for a part (``"04.2b"``).
+        a letter may follow for a part (``"04.2b"``). An on-demand lecture has a
+        capital letter for its number (``"A.1"``, lecture ``on_demand/A_...``).
     title : str
         What it computes, used in every message.
     reference : callable
@@ -136,8 +137,9 @@ class Exercise:
     quantity: str | None = None
 
     def __post_init__(self) -> None:
-        if not re.fullmatch(r"\d{2}\.\d+[a-z]?", self.id):
-            raise ValueError(f"exercise id {self.id!r}: expected 'NN.k' (lecture . exercise), e.g. '07.1' or '04.2b'")
+        if not re.fullmatch(r"(\d{2}|[A-Z])\.\d+[a-z]?", self.id):
+            raise ValueError(f"exercise id {self.id!r}: expected 'NN.k' (lecture . exercise), e.g. '07.1' or '04.2b', "
+                             "or 'L.k' for an on-demand lecture, e.g. 'A.1'")
         if self.rtol < 0 or self.atol < 0:
             raise ValueError(f"exercise {self.id}: tolerances must be >= 0, got rtol={self.rtol}, atol={self.atol}")
         if not callable(self.reference):

@@ -4,7 +4,7 @@ numpy and sympy only; no I/O, no state. Every layer above reads the robot from h
 
 =================  ==================================================================
 ``quaternion``     quaternion algebra on ``[w, x, y, z]`` arrays
-``dh``             ``DHTable``, ``dh_transform``, ``Pose``, ``check_q``, ``SerialManipulator``
+``dh``             ``DHTable``, ``dh_transform``, ``Pose``, ``check_q``, ``SerialManipulator``, ``manipulability``
 ``umirobot``       ``UMIRobot`` and its two tables (the code's and the paper's)
 ``description``    joint limits, servos, table height, grasp point: the robot's facts
 ``urdf``           a DH table as a URDF document
@@ -16,10 +16,10 @@ numpy and sympy only; no I/O, no state. Every layer above reads the robot from h
 """
 from . import quaternion
 from .description import GRIPPER_LIMIT_RAD, JOINT_LIMIT_RAD, TABLE_TOP_Z_M
-from .dh import DHTable, Pose, SerialManipulator, check_q, dh_transform
+from .dh import DHTable, Pose, SerialManipulator, check_q, dh_transform, manipulability
 from .umirobot import UMIROBOT_DH, UMIROBOT_PAPER_DH, UMIRobot
 
 __all__ = [
-    "quaternion", "DHTable", "Pose", "SerialManipulator", "check_q", "dh_transform",
+    "quaternion", "DHTable", "Pose", "SerialManipulator", "check_q", "dh_transform", "manipulability",
     "UMIRobot", "UMIROBOT_DH", "UMIROBOT_PAPER_DH", "JOINT_LIMIT_RAD", "GRIPPER_LIMIT_RAD", "TABLE_TOP_Z_M",
 ]

@@ -28,6 +28,7 @@ __all__ = [
     "to_rotation_matrix",
     "from_rotation_matrix",
     "rotate",
+    "angular_velocity",
     "identity",
 ]
 
@@ -320,3 +321,37 @@ def rotate(r, v) -> np.ndarray:
     r = _as_quat(r, "r")
     v = _as_vec3(v, "v")
     return hamilton_product(hamilton_product(r, pure(v)), conjugate(r))[..., 1:]
+
+
+def angular_velocity(r, r_dot) -> np.ndarray:
+    """The angular velocity ``omega`` (rad/s, base frame) of a rotation ``r`` moving at ``r_dot``.
+
+    A rotation about a fixed axis multiplies from the left (lecture 07), so a unit
+    quaternion turning at ``omega`` moves as ``r_dot = 1/2 omega r`` (``omega`` as a
+    pure quaternion). Multiplying by ``r*`` on the right (``r r* = 1``)::
+
+        omega = 2 r_dot r*,   vec4(omega) = 2 H-(r*) vec4(r_dot)
+
+    Only the vector part is returned: for a unit ``r`` the real part
+    ``2 r . r_dot`` is zero, since ``||r|| = 1`` for all time.
+
+    Parameters
+    ----------
+    r : array (4,) or (N, 4)
+        The unit quaternion ``[w, x, y, z]``.
+    r_dot : array like ``r``
+        Its time derivative.
+
+    Examples
+    --------
+    ``r = cos(theta/2) + k sin(theta/2)`` with ``theta`` growing at 2 rad/s turns about z at 2 rad/s:
+
+    >>> theta, theta_dot = 0.7, 2.0
+    >>> r = from_axis_angle([0, 0, 1], theta)
+    >>> r_dot = theta_dot / 2 * np.array([-np.sin(theta / 2), 0, 0, np.cos(theta / 2)])
+    >>> np.round(angular_velocity(r, r_dot), 6) + 0.0
+    array([0., 0., 2.])
+    """
+    r = _as_quat(r, "r")
+    r_dot = _as_quat(r_dot, "r_dot")
+    return 2.0 * hamilton_product(r_dot, conjugate(r))[..., 1:]

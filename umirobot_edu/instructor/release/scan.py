@@ -168,7 +168,7 @@ def instructor_secrets(root: Path, due: Iterable[str] = ()) -> Secrets:
         add(tests.read_text(encoding="utf-8").splitlines(), f"a line of {folder}/{tests.name}")
         for path in (manifest, notebook, tests):
             found.blob_ids[blob_id(path.read_bytes())] = f"{folder}/{path.name}"
-    for quiz in sorted((root / "quizzes").glob("[0-9][0-9]_*.md")):
+    for quiz in sorted([*(root / "quizzes").glob("[0-9][0-9]_*.md"), *(root / "quizzes").glob("[A-Z]_*.md")]):
         for line in _quiz_secrets(quiz):
             norm = normalise(line)
             if len(" ".join(line.split())) >= MIN_CHARS and norm not in quiz_public:
