@@ -23,8 +23,13 @@ loopback only) with users ``u01..uNN``, logs in as the demo's admin
    resident memory with shared pages split among the processes sharing them,
    when psutil can read it, else RSS; the report says which, and gives RSS
    beside it), control steps
-   per second achieved against the 84 Hz asked for, CPU used by the sandbox;
-   and the hub's own memory (JupyterHub, configurable-http-proxy and the
+   per second achieved against the 84 Hz asked for, the median and 95th
+   percentile of one step's time, CPU used by the whole sandbox (kernel and
+   Jupyter server), the viewer's messages per second, and the frames per
+   second its simulated front end applied: every viewer message received
+   and decoded (a frame's binary buffer, or, for the viewer before frames,
+   each batch's msgpack commands), not pixels painted; and the hub's own
+   memory and CPU (JupyterHub, configurable-http-proxy and the
    ``umirobot-quiz`` service, each) and the machine's load average.
 
 Refuses an N whose memory would not fit (psutil's available memory over the
@@ -41,6 +46,7 @@ import re
 import shutil
 import signal
 import statistics
+import struct
 import sys
 import tempfile
 import threading
@@ -51,6 +57,7 @@ from pathlib import Path
 
 import psutil
 import requests
+import umsgpack
 import websocket
 
 from umirobot_edu.instructor.hub import demo, processes
@@ -59,7 +66,7 @@ from umirobot_edu.instructor.hub.environment import copy_source
 ROOT = Path(__file__).resolve().parents[1]
 #: measured here (docs/deploy.md, "Sizing"): one user's sandbox during the loop, and the hub's three processes;
 #: with a margin, to refuse an N that would not fit in memory
-PER_USER_MB = 500.0
+PER_USER_MB = 400.0
 HUB_MB = 400.0
 #: JupyterHub's default concurrent_spawn_limit: more pending spawns at once are refused by the hub itself
 MAX_USERS = 100
@@ -99,7 +106,8 @@ with connect("sim", realtime=False) as arm:
         q_d = q_d + ctrl_arm.step(q_d, goal.translation, goal.rotation) * T_arm
         arm.set_targets(q_d)
         state = arm.stepping.step(1)
-        viewer.show(state.q, gripper=state.gripper)
+        if {view!r}:
+            viewer.show(state.q, gripper=state.gripper)
         w1 = time.perf_counter()
         work_s.append(w1 - w0)
         steps += 1
@@ -111,9 +119,10 @@ with connect("sim", realtime=False) as arm:
     elapsed = time.perf_counter() - t0
     cpu = time.process_time() - cpu0
 work_s.sort()
+viewer.flush() if hasattr(viewer, "flush") else None   # the last pose (a viewer before frames has none pending)
 print(json.dumps({{"steps": steps, "elapsed_s": elapsed, "late": late, "kernel_cpu_s": cpu,
                   "step_ms_median": 1e3 * work_s[len(work_s) // 2], "step_ms_p95": 1e3 * work_s[int(0.95 * len(work_s))],
-                  "batches_sent": viewer.sink.batches_sent}}))
+                  "batches_sent": viewer.sink.batches_sent, "frames_sent": getattr(viewer.sink, "frames_sent", 0)}}))
 """
 
 
@@ -140,6 +149,8 @@ class KernelSession:
             header=[f"Authorization: token {token}"], timeout=timeout_s)
         self._ws.settimeout(1.0)
         self.comm_messages = 0
+        self.frames_applied = 0  # viewer messages decoded, as a page would before applying them
+        self.decode_errors = 0
         self._lock = threading.Lock()
         self._pending: dict[str, dict] = {}
         self._closed = False
@@ -157,9 +168,13 @@ class KernelSession:
             if not frame:  # the connection closed
                 return
             if isinstance(frame, bytes):
-                # a message with binary buffers: only the viewer's batches have them here. Counted, not
-                # parsed: this process stands in for N browsers, which a hub machine does not run
+                # a message with binary buffers: only the viewer's have them here. Decoded as the page
+                # would (not painted): this process stands in for N browsers, which a hub machine does not run
                 self.comm_messages += 1
+                try:
+                    self.frames_applied += decode_viewer_message(frame)
+                except Exception:  # noqa: BLE001 - counted: a front end that cannot read a message
+                    self.decode_errors += 1
                 continue
             msg = json.loads(frame)
             with self._lock:
@@ -200,6 +215,30 @@ class KernelSession:
             pass
         requests.delete(f"{self.url}/user/{self.user}/api/kernels/{self.kernel_id}", headers=self._headers,
                         timeout=30)
+
+
+def decode_viewer_message(data: bytes) -> int:
+    """Decode one viewer message from the kernel's WebSocket as the page would; 1 if it was a frame of the pose.
+
+    Jupyter's binary WebSocket message: a big-endian u32 count n, n u32 offsets, the JSON message, then
+    its buffers. A ``frame`` (umirobot_edu/viz/frames.py) is one buffer of node ids and float32
+    matrices; a ``batch`` (the viewer before frames sent one per ``show``) is one msgpack command per buffer.
+    """
+    (n,) = struct.unpack_from("!I", data, 0)
+    offsets = list(struct.unpack_from(f"!{n}I", data, 4)) + [len(data)]
+    parts = [data[offsets[i]: offsets[i + 1]] for i in range(n)]
+    msg = json.loads(parts[0])
+    kind = msg.get("content", {}).get("data", {}).get("content", {}).get("type")
+    if kind == "frame":
+        from umirobot_edu.viz.frames import decode
+
+        decode(parts[1])
+        return 1
+    if kind == "batch":
+        for b in parts[1:]:
+            umsgpack.unpackb(b)
+        return 1
+    return 0
 
 
 def login(url: str, user: str, password: str, note: str = "load test") -> tuple[requests.Session, str]:
@@ -358,7 +397,8 @@ def _in_parallel(func, items: list, timeout_s: float) -> list:
 
 
 def run_load_test(users: int, seconds: float = 30.0, cache_dir: Path | None = None, source: Path | None = None,
-                  spawn_timeout_s: float = 120.0, per_user_mb: float = PER_USER_MB, log=print) -> dict:
+                  spawn_timeout_s: float = 120.0, per_user_mb: float = PER_USER_MB, log=print,
+                  view: bool = True) -> dict:
     """Start the demo hub with ``users`` users, run the loop in each for ``seconds``; the report (a dict).
 
     ``source`` is the course folder students get (default: a snapshot of this
@@ -376,7 +416,7 @@ def run_load_test(users: int, seconds: float = 30.0, cache_dir: Path | None = No
     names = [f"u{i:0{max(2, len(str(users)))}d}" for i in range(1, users + 1)]
     scratch = Path(tempfile.mkdtemp(prefix="umirobot-hub-load-"))
     metric = memory_metric()
-    report: dict = {"users": users, "seconds": seconds, "memory_metric": metric, "cpus": psutil.cpu_count(),
+    report: dict = {"users": users, "seconds": seconds, "view": view, "memory_metric": metric, "cpus": psutil.cpu_count(),
                     "memory_total_gb": psutil.virtual_memory().total / 2**30, "load_avg_start": os.getloadavg(),
                     "other_hubs": _other_hubs(), "scratch_dir": str(scratch)}
     hub = None
@@ -406,10 +446,11 @@ def run_load_test(users: int, seconds: float = 30.0, cache_dir: Path | None = No
             cpu0 = {u: _cpu_s(boxes[u]) for u in names} | {k: _cpu_s(v) for k, v in own.items()}
             log(f"load: kernels set up; running the loop in all {users} kernels for {seconds:.0f} s ...")
             comm0 = {s.user: s.comm_messages for s in sessions}
+            applied0 = {s.user: s.frames_applied for s in sessions}
             me, machine0 = psutil.Process(), psutil.cpu_times()
             client0 = sum(me.cpu_times()[:2])
             with Sampler(hub.process.pid, metric) as during:
-                loops = _in_parallel(lambda s: json.loads(s.execute(LOOP.format(seconds=float(seconds)),
+                loops = _in_parallel(lambda s: json.loads(s.execute(LOOP.format(seconds=float(seconds), view=bool(view)),
                                                                     seconds + 120).strip().splitlines()[-1]),
                                      sessions, seconds + 130)
             boxes, own = sandboxes(hub.process.pid), hub_processes(hub.process.pid)
@@ -433,7 +474,10 @@ def run_load_test(users: int, seconds: float = 30.0, cache_dir: Path | None = No
                 "sandbox_cpu_cores": (cpu1[u] - cpu0[u]) / loop["elapsed_s"],
                 "kernel_cpu_cores": loop["kernel_cpu_s"] / loop["elapsed_s"],
                 "viewer_messages_received_per_s": (s.comm_messages - comm0[u]) / loop["elapsed_s"],
-                "viewer_batches_sent": loop["batches_sent"]}
+                "frames_applied_per_s": (s.frames_applied - applied0[u]) / loop["elapsed_s"],
+                "decode_errors": s.decode_errors,
+                "viewer_batches_sent": loop["batches_sent"], "viewer_frames_sent": loop.get("frames_sent", 0),
+                "viewer_messages_sent_per_s": (loop["batches_sent"] + loop.get("frames_sent", 0)) / loop["elapsed_s"]}
         report["hub_memory_mb_idle"] = idle.hub
         report["hub_memory_mb_loop"] = during.hub
         report["hub_cpu_cores_loop"] = {k: (cpu1[k] - cpu0[k]) / loop_s for k in own}
@@ -456,6 +500,9 @@ def run_load_test(users: int, seconds: float = 30.0, cache_dir: Path | None = No
             tree.pop(hub.process.pid)
             report["left_processes"] = processes.alive(tree) + _running_from(scratch)
             log(f"load: stopped in {report['stop_s']:.0f} s; processes left: {report['left_processes'] or 'none'}")
+        hub_log = scratch / "state" / "jupyterhub.log"
+        if "per_user" not in report and hub_log.is_file():  # it failed: the hub's own words say why
+            log("load: the end of the hub's log:\n" + hub_log.read_text(errors="replace")[-3000:])
         shutil.rmtree(scratch, ignore_errors=True)
     report["summary"] = summarise(report)
     return report
@@ -497,6 +544,11 @@ def summarise(report: dict) -> dict:
             "client_cpu_cores": report["client_cpu_cores_loop"],
             "machine_cpu_busy_cores": report["machine_cpu_busy_cores_loop"],
             "steps_per_s_median": statistics.median(col("steps_per_s")),
+            "frames_applied_per_s_median": statistics.median(col("frames_applied_per_s")),
+            "frames_applied_per_s_min": min(col("frames_applied_per_s")),
+            "step_ms_median": statistics.median(col("step_ms_median")),
+            "step_ms_p95_max": max(col("step_ms_p95")),
+            "kernel_cpu_cores_median": statistics.median(col("kernel_cpu_cores")),
             "cpu_cores_per_user_median": statistics.median(col("sandbox_cpu_cores")),
             "hub_cpu_cores": {k: round(v, 2) for k, v in report["hub_cpu_cores_loop"].items()},
             "hub_mb": {k: round(v) for k, v in report["hub_memory_mb_loop"].items()},
@@ -505,16 +557,17 @@ def summarise(report: dict) -> dict:
 
 def print_report(report: dict) -> None:
     rate = report["rate_hz"]
-    print(f"\nN = {report['users']}: hub start {report['hub_start_s']:.0f} s, loop {report['seconds']:.0f} s at "
+    print(f"\nN = {report['users']}{'' if report.get('view', True) else ' (no viewer.show)'}: hub start {report['hub_start_s']:.0f} s, loop {report['seconds']:.0f} s at "
           f"{rate:.0f} Hz, memory = {report['memory_metric'].upper()}, load average at start "
           f"{report['load_avg_start'][0]:.1f}, max during the loop {report['load_avg_during_loop_max']:.1f}, "
           f"other hubs running: {report['other_hubs']}")
     print(f"{'user':6s} {'start s':>8s} {'idle MB':>8s} {'loop MB':>8s} {'steps/s':>8s} {'late':>5s} "
-          f"{'step ms':>8s} {'p95 ms':>7s} {'CPU':>5s} {'kernel':>6s} {'msgs/s':>7s} {'RSS MB':>7s} {'CPU ms/step':>11s}")
+          f"{'step ms':>8s} {'p95 ms':>7s} {'CPU':>5s} {'kernel':>6s} {'msgs/s':>7s} {'frames/s':>8s} {'RSS MB':>7s} "
+          f"{'CPU ms/step':>11s}")
     for user, p in sorted(report["per_user"].items()):
         print(f"{user:6s} {p['start_s']:8.1f} {p['idle_mb']:8.0f} {p['loop_mb']:8.0f} {p['steps_per_s']:8.1f} "
               f"{p['late_steps']:5d} {p['step_ms_median']:8.2f} {p['step_ms_p95']:7.2f} {p['sandbox_cpu_cores']:5.2f} "
-              f"{p['kernel_cpu_cores']:6.2f} {p['viewer_messages_received_per_s']:7.1f} "
+              f"{p['kernel_cpu_cores']:6.2f} {p['viewer_messages_received_per_s']:7.1f} {p['frames_applied_per_s']:8.1f} "
               f"{p['loop_rss_mb']:7.0f} {p['sandbox_cpu_ms_per_step']:11.2f}")
     hub, cpu = report["hub_memory_mb_loop"], report["hub_cpu_cores_loop"]
     print("hub's own processes during the loop: " + ", ".join(f"{k} {v:.0f} MB, {cpu[k]:.2f} CPU"
@@ -532,6 +585,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--source", type=Path, default=None, help="course folder (default: a snapshot of this one)")
     parser.add_argument("--spawn-timeout", type=float, default=120.0, help="seconds per server start")
     parser.add_argument("--json", type=Path, default=None, help="write every run's report here")
+    parser.add_argument("--no-view", action="store_true",
+                        help="the same loop without viewer.show (the view's share of the cost is the difference)")
     args = parser.parse_args(argv)
     reports = []
     scratch = Path(tempfile.mkdtemp(prefix="umirobot-hub-load-source-"))
@@ -539,7 +594,7 @@ def main(argv: list[str] | None = None) -> int:
         # one snapshot for every N: the working tree may change meanwhile, and each change reinstalls the package
         source = args.source or copy_source(ROOT, scratch / "course")
         for n in args.users:
-            report = run_load_test(n, args.seconds, args.cache, source, args.spawn_timeout)
+            report = run_load_test(n, args.seconds, args.cache, source, args.spawn_timeout, view=not args.no_view)
             print_report(report)
             reports.append(report)
             if args.json:

@@ -1,24 +1,24 @@
-"""Frames per second of whole-arm updates in the meshcat viewer (target: >= 60).
+"""The live view's cost: frames per second delivered and CPU per frame, for both transports.
 
-Run: ``python benchmarks/bench_viz.py [--frames 600]``
+Run: ``python benchmarks/bench_viz.py [--frames 600] [--seconds 5] [--lab]``
 
-Measures, in one process and against the same server:
+A control loop calls ``viewer.show(q)`` at the firmware's 84 Hz; the viewer
+draws at most ``max_fps`` (30) frames a second (umirobot_edu/viz/pacing.py),
+each one message with the transforms that changed (umirobot_edu/viz/frames.py).
+For the meshcat server and the widget channel it reports:
 
-* ``Viewer.show(q)``: one batched request per frame (5 DH frames + 2 fingers);
-* the reference: meshcat-python's own ``Visualizer`` connected to the same
-  server, one ``set_transform`` request per node (7 per frame);
+* ``show`` per call (microseconds): what the loop pays per step;
+* frames per second sent during a loop paced at 84 Hz for ``--seconds``, and
+  the process CPU of that loop (cores) beside the same loop without a view;
+* CPU per frame: ``--frames`` frames each forced out (``flush()``), the
+  kernel's process time per frame, and the meshcat server process's;
+* with a headless Chromium (Playwright, ``/usr/bin/chromium``) on the
+  server's page, and with ``--lab`` the widget view in JupyterLab: the
+  frames per second the page applied during the 84 Hz loop.
 
-first with no browser, then with a headless Chromium (Playwright, Debian's
-``/usr/bin/chromium``) connected, where it also reports the rate at which
-the browser received whole frames (its WebSocket message counter).
-
-Then the widget transport (``Viewer(mode="widget")``, :mod:`umirobot_edu.ui.widget_view`):
-``Viewer.show`` into a :class:`WidgetSink` with no front end (the packing
-cost), and, with ``--lab``, for real: JupyterLab on loopback, the widget view
-in headless Chromium, a cell drawing the frames; it reports the kernel's send
-rate and the rate at which the browser received whole frames (the view's
-batch counter), i.e. through the kernel's iopub, the Jupyter server and its
-WebSocket.
+It also runs against the viewer before frames (``PYTHONPATH`` at an older
+checkout: every ``show`` was one message then), for the before/after figures
+of ``docs/deploy.md``.
 """
 from __future__ import annotations
 
@@ -26,6 +26,7 @@ import argparse
 import contextlib
 import io
 import json
+import math
 import os
 import secrets
 import shutil
@@ -51,15 +52,70 @@ def trajectory(n: int) -> np.ndarray:
     return np.column_stack([0.8 * np.sin(t), 0.4 * np.sin(2 * t), 0.6 * np.cos(t), 0.5 * np.sin(3 * t), 0.7 * np.cos(2 * t)])
 
 
-def bench_viewer(viewer: Viewer, Q: np.ndarray) -> float:
+RATE_HZ = 84.0  # the firmware's loop rate: lecture 12's last loop
+
+
+def gripper_at(k: int) -> float:
+    return float(np.sin(k / 10))
+
+
+def frames_sent(viewer: Viewer) -> int:
+    """Frames delivered so far; before frames, every show() was one (counted by the caller)."""
+    return getattr(viewer, "frames_sent", -1)
+
+
+def flush(viewer: Viewer) -> None:
+    if hasattr(viewer, "flush"):
+        viewer.flush()
+
+
+def show_us(viewer: Viewer, Q: np.ndarray) -> float:
+    """Microseconds per show() call, back to back (the frames go out on the pacer's thread)."""
     start = time.perf_counter()
     for k, q in enumerate(Q):
-        viewer.show(q, gripper=float(np.sin(k / 10)))
-    return len(Q) / (time.perf_counter() - start)
+        viewer.show(q, gripper=gripper_at(k))
+    took = time.perf_counter() - start
+    flush(viewer)
+    return 1e6 * took / len(Q)
+
+
+def paced_loop(viewer: Viewer | None, Q: np.ndarray, seconds: float) -> dict:
+    """show() at 84 Hz on the wall clock for ``seconds``: steps, frames sent per second, process CPU in cores."""
+    f0 = frames_sent(viewer) if viewer is not None else 0
+    cpu0, t0 = time.process_time(), time.perf_counter()
+    next_t, k = t0, 0
+    while time.perf_counter() - t0 < seconds:
+        if viewer is not None:
+            viewer.show(Q[k % len(Q)], gripper=gripper_at(k))
+        k += 1
+        next_t += 1 / RATE_HZ
+        time.sleep(max(0.0, next_t - time.perf_counter()))
+    if viewer is not None:
+        flush(viewer)
+    wall, cpu = time.perf_counter() - t0, time.process_time() - cpu0
+    sent = (frames_sent(viewer) - f0) if viewer is not None and f0 >= 0 else (k if viewer is not None else 0)
+    return {"steps": k, "wall_s": wall, "frames_per_s": sent / wall, "cpu_cores": cpu / wall}
+
+
+def cpu_per_frame(viewer: Viewer, Q: np.ndarray, server_pid: int | None = None) -> tuple[float, float | None]:
+    """(kernel ms, server process ms) of CPU per whole-arm frame, each frame forced out at once."""
+    import psutil
+
+    server = psutil.Process(server_pid) if server_pid else None
+    s0 = sum(server.cpu_times()[:2]) if server else 0.0
+    cpu0 = time.process_time()
+    for k, q in enumerate(Q):
+        viewer.show(q, gripper=gripper_at(k))
+        flush(viewer)
+    kernel = time.process_time() - cpu0
+    if server_pid and hasattr(viewer.sink, "request"):
+        viewer.sink.request([b"clients"])  # the server has handled every frame
+    served = (sum(server.cpu_times()[:2]) - s0) if server else None
+    return 1e3 * kernel / len(Q), (1e3 * served / len(Q) if served is not None else None)
 
 
 def bench_meshcat_reference(viewer: Viewer, Q: np.ndarray) -> float:
-    """meshcat-python's API: one set_transform round trip per node."""
+    """meshcat-python's API: one set_transform round trip per node (frames per second, back to back)."""
     with warnings.catch_warnings(), contextlib.redirect_stdout(io.StringIO()):
         warnings.simplefilter("ignore")
         import meshcat
@@ -73,7 +129,7 @@ def bench_meshcat_reference(viewer: Viewer, Q: np.ndarray) -> float:
         F = robot.frames(q)
         for i, node in enumerate(nodes, start=1):
             node.set_transform(F[i])
-        fl, fr = model.finger_transforms(float(np.sin(k / 10)))
+        fl, fr = model.finger_transforms(gripper_at(k))
         left.set_transform(fl)
         right.set_transform(fr)
     fps = len(Q) / (time.perf_counter() - start)
@@ -90,24 +146,31 @@ viewer
 """
 DRAW_CELL = """\
 Q = np.array({Q})
-t0 = time.time()
-for k, q in enumerate(Q):
-    viewer.show(q, gripper=float(np.sin(k / 10)))
-open("sent.json", "w").write(json.dumps({{"t0": t0, "t1": time.time(), "n": len(Q)}}))
+t0 = time.time(); cpu0 = time.process_time(); next_t = time.perf_counter(); k = 0
+while time.time() - t0 < {seconds!r}:
+    viewer.show(Q[k % len(Q)], gripper=float(np.sin(k / 10)))
+    k += 1
+    next_t += 1 / 84
+    time.sleep(max(0.0, next_t - time.perf_counter()))
+viewer.flush() if hasattr(viewer, "flush") else None
+open("sent.json", "w").write(json.dumps({{"t0": t0, "t1": time.time(), "steps": k, "cpu_s": time.process_time() - cpu0,
+                                         "frames": getattr(viewer, "frames_sent", k)}}))
 """
 
 
-def bench_widget_sink(Q: np.ndarray) -> float:
-    """Viewer.show into a WidgetSink with no front end: packing and the comm call, nothing delivered."""
+def bench_widget_sink(Q: np.ndarray, seconds: float) -> dict:
+    """The widget channel with no front end: show() per call, the 84 Hz loop, CPU per frame (kernel side)."""
     from umirobot_edu.ui.widget_view import widget_viewer
 
     with widget_viewer() as viewer:
-        bench_viewer(viewer, Q[:50])
-        return bench_viewer(viewer, Q)
+        show_us(viewer, Q[:50])
+        out = {"show_us": show_us(viewer, Q), **paced_loop(viewer, Q, seconds)}
+        out["kernel_ms_per_frame"], _ = cpu_per_frame(viewer, Q)
+        return out
 
 
-def bench_widget_in_lab(Q: np.ndarray, chromium: str) -> tuple[float, float]:
-    """(kernel send rate, browser receive rate) of the widget view in JupyterLab + headless Chromium."""
+def bench_widget_in_lab(Q: np.ndarray, chromium: str, seconds: float) -> dict:
+    """The widget view in JupyterLab + headless Chromium: the 84 Hz loop's frames sent and applied by the page."""
     import nbformat
     from playwright.sync_api import sync_playwright
 
@@ -121,7 +184,7 @@ def bench_widget_in_lab(Q: np.ndarray, chromium: str) -> tuple[float, float]:
             "argv": [sys.executable, "-m", "ipykernel_launcher", "-f", "{connection_file}"],
             "display_name": "bench", "language": "python"}))
         nb = nbformat.v4.new_notebook()
-        nb.cells = [nbformat.v4.new_code_cell(WIDGET_CELL), nbformat.v4.new_code_cell(DRAW_CELL.format(Q=Q.tolist()))]
+        nb.cells = [nbformat.v4.new_code_cell(WIDGET_CELL), nbformat.v4.new_code_cell(DRAW_CELL.format(Q=Q.tolist(), seconds=seconds))]
         nb.metadata["kernelspec"] = {"name": "bench", "display_name": "bench", "language": "python"}
         nbformat.write(nb, nbdir / "bench.ipynb")
         with socket.socket() as s:
@@ -160,16 +223,19 @@ def bench_widget_in_lab(Q: np.ndarray, chromium: str) -> tuple[float, float]:
                                   return window.jupyterapp.commands.execute('notebook:run-cell'); }"""
                 page.evaluate(run, 0)
                 page.locator(".umirobot-widget-view[data-ready='1']").wait_for()
-                base = int(page.evaluate("() => Number(document.querySelector('.umirobot-widget-view').dataset.batches)"))
+                counter = ("() => { const d = document.querySelector('.umirobot-widget-view').dataset;"
+                           " return Number(d.frames ?? d.batches); }")
+                base = int(page.evaluate(counter))
                 page.evaluate(run, 1)
-                page.wait_for_function(f"() => Number(document.querySelector('.umirobot-widget-view')"
-                                       f".dataset.batches) >= {base + len(Q)}", polling=5)
-                got = time.time()
+                while not (nbdir / "sent.json").exists():
+                    page.wait_for_timeout(100)
+                page.wait_for_timeout(500)  # the frames still on their way
+                applied = int(page.evaluate(counter)) - base
                 browser.close()
-            while not (nbdir / "sent.json").exists():
-                time.sleep(0.05)
             sent = json.loads((nbdir / "sent.json").read_text())
-            return sent["n"] / (sent["t1"] - sent["t0"]), sent["n"] / (got - sent["t0"])
+            wall = sent["t1"] - sent["t0"]
+            return {"steps_per_s": sent["steps"] / wall, "frames_per_s": sent["frames"] / wall,
+                    "applied_per_s": applied / wall, "cpu_cores": sent["cpu_s"] / wall}
         finally:
             os.killpg(proc.pid, 15)
             proc.wait(timeout=30)
@@ -177,15 +243,23 @@ def bench_widget_in_lab(Q: np.ndarray, chromium: str) -> tuple[float, float]:
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--frames", type=int, default=600)
+    parser.add_argument("--frames", type=int, default=600, help="frames for show() and CPU per frame")
+    parser.add_argument("--seconds", type=float, default=5.0, help="length of the 84 Hz loop")
     parser.add_argument("--lab", action="store_true", help="also run the widget view in JupyterLab + Chromium")
+    parser.add_argument("--json", type=Path, default=None, help="write the figures here")
     args = parser.parse_args(argv)
-    Q = trajectory(args.frames)
-    rows = []
-    with Viewer(new_server=True) as viewer:
-        bench_viewer(viewer, Q[:50])  # warm up
-        rows.append(("no browser", bench_viewer(viewer, Q), bench_meshcat_reference(viewer, Q), None))
+    import umirobot_edu
 
+    Q = trajectory(args.frames)
+    out: dict = {"library": str(Path(umirobot_edu.__file__).parent), "paced": hasattr(Viewer, "flush"),
+                 "load_avg_start": os.getloadavg()}
+    out["no view"] = paced_loop(None, Q, args.seconds)
+    with Viewer(new_server=True, mode="local") as viewer:
+        show_us(viewer, Q[:50])  # warm up
+        server = {"show_us": show_us(viewer, Q), **paced_loop(viewer, Q, args.seconds)}
+        server["kernel_ms_per_frame"], server["server_ms_per_frame"] = cpu_per_frame(viewer, Q, viewer.server_pid)
+        server["meshcat_per_node_fps"] = bench_meshcat_reference(viewer, Q)
+        out["meshcat server"] = server
         chromium = shutil.which("chromium")
         try:
             from playwright.sync_api import sync_playwright
@@ -197,40 +271,41 @@ def main(argv: list[str] | None = None) -> int:
                 page = browser.new_page(viewport={"width": 800, "height": 600})
                 page.goto(viewer.web_url)
                 page.wait_for_function("viewer.connection && viewer.connection.readyState === 1")
-                bench_viewer(viewer, Q[:50])
-                page.wait_for_timeout(500)
-                n0 = page.evaluate("viewer.num_messages_received")
-                t0 = time.perf_counter()
-                ours = bench_viewer(viewer, Q)
-                expected = n0 + 7 * len(Q)  # every frame: 5 DH frames + 2 fingers
-                page.wait_for_function(f"viewer.num_messages_received >= {expected}", timeout=120000)
-                delivered = len(Q) / (time.perf_counter() - t0)
-                reference = bench_meshcat_reference(viewer, Q)
-                rows.append(("headless Chromium connected", ours, reference, delivered))
+                counter = "() => window.umirobotFrames ?? viewer.num_messages_received / 7"  # 7 per frame before
+                page.wait_for_timeout(300)
+                base = page.evaluate(counter)
+                run = paced_loop(viewer, Q, args.seconds)
+                page.wait_for_timeout(500)  # the frames still on their way
+                end = page.evaluate(counter)
+                run["applied_per_s"] = (end - base) / run["wall_s"]
+                run["page_counter"] = [base, end]
+                out["meshcat server + Chromium"] = run
                 browser.close()
         else:
             print("(no Chromium/Playwright: skipping the connected-browser run; apt-get install -y chromium)")
+    out["widget sink, no front end"] = bench_widget_sink(Q, args.seconds)
+    if args.lab and shutil.which("chromium"):
+        out["widget in JupyterLab + Chromium"] = bench_widget_in_lab(Q, shutil.which("chromium"), args.seconds)
+    out["load_avg_end"] = os.getloadavg()
 
-    widget_rows = [("widget sink, no front end", bench_widget_sink(Q), None)]
-    chromium = shutil.which("chromium")
-    if args.lab and chromium:
-        sent, got = bench_widget_in_lab(Q, chromium)
-        widget_rows.append(("widget in JupyterLab+Chromium", sent, got))
-    elif args.lab:
-        print("(no Chromium: skipping the JupyterLab widget run; apt-get install -y chromium)")
-
-    print(f"whole-arm updates, {args.frames} frames (target >= 60 fps)")
-    print(f"{'':30s} {'Viewer.show':>12s} {'meshcat per-node':>17s} {'ratio':>6s} {'browser got':>12s}")
-    for name, ours, ref, got in rows:
-        got_s = f"{got:9.0f} fps" if got else "-"
-        print(f"{name:30s} {ours:8.0f} fps {ref:13.0f} fps {ours / ref:5.1f}x {got_s:>12s}")
-    print(f"{'widget transport':30s} {'Viewer.show':>12s} {'':>17s} {'':>6s} {'browser got':>12s}")
-    for name, ours, got in widget_rows:
-        got_s = f"{got:9.0f} fps" if got else "-"
-        print(f"{name:30s} {ours:8.0f} fps {'':>17s} {'':>6s} {got_s:>12s}")
-    worst = min(r[1] for r in rows)
-    print(f"slowest Viewer.show rate: {worst:.0f} fps -> {'meets' if worst >= 60 else 'MISSES'} the 60 fps target")
-    return 0 if worst >= 60 else 1
+    print(f"library: {out['library']} ({'frames at max_fps' if out['paced'] else 'one message per show'}); "
+          f"loop at {RATE_HZ:.0f} Hz for {args.seconds:.0f} s; load average {out['load_avg_start'][0]:.1f} "
+          f"-> {out['load_avg_end'][0]:.1f}")
+    print(f"{'':34s} {'show us':>8s} {'frames/s sent':>13s} {'applied':>8s} {'loop CPU':>8s} "
+          f"{'kernel ms/frame':>15s} {'server ms/frame':>15s}")
+    base_cpu = out["no view"]["cpu_cores"]
+    for name, r in out.items():
+        if not isinstance(r, dict) or name == "no view":
+            continue
+        fmt = lambda key, f: (f.format(r[key]) if r.get(key) is not None else "-")  # noqa: E731
+        print(f"{name:34s} {fmt('show_us', '{:8.1f}'):>8s} {fmt('frames_per_s', '{:13.1f}'):>13s} "
+              f"{fmt('applied_per_s', '{:8.1f}'):>8s} {fmt('cpu_cores', '{:8.3f}'):>8s} "
+              f"{fmt('kernel_ms_per_frame', '{:15.3f}'):>15s} {fmt('server_ms_per_frame', '{:15.3f}'):>15s}")
+    print(f"(the same loop without a view: {base_cpu:.3f} cores; meshcat-python, one request per node: "
+          f"{out['meshcat server']['meshcat_per_node_fps']:.0f} frames/s back to back)")
+    if args.json:
+        args.json.write_text(json.dumps(out, indent=1, default=float))
+    return 0
 
 
 if __name__ == "__main__":

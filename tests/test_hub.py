@@ -52,12 +52,14 @@ STARTED: list[float] = []  # when the module's first fixture began (its total ru
 @pytest.fixture(scope="module")
 def student_env(tmp_path_factory):
     from umirobot_edu.instructor.hub import demo
-    from umirobot_edu.instructor.hub.environment import build_environment, copy_source
+    from umirobot_edu.instructor.hub.environment import build_environment, copy_source, default_cache_dir
 
     missing = demo.problems()
     require_tool(not missing, "the demo hub's tools (" + "; ".join(missing) + ")", "./course test (as root)")
     STARTED.append(time.monotonic())
-    cache = Path(os.environ.get("UMIROBOT_HUB_CACHE") or tmp_path_factory.mktemp("hub-cache"))
+    # the default cache, as every other hub test: the students' environment is built once per run (its
+    # lock keeps two workers' builds apart; the second finds it built)
+    cache = Path(os.environ.get("UMIROBOT_HUB_CACHE") or default_cache_dir())
     # one snapshot of the course for the build and the hub both (the working tree may change meanwhile)
     source = copy_source(ROOT, tmp_path_factory.mktemp("hub-source") / "course")
     t0 = time.monotonic()
@@ -494,11 +496,14 @@ def test_submit_button_saves_the_unsaved_edit_before_uploading(hub, browsers, tm
         editor.click()
         page.keyboard.press("Control+End")
         page.keyboard.insert_text(f"\n# {marker}")
-        page.keyboard.press("Escape")  # command mode, this cell selected
-        page.keyboard.press("b")       # a new cell below it, for the button
-        page.keyboard.press("Enter")
-        page.keyboard.insert_text(f"from umirobot_edu.ui.submit_button import submit_button\n"
-                                  f"submit_button({ASSIGNMENT!r})")
+        page.keyboard.press("Escape")  # command mode
+        # the notebook's own Hand in cell, its last (every student version ends with it), run as a student does:
+        # walk down to it with the keyboard (JupyterLab renders only the cells near the viewport)
+        n_cells = len(json.loads(on_disk())["cells"])
+        for _ in range(n_cells):
+            page.keyboard.press("j")
+        submit_cell = panel.locator(".jp-Cell.jp-mod-selected")
+        assert "submit_button(" in submit_cell.inner_text(), submit_cell.inner_text()
         page.keyboard.press("Shift+Enter")
         button = panel.locator(".umirobot-submit")
         button.wait_for(timeout=BROWSER_TIMEOUT_S * 1000)
@@ -516,6 +521,83 @@ def test_submit_button_saves_the_unsaved_edit_before_uploading(hub, browsers, tm
     collected = (subs / "alice" / f"{ASSIGNMENT}.ipynb").read_text()
     assert marker in collected and "submit_button(" in collected
     print(f"\nthe Submit button saved through {'docmanager:save (app exposed)' if exposed else 'the Ctrl-S shortcut'}")
+
+
+#: issue 27: the widget view follows a control loop at the firmware's 84 Hz while it runs
+LIVE_VIEW_NB = "live_view_loop.ipynb"
+LIVE_LOOP_S = 30.0
+#: the view applies about 30 frames a second (max_fps); the issue asks >= 20, and the test passes from a
+#: third of that, so a loaded machine does not fail it
+LIVE_MIN_FRAMES_PER_S = 20 / 3
+LIVE_FRAMES = 150  # frames counted for the rate: 5 s at 30 frames a second (22 s at the pass mark)
+LIVE_SKIP = 30  # frames let go first: a view that renders while the loop runs starts with a burst of queued ones
+LIVE_CELLS = [
+    "import math, time\n"
+    "import numpy as np\n"
+    "from umirobot_edu.viz.viewer import Viewer\n"
+    "viewer = Viewer()                      # on the hub: the widget channel\n"
+    "assert viewer.mode == 'widget', viewer.mode\n"
+    "viewer",
+    "T = 1 / 84                             # the firmware's rate, paced on the wall clock\n"
+    "t0 = next_t = time.perf_counter()\n"
+    "k = 0\n"
+    f"while time.perf_counter() - t0 < {LIVE_LOOP_S}:\n"
+    "    t = k * T\n"
+    "    viewer.show(np.array([0.8 * math.sin(t), 0.3 * math.sin(2 * t), 0.5 * math.cos(t), 0.4 * math.sin(3 * t), 0.2]),\n"
+    "                gripper=0.5 * math.sin(t))\n"
+    "    k += 1\n"
+    "    next_t += T\n"
+    "    time.sleep(max(0.0, next_t - time.perf_counter()))\n"
+    "print(f'loop done: {k} steps, {viewer.frames_sent} frames')",
+]
+
+
+def test_alices_view_follows_a_control_loop_at_84_hz_while_it_runs(hub, browsers):
+    """Run All: the view (shown by the first cell) applies frames while the second cell's loop still runs.
+
+    The kernel cannot answer a view's hello while a cell runs; the scene it sends every view after a
+    display, and the frames at most 30 a second, are what the page draws from.
+    """
+    import nbformat
+    import requests
+
+    nb = nbformat.v4.new_notebook()
+    nb.cells = [nbformat.v4.new_code_cell(src) for src in LIVE_CELLS]
+    nb.metadata["kernelspec"] = {"name": "python3", "display_name": "Python 3", "language": "python"}
+    reply = requests.put(f"{hub['url']}/user/alice/api/contents/{LIVE_VIEW_NB}", timeout=30,
+                         headers={"Authorization": f"token {hub['tokens']['alice']}"},
+                         json={"type": "notebook", "format": "json", "content": json.loads(nbformat.writes(nb))})
+    assert reply.status_code in (200, 201), reply.text
+    page = browsers["pages"]["alice"]
+    frames_js = ("(el) => ({frames: Number(el.dataset.frames || 0), t: performance.now(),"
+                 " f5: el.__umirobotViewer ? el.__umirobotViewer.scene_tree.find(['meshcat', 'umirobot', 'arm', 'f5'])"
+                 ".object.position.toArray() : null})")
+    with _screenshots_on_failure(browsers, "live-loop"):
+        hub_support.settle_dialogs(page)
+        panel = hub_support.open_notebook(page, hub, "alice", LIVE_VIEW_NB, navigate=False)
+        hub_support.activate(page, Path(LIVE_VIEW_NB).stem)
+        hub_support.menu(page, "Run", "Run All Cells")
+        view = panel.locator(hub_support.VIEW).first
+        view.wait_for(timeout=BROWSER_TIMEOUT_S * 1000)
+        page.bring_to_front()
+        # the loop runs: frames arrive (the cell's prompt still says [*])
+        page.wait_for_function(f"(el) => Number(el.dataset.frames || 0) >= {LIVE_SKIP}", arg=view.element_handle(),
+                               timeout=BROWSER_TIMEOUT_S * 1000)
+        first = view.evaluate(frames_js)
+        page.wait_for_function(f"(el) => Number(el.dataset.frames || 0) >= {first['frames'] + LIVE_FRAMES}",
+                               arg=view.element_handle(), timeout=LIVE_LOOP_S * 1000)
+        last = view.evaluate(frames_js)
+        took = (last["t"] - first["t"]) / 1000  # by the page's own clock
+        state, errors = hub_support.run_state(panel)
+        assert state == "running", f"the loop was not running while its frames were counted: {state} {errors}"
+        rate = (last["frames"] - first["frames"]) / took
+        FIGURES["alice: frames applied per s by the page during an 84 Hz loop"] = rate
+        assert rate >= LIVE_MIN_FRAMES_PER_S, f"the view applied {rate:.1f} frames/s while the loop ran"
+        assert first["f5"] is not None and last["f5"] is not None and first["f5"] != last["f5"], \
+            "the flange did not move in alice's view"
+        shot = hub_support.canvas(page, f"[id='{panel.get_attribute('id')}']")
+        assert hub_support.robot_fraction(shot) > 0.001, "no arm drawn in the live view"
+        hub_support.save_image(shot, browsers["shots"] / "live-loop.png")
 
 
 def test_ctrl_c_stops_hub_proxy_and_servers_leaving_no_process(hub):

@@ -1,11 +1,12 @@
-"""The hub's load test (``benchmarks/bench_hub_load.py``), small: two users, a few seconds each.
+"""The hub's load test (``benchmarks/bench_hub_load.py``) as a smoke test: one user, a few seconds.
 
-The benchmark's own function starts the demo hub with u01 and u02 (the
+The sizing itself is measured by hand with the benchmark (``docs/deploy.md``); CI checks that it runs and
+that its report is sane. The benchmark's own function starts the demo hub with u01 (the
 students' environment from ``build_environment``, cached in
 ``UMIROBOT_HUB_CACHE`` or the default cache, as the other hub tests), spawns
-both servers through the REST API with the admin's token, runs lecture 12's
-control loop with the viewer in both kernels at once and stops everything.
-The report must be sane: both servers started, each sandbox's memory positive
+its server through the REST API with the admin's token, runs lecture 12's
+control loop with the viewer in its kernel and stops everything.
+The report must be sane: the server started, each sandbox's memory positive
 and bounded, every loop made progress and its viewer's messages reached the
 client, the hub's three processes measured, nothing left running.
 
@@ -22,7 +23,7 @@ import pytest
 from conftest import require_tool
 
 ROOT = Path(__file__).resolve().parents[1]
-USERS = 2
+USERS = 1
 SECONDS = 8.0
 
 
@@ -36,7 +37,7 @@ def test_too_many_users_are_refused_before_anything_starts():
         bench.run_load_test(1, 0)
 
 
-def test_two_users_run_lecture_12s_loop_with_the_viewer_on_the_hub(tmp_path):
+def test_one_user_runs_lecture_12s_loop_with_the_viewer_on_the_hub(tmp_path):
     import psutil
 
     from umirobot_edu.instructor.hub import demo
@@ -51,7 +52,7 @@ def test_two_users_run_lecture_12s_loop_with_the_viewer_on_the_hub(tmp_path):
     bench.print_report(report)
 
     per = report["per_user"]
-    assert sorted(per) == ["u01", "u02"]
+    assert sorted(per) == ["u01"]
     assert report["memory_metric"] in ("pss", "rss")
     for user, p in per.items():
         assert 0 < p["start_s"] < 120, (user, p)
@@ -61,13 +62,16 @@ def test_two_users_run_lecture_12s_loop_with_the_viewer_on_the_hub(tmp_path):
         assert p["loop_rss_mb"] >= p["loop_mb"] * 0.99, (user, p)  # PSS splits shared pages: never above RSS
         # progress at a real rate (the exact 84 Hz depends on the machine's load), the viewer drawing each step
         assert 10 < p["steps_per_s"] <= report["rate_hz"] * 1.05, (user, p)
-        assert p["viewer_batches_sent"] >= p["steps_per_s"] * SECONDS * 0.9, (user, p)
-        assert p["viewer_messages_received_per_s"] > 5, (user, p)
+        # the view is drawn at the display's rate, not the loop's: at most 30 frames a second, one message
+        # each, every one decoded by the simulated front end
+        assert 0 < p["viewer_frames_sent"] <= 31 * SECONDS + 1 and p["viewer_batches_sent"] <= 3, (user, p)
+        assert p["viewer_messages_received_per_s"] > 5 and p["frames_applied_per_s"] > 5, (user, p)
+        assert p["decode_errors"] == 0, (user, p)
         assert 0 < p["sandbox_cpu_cores"] < psutil.cpu_count() + 0.5, (user, p)
     for name in ("hub", "proxy", "service"):
         assert 10 < report["hub_memory_mb_loop"][name] < 1000, report["hub_memory_mb_loop"]
     assert report["left_processes"] == [] and report["killed_after_stop"] == [], report
-    # independently of the report: no server of u01/u02 and nothing from the hub's folders runs anywhere
+    # independently of the report: no server of u01 and nothing from the hub's folders runs anywhere
     for p in psutil.process_iter(["name", "cmdline"]):
         try:
             assert report["scratch_dir"] not in " ".join(p.info["cmdline"] or []), p

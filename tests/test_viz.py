@@ -36,6 +36,7 @@ from umirobot_edu.viz.sink import CommandLog, CommandSink, ViewerError
 from umirobot_edu.viz.viewer import Viewer
 
 DEADLINE_S = 15.0
+F32 = 1e-6  # what float32 matrices (the frames' wire format) keep of a pose of the arm's size
 REPO = Path(__file__).resolve().parent.parent
 
 
@@ -171,7 +172,8 @@ def test_a_dead_server_gives_an_error_not_a_hang(fresh):
     os.kill(fresh.server_pid, signal.SIGKILL)
     wait_until(lambda: not process_running(fresh.server_pid), "the server to die")
     with pytest.raises(ViewerError, match="exited"):
-        fresh.show(np.zeros(5))
+        fresh.show(np.full(5, 0.1))  # its check of the process, or else
+        fresh.flush()                # the frame that carries the pose finds the server gone
 
 
 def test_capture_image_is_refused_instead_of_blocking(viewer):
@@ -234,7 +236,8 @@ def test_show_draws_every_frame_at_its_forward_kinematics(viewer):
     q = np.array([0.4, -0.3, 0.8, 0.5, -0.6])
     viewer.show(q, gripper=0.2)
     tf = transforms(scene_commands(viewer.static_html()))
-    np.testing.assert_allclose(tf[f"{ROOT}/arm/f5"], robot.fkine(q).as_matrix(), atol=1e-12)
+    # frames carry float32 matrices, what the GPU draws with: about 1e-7 m at the arm's size
+    np.testing.assert_allclose(tf[f"{ROOT}/arm/f5"], robot.fkine(q).as_matrix(), atol=F32)
     for i in range(1, 5):  # frame i is the flange of the first i joints
         sub = UMIRobot().dh
         partial = scene.transform()
@@ -242,20 +245,26 @@ def test_show_draws_every_frame_at_its_forward_kinematics(viewer):
             from umirobot_edu.maths.dh import dh_transform
 
             partial = partial @ dh_transform(sub.theta[j] + q[j], sub.d[j], sub.a[j], sub.alpha[j])
-        np.testing.assert_allclose(tf[f"{ROOT}/arm/f{i}"], partial, atol=1e-12)
+        np.testing.assert_allclose(tf[f"{ROOT}/arm/f{i}"], partial, atol=F32)
     np.testing.assert_array_equal(viewer.q, q)
     assert viewer.gripper == 0.2
 
 
 def test_a_whole_arm_update_is_one_request(viewer, monkeypatch):
+    from umirobot_edu.viz import frames
+
+    viewer.show([0.3, 0.2, 0.1, 0.0, 0.1], gripper=0.5)
+    viewer.flush()
     calls = []
     real = viewer.sink.request
-    monkeypatch.setattr(viewer.sink, "request", lambda frames: calls.append(frames) or real(frames))
-    viewer.show([0.1, 0.2, 0.3, 0.4, 0.5], gripper=0.0)
-    assert len(calls) == 1 and calls[0][0] == b"batch"
-    paths = {calls[0][i].decode() for i in range(2, len(calls[0]), 3)}
-    assert {f"{ROOT}/arm/f{i}" for i in range(1, 6)} <= paths
-    assert {f"{ROOT}/arm/f5/finger_l", f"{ROOT}/arm/f5/finger_r"} <= paths
+    monkeypatch.setattr(viewer.sink, "request", lambda parts: calls.append(parts) or real(parts))
+    viewer.show([0.3, 0.2, 0.3, 0.4, 0.5], gripper=0.0)
+    viewer.flush()
+    assert len(calls) == 1 and calls[0][0] == b"frame" and len(calls[0]) == 2  # one request, one frame
+    frame = frames.decode(calls[0][1])
+    paths = {viewer.sink._book.paths[i] for i in frame.ids.tolist()}
+    # q0 and q1 did not change: frames 1 and 2 did not move, so they are not sent
+    assert paths == {f"{ROOT}/arm/f{i}" for i in (3, 4, 5)} | {f"{ROOT}/arm/f5/finger_l", f"{ROOT}/arm/f5/finger_r"}
 
 
 def test_gripper_opens_with_servo_6(viewer):
@@ -265,7 +274,7 @@ def test_gripper_opens_with_servo_6(viewer):
         tf = transforms(scene_commands(viewer.static_html()))
         left, right = tf[f"{ROOT}/arm/f5/finger_l"], tf[f"{ROOT}/arm/f5/finger_r"]
         gaps.append(np.linalg.norm(left[:3, 3] - right[:3, 3]) - scene.FINGER_SIZE[1])
-    np.testing.assert_allclose(gaps, [0.0, scene.GRIPPER_MAX_OPENING / 2, scene.GRIPPER_MAX_OPENING], atol=1e-12)
+    np.testing.assert_allclose(gaps, [0.0, scene.GRIPPER_MAX_OPENING / 2, scene.GRIPPER_MAX_OPENING], atol=F32)
     viewer.show(np.zeros(5))  # None keeps the last gripper angle
     assert viewer.gripper == math.pi / 2
 
@@ -468,6 +477,7 @@ def test_gripper_parts_turn_about_their_hinges_with_servo_6():
     assert vis[f"{ROOT}/arm/f5/finger_l"] is False and vis[f"{ROOT}/arm/f5/palm"] is False
     for g in (math.pi / 2, 0.0, -math.pi / 2):
         v.show(np.zeros(5), gripper=g)
+        v.flush()  # the frame now, not when due
         tf = transforms(log.commands)
         for path, hinge, sign in ((left, hinge_l, 1), (right, hinge_r, -1)):
             angle = sign * 0.2 * (g - math.pi / 2)   # closing turns the fingers towards each other
@@ -517,6 +527,7 @@ def test_grasp_closing_on_an_object_carries_it_and_opening_puts_it_on_what_is_be
     v.show(q_pick, gripper=-0.5)                        # close with the tomato between the fingers
     assert v.held == "tomato" and v.grasp_events[-1].kind == "grasp"
     v.show(q_place, gripper=-0.5)                       # carried rigidly with the flange
+    v.flush()
     centre = (v.object_pose("tomato") @ [0, 0, r, 1])[:3]
     np.testing.assert_allclose(centre, grasp_point(q_place), atol=1e-12)
     assert transforms(log.commands)[f"{ROOT}/scene/tomato"] == pytest.approx(v.object_pose("tomato"))
@@ -550,8 +561,10 @@ class FakeArm:
     def __init__(self):
         self.q = np.zeros(5)
         self.fail = False
+        self.reads = 0
 
     def read(self):
+        self.reads += 1
         if self.fail:
             raise ArmError("FakeArm is closed")
         return ArmState(q=self.q.copy(), gripper=0.25, potentiometers=np.zeros(6),
@@ -567,9 +580,9 @@ def test_follow_draws_the_arm_live_until_stopped(fresh):
     assert fresh.gripper == 0.25
     fresh.stop_following()
     assert not fresh.following
+    reads = arm.reads
     arm.q = np.zeros(5)
-    time.sleep(0.1)
-    assert not np.array_equal(fresh.q, arm.q)
+    assert arm.reads == reads and not np.array_equal(fresh.q, arm.q)  # stopped: the thread is gone
     fresh.follow(arm, rate_hz=50)
     arm.fail = True
     wait_until(lambda: not fresh.following, "follow() to stop on a failing read")
@@ -585,18 +598,23 @@ def test_following_an_arm_at_rest_sends_nothing_until_it_moves():
     v = Viewer(sink=log)
     try:
         arm = FakeArm()
+        arm.q = np.array([0.2, 0.0, 0.0, 0.0, 0.0])
         drawn = log.sends  # the scene
         v.follow(arm, rate_hz=100)
         wait_until(lambda: log.sends > drawn, "the first reading to be drawn")
         at_rest = log.sends
-        time.sleep(0.3)  # about 30 readings of the same pose
-        assert log.sends == at_rest, "an arm at rest was drawn again"
+        reads = arm.reads
+        wait_until(lambda: arm.reads >= reads + 30, "30 more readings of the same pose")
+        assert log.sends == at_rest and not v._pacer.pending, "an arm at rest was drawn again"
         arm.q = np.array([0.5, 0.1, -0.2, 0.3, 0.4])
-        wait_until(lambda: np.array_equal(v.q, arm.q), "the viewer to draw the arm's new q")
-        assert log.sends == at_rest + 1
-        v.start_recording()  # a recording keeps time: every reading is drawn (and recorded)
-        time.sleep(0.3)
-        assert log.sends >= at_rest + 10 and len(v.stop_recording()) >= 10
+        wait_until(lambda: log.sends == at_rest + 1, "the frame of the arm's new q")
+        reads = arm.reads
+        wait_until(lambda: arm.reads >= reads + 30, "30 more readings of the new pose")
+        assert log.sends == at_rest + 1 and np.array_equal(v.q, arm.q)  # one frame for one move
+        v.start_recording()  # a recording keeps every sample, and still sends nothing at rest
+        reads = arm.reads
+        wait_until(lambda: arm.reads >= reads + 10, "10 readings while recording")
+        assert len(v.stop_recording()) >= 9 and log.sends == at_rest + 1
     finally:
         v.close()
 
@@ -745,7 +763,7 @@ def test_the_paper_table_is_drawn_too():
         q = np.array([0.2, 0.1, 0.3, 0.4, 0.5])
         v.show(q)
         tf = transforms(scene_commands(v.static_html()))
-        np.testing.assert_allclose(tf[f"{ROOT}/arm/f5"], UMIRobot.paper().fkine(q).as_matrix(), atol=1e-12)
+        np.testing.assert_allclose(tf[f"{ROOT}/arm/f5"], UMIRobot.paper().fkine(q).as_matrix(), atol=F32)
 
 
 # -- the command sink ------------------------------------------------------------------------------
@@ -770,6 +788,7 @@ def test_a_viewer_draws_into_any_sink_without_a_server():
     with Viewer(sink=log) as v:
         start = len(log.commands)
         v.show(q, gripper=0.1)
+        v.flush()
         assert log.sends == 2  # the set-up, then one send per frame
         frame = log.commands[start:]
         np.testing.assert_allclose(transforms(frame)[f"{ROOT}/arm/f5"], robot.fkine(q).as_matrix(), atol=1e-12)
@@ -810,7 +829,8 @@ def test_a_minimal_sink_needs_only_send_and_close():
 
     sink = Counting()
     v = Viewer(sink=sink)
-    v.show(np.zeros(5))
+    v.show(np.full(5, 0.1))
+    v.flush()
     v.close()
     assert sink.batches[-2] == ["set_transform"] * 7 and sink.batches[-1] == "closed"
 
@@ -826,3 +846,216 @@ def test_save_html_writes_in_one_step_and_refuses_a_directory(viewer, tmp_path, 
     assert not [p for p in out.parent.iterdir() if p.name != "arm.html"]  # no temporary file left
     with pytest.raises(IsADirectoryError, match="directory"):
         viewer.save_html(tmp_path)
+
+
+# -- drawing at the display's rate: counts per simulated second, never times ----------------------
+class SimClock:
+    """A clock that moves only when told: the frame pacer's seam (no thread, frames go out when due)."""
+
+    def __init__(self):
+        self.t = 0.0
+
+    def __call__(self) -> float:
+        return self.t
+
+
+class Frames(CommandSink):
+    """Counts messages: every send is one message on a transport; a frame is a send_frame."""
+
+    def __init__(self):
+        self.messages, self.frames = 0, []
+
+    def send(self, commands):
+        self.messages += 1
+
+    def send_frame(self, transforms, commands=()):
+        self.messages += 1
+        self.frames.append(([p for p, _ in transforms], [c.lower()["type"] for c in commands]))
+
+    def close(self):
+        pass
+
+
+def moving(k: int) -> np.ndarray:
+    t = k / 84
+    return np.array([0.8 * math.sin(t), 0.3 * math.sin(2 * t), 0.5 * math.cos(t), 0.4 * math.sin(3 * t), 0.2])
+
+
+def test_a_loop_at_84_hz_sends_at_most_max_fps_frames_a_simulated_second_one_message_each():
+    clock, sink = SimClock(), Frames()
+    v = Viewer(sink=sink, clock=clock, max_fps=30)
+    first = sink.messages  # the scene
+    seconds = 10
+    for k in range(84 * seconds):  # lecture 12's rate, for 10 simulated seconds
+        clock.t += 1 / 84
+        v.show(moving(k), gripper=0.3 * math.sin(k / 50))
+    frames = sink.messages - first
+    assert frames == len(sink.frames) == v.frames_sent  # one message per frame, never one per node
+    assert frames <= 30 * seconds + 1, frames
+    assert frames >= 0.8 * 28 * seconds, frames  # 84 / 3: every third step is due
+    # the trailing frame: the last pose reaches the view when it is due, though show() is not called again
+    clock.t += 1 / 30
+    v.poll_frame()
+    last = sink.frames[-1][0]
+    assert f"{ROOT}/arm/f5" in last and np.array_equal(v.q, moving(84 * seconds - 1))
+    # at rest: the same pose again and again, and time passing, send nothing
+    sent = sink.messages
+    for _ in range(300):
+        clock.t += 1 / 84
+        v.show(moving(84 * seconds - 1))
+        v.poll_frame()
+    assert sink.messages == sent and not v._pacer.pending
+    v.close()
+
+
+def test_a_recording_keeps_every_sample_while_frames_are_paced():
+    clock, sink = SimClock(), Frames()
+    v = Viewer(sink=sink, clock=clock, max_fps=10)
+    v.start_recording()
+    for k in range(84):
+        clock.t += 1 / 84
+        v.show(moving(k))
+    rec = v.stop_recording()
+    assert len(rec) == 84 and np.allclose(rec.q[-1], moving(83))
+    assert len(sink.frames) <= 10 + 1
+
+
+def test_only_what_changed_is_sent_and_the_trail_is_one_command_per_frame():
+    clock, sink = SimClock(), Frames()
+    v = Viewer(sink=sink, clock=clock, trail=True)
+    q = np.array([0.0, 0.3, 0.2, 0.0, 0.0])
+    v.show(q)  # due at once: the first frame
+    clock.t += 1.0
+    v.show(q + [0, 0, 0, 0.5, 0])  # only q3 (frame 4 on) moves
+    assert sink.frames[-1][0] == [f"{ROOT}/arm/f4", f"{ROOT}/arm/f5"]
+    for k in range(20):  # 20 samples within one frame period: one frame, one trail line with every point
+        v.show(q + [0.01 * k, 0, 0, 0.5, 0])
+    clock.t += 1.0
+    v.poll_frame()
+    assert sink.frames[-1][1] == ["set_object"] and len(v._trail) >= 20  # every sample's point, 1 line
+
+
+@pytest.mark.parametrize("bad", [0, -5, float("nan"), float("inf"), 1e9, "fast", None])
+def test_max_fps_must_be_a_sensible_rate(bad):
+    with pytest.raises(ValueError, match="max_fps"):
+        Viewer(sink=CommandLog(), max_fps=bad)
+
+
+def test_a_transport_that_never_delivers_keeps_no_queue_and_show_never_waits():
+    import threading
+    import tracemalloc
+
+    class Stalled(CommandSink):
+        """A reader that never reads: send_frame blocks until released."""
+
+        def __init__(self):
+            self.release, self.entered = threading.Event(), threading.Event()
+            self.frames = []
+
+        def send(self, commands):
+            pass
+
+        def send_frame(self, transforms, commands=()):
+            self.entered.set()
+            self.release.wait()
+            self.frames.append(dict(transforms))
+
+        def close(self):
+            self.release.set()
+
+    sink = Stalled()
+    v = Viewer(sink=sink)  # the real clock: a thread sends the frames
+    v.show(moving(0))
+    wait_until(sink.entered.is_set, "the first frame to be stuck in the transport")
+    tracemalloc.start()
+    before = tracemalloc.get_traced_memory()[0]
+    for k in range(1, 5001):  # a minute of an 84 Hz loop against a stalled transport
+        v.show(moving(k))
+    grown = tracemalloc.get_traced_memory()[0] - before
+    tracemalloc.stop()
+    assert grown < 200_000, f"{grown} bytes kept for 5000 poses: frames were queued"
+    assert sink.frames == [] and v._pacer.pending  # one pending change, not 5000
+    sink.release.set()
+    wait_until(lambda: len(sink.frames) >= 2, "the latest pose once the transport moves again")
+    wait_until(lambda: not v._pacer.pending, "nothing left to send")
+    expected = UMIRobot().frames(moving(5000))[5]
+    np.testing.assert_allclose(sink.frames[-1][f"{ROOT}/arm/f5"], expected, atol=1e-12)
+    assert len(sink.frames) == 2  # the stuck one and one with everything since
+    v.close()
+
+
+def test_the_frame_format_round_trips_and_refuses_malformed_bytes():
+    from umirobot_edu.viz import frames
+
+    book = frames.FrameBook()
+    T = [scene.transform(p=(0.1, 0.2, 0.3)), np.diag([1.0, -1.0, -1.0, 1.0])]
+    data = book.encode([("/a/b", T[0]), ("/a/c", T[1])], [b"\x81\xa1x\x01"])
+    f = frames.decode(data)
+    assert f.names == {0: "/a/b", 1: "/a/c"} and f.ids.tolist() == [0, 1] and f.commands == [b"\x81\xa1x\x01"]
+    np.testing.assert_allclose(f.matrices[0].reshape(4, 4).T, T[0], atol=1e-7)  # column-major, like meshcat
+    again = frames.decode(book.encode([("/a/b", T[1])]))
+    assert again.names == {} and again.ids.tolist() == [0]  # a name crosses once
+    full = frames.decode(book.full())
+    assert full.names == {0: "/a/b", 1: "/a/c"} and np.allclose(full.matrices[0].reshape(4, 4).T, T[1])
+    assert len(data) == 16 + 2 * (8 + 4) + 2 * (4 + 64) + 4 + 4
+    nan = bytearray(data)
+    nan[16 + 24 + 8: 16 + 24 + 12] = struct.pack("<f", float("nan"))
+    for bad, match in [(b"XXXX" + data[4:], "magic"), (data[:-3], "truncated|after"), (data[:10], "shorter"),
+                       (data + b"\0" * 4, "after"), (bytes(nan), "finite"),
+                       (b"UMF1" + struct.pack("<III", 0, 10**6, 0), "implausible"),
+                       (b"UMF1" + b"\0" * (frames.MAX_FRAME_BYTES), "limit")]:
+        with pytest.raises(frames.FrameError, match=match):
+            frames.decode(bad)
+    with pytest.raises(frames.FrameError, match="no frame named"):
+        frames.FrameBook().record(frames.decode(frames.encode({}, [7], np.eye(4)[None])))  # id 7 never named
+
+
+def test_the_server_sends_one_websocket_message_per_frame_and_drops_frames_for_a_browser_that_never_reads():
+    import socket as socket_module
+
+    import websocket
+
+    with Viewer(new_server=True, mode="local", trail=True, trail_length=500) as v:
+        ws_url = f"ws://127.0.0.1:{v.sink.port}/"
+        stalled = websocket.create_connection(ws_url, timeout=10,
+                                              sockopt=[(socket_module.SOL_SOCKET, socket_module.SO_RCVBUF, 4096)])
+        wait_until(lambda: v.n_browsers() == 1, "the stalled browser to connect")
+        for k in range(600):  # each frame carries the trail's line: several kB
+            v.show(moving(7 * k))
+            v.flush()
+        stats = v.sink.stats()
+        assert stats["frames_in"] >= 600 and stats["frames_dropped"] > 0, stats
+        assert stats["frames_out"] + stats["frames_dropped"] == stats["frames_in"], stats
+        # a malformed frame is refused with a message; the view keeps working
+        with pytest.raises(ViewerError, match="malformed"):
+            v.sink.request([b"frame", b"UMF1garbage"])
+        # a browser that reads: the scene, then one frame with every moving node at its latest matrix
+        reader = websocket.create_connection(ws_url, timeout=10)
+        reader.send("not what a viewer page sends")  # logged and dropped by the server
+        wait_until(lambda: v.n_browsers() == 2, "the reading browser to connect")
+        v.show(moving(0))
+        v.flush()
+        got = []
+        from umirobot_edu.viz import frames
+
+        while True:
+            msg = reader.recv()
+            if isinstance(msg, bytes) and msg[:4] == frames.MAGIC:
+                got.append(frames.decode(msg))
+                if len(got) == 2:
+                    break
+        full, live = got
+        names = dict(full.names)
+        assert f"{ROOT}/arm/f5" in names.values() and len(full.ids) >= 7
+        f5 = {names[i]: m for i, m in zip(live.ids.tolist(), live.matrices)}[f"{ROOT}/arm/f5"]
+        np.testing.assert_allclose(f5.reshape(4, 4).T, UMIRobot().frames(moving(0))[5], atol=F32)
+        reader.close()
+        stalled.close()
+
+
+@pytest.mark.parametrize("robot", [UMIRobot(), UMIRobot.paper()], ids=["code-table", "paper-table"])
+def test_the_viewers_flange_is_the_robots_own(robot):
+    """The viewer's two sources of the flange pose (fkine per sample for grasps and the trail, frames per
+    frame for drawing) agree, on both DH tables."""
+    for q in np.random.default_rng(1).uniform(-1.5, 1.5, (100, 5)):
+        np.testing.assert_allclose(robot.fkine(q).as_matrix(), robot.frames(q)[5], atol=1e-12)

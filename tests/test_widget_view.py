@@ -1,9 +1,14 @@
 """The live view over the widget channel (umirobot_edu/ui/widget_view.py).
 
-Without a browser: what crosses the comm is meshcat's own wire format (the
-msgpack bytes the meshcat server puts on its WebSocket, checked against the
-lowered commands the same Viewer hands a CommandLog), a view that appears late
-gets the whole scene, and the transport is the default on JupyterHub.
+Without a browser: the live pose crosses as frames, one comm message with one
+binary buffer each (the transforms that changed, umirobot_edu/viz/frames.py),
+at most max_fps a second (counted on a simulated clock); other drawing is
+meshcat's own wire format (the msgpack bytes the meshcat server puts on its
+WebSocket, checked against the lowered commands the same Viewer hands a
+CommandLog); a view that appears late gets the whole scene and the latest
+matrices; meshcat's bundle crosses once per page, never as widget state;
+what a front end sends that is not a view's hello is dropped with a log line;
+and the transport is the default on JupyterHub.
 
 In a real browser: JupyterLab with Debian's Chromium (Playwright, the fixture
 of tests/test_lab_e2e.py), a notebook that opens the widget view on a "hub"
@@ -21,7 +26,8 @@ import umsgpack
 from test_lab_e2e import CHROMIUM, CHROMIUM_ARGS, DEADLINE_S, lab  # noqa: F401  (lab is a fixture)
 
 from umirobot_edu.ui.widget_view import MeshcatWidget, WidgetSink, widget_viewer
-from umirobot_edu.viz import notebook
+from umirobot_edu.viz import frames, notebook
+from umirobot_edu.viz.frames import FrameBook
 from umirobot_edu.viz.drawing import ROOT, set_property
 from umirobot_edu.viz.sink import CommandLog, ViewerError
 from umirobot_edu.viz.viewer import Viewer
@@ -52,7 +58,14 @@ def _no_uuids(x):
     return x
 
 
-def test_each_batch_is_one_message_of_meshcat_wire_bytes():
+def _frame_transforms(buffer: bytes, book: FrameBook) -> dict[str, np.ndarray]:
+    """path -> 4x4 of a frame's transforms (the names from ``book``, which learns the frame's)."""
+    f = frames.decode(buffer)
+    book.record(f)
+    return {book.paths[i]: m.reshape(4, 4).T.astype(float) for i, m in zip(f.ids.tolist(), f.matrices)}
+
+
+def test_a_frame_is_one_message_of_one_buffer_and_other_drawing_is_meshcat_wire_bytes():
     sink, log = WidgetSink(), CommandLog()
     wire = Wire(sink)
     with Viewer(sink=sink) as v, Viewer(sink=log) as ref:
@@ -61,12 +74,56 @@ def test_each_batch_is_one_message_of_meshcat_wire_bytes():
         log.commands.clear()
         for viewer in (v, ref):
             viewer.show(Q1, gripper=0.3)
-            viewer.set_target_ghost(Q2)
-        assert [m[0]["type"] for m in wire.messages] == ["batch", "batch"]
-        sent = [d for _, buffers in wire.messages for d in _unpack(buffers)]
-        # the bytes are meshcat's own: msgpack of the lowered dict, as viz/server.py frames them
-        assert _no_uuids(sent) == _no_uuids(umsgpack.unpackb(umsgpack.packb(log.commands)))
-        assert {d["type"] for d in sent} >= {"set_transform", "set_object", "set_property"}
+            viewer.set_target_ghost(Q2)  # sends the pending frame first, then its own batch
+        assert [m[0]["type"] for m in wire.messages] == ["frame", "batch"]
+        (_, frame_buffers), (_, batch) = wire.messages
+        assert len(frame_buffers) == 1
+        moved = _frame_transforms(frame_buffers[0], FrameBook())
+        expected = {c["path"]: np.array(c["matrix"]).reshape(4, 4).T for c in log.commands[:7]}
+        assert moved.keys() == expected.keys()  # the 5 moving DH frames and the 2 fingers
+        for path, T in expected.items():
+            np.testing.assert_allclose(moved[path], T, atol=1e-6)  # float32 on the wire
+        # other drawing: meshcat's own bytes, msgpack of the lowered dict, as viz/server.py frames them
+        assert _no_uuids(_unpack(batch)) == _no_uuids(umsgpack.unpackb(umsgpack.packb(log.commands[7:])))
+        assert {d["type"] for d in _unpack(batch)} >= {"set_transform", "set_object", "set_property"}
+
+
+class SimClock:
+    def __init__(self):
+        self.t = 0.0
+
+    def __call__(self) -> float:
+        return self.t
+
+
+def test_a_moving_arm_sends_at_most_max_fps_small_frames_and_nothing_at_rest():
+    clock = SimClock()
+    sink = WidgetSink()
+    wire = Wire(sink)
+    v = Viewer(sink=sink, clock=clock, max_fps=30)
+    wire.messages.clear()
+    for k in range(84 * 5):  # 5 simulated seconds at 84 Hz
+        clock.t += 1 / 84
+        v.show(np.array(Q2) * np.sin(k / 40), gripper=0.5 * np.cos(k / 30))
+    kinds = [m[0]["type"] for m in wire.messages]
+    assert set(kinds) == {"frame"} and len(kinds) <= 30 * 5 + 1 and sink.frames_sent == len(kinds)
+    sizes = [len(b) for _, buffers in wire.messages for b in buffers]
+    assert len(sizes) == len(kinds)  # one buffer per message
+    # 16-byte header, 7 ids and 7 float32 4x4 matrices; the first frame also names the 7 nodes
+    assert max(sizes[1:]) <= FRAME_BOUND_BYTES and sizes[1] == 16 + 7 * (4 + 64), sizes[:3]
+    clock.t += 1.0
+    v.poll_frame()  # the trailing frame: the last pose
+    wire.messages.clear()
+    for _ in range(200):  # at rest
+        clock.t += 1 / 84
+        v.show(v.q, gripper=v.gripper)
+        v.poll_frame()
+    assert wire.messages == []
+    v.close()
+
+
+#: the bound a frame of the moving arm stays under (it is 16 + 7 x 68 = 492 bytes)
+FRAME_BOUND_BYTES = 600
 
 
 def test_a_late_view_gets_the_whole_scene_and_only_it():
@@ -74,30 +131,46 @@ def test_a_late_view_gets_the_whole_scene_and_only_it():
     wire = Wire(sink)
     v = Viewer(sink=sink)
     v.show(Q1)
+    v.flush()
     v.sink.send([set_property(f"{ROOT}/arm", "visible", False)])
     wire.messages.clear()
     sink._on_message(sink.widget, {"type": "hello", "id": "view-1"}, [])
     (content, buffers), = wire.messages
     assert content == {"type": "scene", "to": "view-1"}
-    scene = _unpack(buffers)
+    scene = _unpack(buffers[:-1])
     paths = {d["path"] for d in scene if d["type"] == "set_object"}
     assert any(p.startswith(f"{ROOT}/arm/f5/finger_l") for p in paths), sorted(paths)
-    # the latest transform of frame 5, and the property set after the objects
-    f5 = [d for d in scene if d["type"] == "set_transform" and d["path"] == f"{ROOT}/arm/f5"]
-    assert len(f5) == 1
+    # the latest transform of frame 5 comes in the scene's last buffer: one frame naming every moving node
+    latest = _frame_transforms(buffers[-1], FrameBook())
     expected = v.robot.frames(np.array(Q1))[5]
-    assert np.allclose(np.array(f5[0]["matrix"]).reshape(4, 4).T, expected, atol=1e-6)
+    assert np.allclose(latest[f"{ROOT}/arm/f5"], expected, atol=1e-6) and len(latest) == 7
+    scene = _unpack(buffers[:-1])
     assert {"type": "set_property", "path": f"{ROOT}/arm", "property": "visible", "value": False} in scene
     # a deleted branch is not replayed
     v.clear_trail()
     v.sink.send([notebook_delete(f"{ROOT}/arm")])
     wire.messages.clear()
     sink._on_message(sink.widget, {"type": "hello", "id": "view-2"}, [])
-    assert not [d for d in _unpack(wire.messages[0][1]) if d["path"].startswith(f"{ROOT}/arm")]
-    # noise from the front end is ignored
-    sink._on_message(sink.widget, {"type": "nonsense"}, [])
-    sink._on_message(sink.widget, "not a dict", [])
-    assert len(wire.messages) == 1
+    assert not [d for d in _unpack(wire.messages[0][1][:-1]) if d["path"].startswith(f"{ROOT}/arm")]
+    assert frames.decode(wire.messages[0][1][-1]).ids.size == 0  # nor its latest matrices
+    v.close()
+
+
+def test_what_a_front_end_sends_that_is_not_a_hello_is_dropped_with_a_log_line(caplog):
+    sink = WidgetSink()
+    wire = Wire(sink)
+    v = Viewer(sink=sink)
+    wire.messages.clear()
+    bad = [({"type": "nonsense"}, []), ("not a dict", []), ({"type": "hello", "id": "x" * 10_000}, []),
+           ({"type": "hello", "id": "v", "junk": "y" * 100_000}, []), ({"type": "hello", "id": "v"}, [b"\0" * 10]),
+           ({"type": "hello", "id": 7}, [])]
+    with caplog.at_level("WARNING", logger="umirobot_edu.ui.widget_view"):
+        for content, buffers in bad:
+            sink._on_message(sink.widget, content, buffers)
+    assert wire.messages == [] and sink.front_end_messages_dropped == len(bad)
+    assert sum("dropped a malformed or oversized message" in r.message for r in caplog.records) == len(bad)
+    sink._on_message(sink.widget, {"type": "hello", "id": "view-ok", "page": "p"}, [])  # the view keeps working
+    assert [m[0] for m in wire.messages] == [{"type": "scene", "to": "view-ok"}]
     v.close()
 
 
@@ -122,13 +195,28 @@ def test_closed_sink_refuses_and_static_page_inlines_meshcat():
         widget_viewer(sink=CommandLog())
 
 
-def test_the_front_end_is_meshcats_viewer_from_the_installed_package():
+def test_meshcats_bundle_crosses_once_per_page_and_is_never_widget_state():
+    import json
+
     import meshcat
     from pathlib import Path
 
-    assert "handle_command_bytearray" in str(MeshcatWidget._esm)  # our glue, from ui/static/widget_view.js
-    shipped = (Path(meshcat.__file__).parent / "viewer" / "dist" / "main.min.js").read_text(encoding="utf-8")
-    assert WidgetSink().widget._meshcat_js == shipped
+    esm = str(MeshcatWidget._esm)  # our glue: ui/static/widget_view.js after the frame decoder of viz/frames.py
+    assert "umirobotDecodeFrame" in esm and "handle_command_bytearray" in esm and len(esm) < 20_000
+    shipped = (Path(meshcat.__file__).parent / "viewer" / "dist" / "main.min.js").read_bytes()
+    sinks = [WidgetSink(), WidgetSink()]
+    for sink in sinks:  # what a saved notebook keeps of each viewer: a few kB, not meshcat's 853 kB
+        state = sink.widget.get_state()
+        assert len(json.dumps(state, default=str)) < 30_000, sorted(state)
+    wires = [Wire(sink) for sink in sinks]
+    sinks[0]._on_message(sinks[0].widget, {"type": "hello", "id": "a", "page": "page-1", "bundle": True}, [])
+    (bundle, buffers), scene = wires[0].messages
+    assert bundle == {"type": "bundle", "page": "page-1"} and buffers == [shipped] and scene[0]["type"] == "scene"
+    # another view of the same page (it has the bundle now, or is loading it): the scene only
+    sinks[0]._on_message(sinks[0].widget, {"type": "hello", "id": "b", "page": "page-1", "bundle": True}, [])
+    sinks[1]._on_message(sinks[1].widget, {"type": "hello", "id": "c", "page": "page-1", "bundle": False}, [])
+    assert [m[0]["type"] for m in wires[0].messages[2:] + wires[1].messages] == ["scene", "scene"]
+    assert sinks[0].bundles_sent == 1 and sinks[1].bundles_sent == 0
 
 
 def test_widget_is_the_default_on_a_hub(monkeypatch):

@@ -26,12 +26,13 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Callable
 
 import numpy as np
 
 from umirobot_edu.maths import description
 
-from . import drawing, scene
+from . import scene
 
 __all__ = ["Grasping", "GraspEvent", "DEFAULT_GRASP_RADIUS_M", "DEFAULT_GRASP_BELOW_RAD", "SUPPORT_TOLERANCE_M"]
 
@@ -77,20 +78,31 @@ class Grasping:
         """The grasp point in the base frame for the flange pose ``flange`` (4x4)."""
         return flange[:3, :3] @ self.grasp_point_in_flange + flange[:3, 3]
 
-    def _grasp_commands(self, flange: np.ndarray, gripper: float) -> list:
-        """Grasp, carry or release for the flange pose ``flange`` (4x4) and servo 5's angle ``gripper``."""
+    def _grasp_sample(self, flange: Callable[[], np.ndarray], gripper: float) -> None:
+        """Grasp, carry or release for one drawn sample: ``flange()`` its flange pose (4x4), ``gripper`` servo 5's angle.
+
+        Runs for every sample :meth:`show` is given, so a grasp is never missed
+        between two frames; the objects' new poses go out with the next frame
+        (:meth:`_object_transforms`).
+        """
         closed = gripper < self.grasp_below_rad
-        cmds: list = []
-        if closed and not self._was_closed:
-            self._try_grasp(flange)
-        elif not closed and self._was_closed and self._held is not None:
-            cmds += self._release(flange)
-        if closed and self._held is not None:
-            placed = self._placed[self._held]
-            placed.T = flange @ self._held_in_flange
-            cmds.append(drawing.set_transform(self._objects[self._held], placed.T))
+        if closed != self._was_closed or (closed and self._held is not None):
+            F = flange()
+            if closed and not self._was_closed:
+                self._try_grasp(F)
+            elif not closed and self._held is not None:
+                self._release(F)
+            if closed and self._held is not None:
+                self._placed[self._held].T = F @ self._held_in_flange
         self._was_closed = closed
-        return cmds
+
+    def _grasp_needs_flange(self, gripper: float) -> bool:
+        """Whether :meth:`_grasp_sample` will need the flange pose for this sample (held, or an edge)."""
+        return self._held is not None or (gripper < self.grasp_below_rad) != self._was_closed
+
+    def _object_transforms(self) -> list[tuple[str, np.ndarray]]:
+        """(path, pose) of every placed scene object; a frame sends those that changed (carried, put down)."""
+        return [(self._objects[name], placed.T) for name, placed in self._placed.items() if name in self._objects]
 
     def _try_grasp(self, flange: np.ndarray) -> None:
         p = self.grasp_point(flange)
@@ -116,7 +128,7 @@ class Grasping:
                 best, on = top, other
         return best, on
 
-    def _release(self, flange: np.ndarray) -> list:
+    def _release(self, flange: np.ndarray) -> None:
         name = self._held
         placed = self._placed[name]
         carried = flange @ self._held_in_flange
@@ -133,4 +145,3 @@ class Grasping:
         self._held, self._held_in_flange = None, None
         p = placed.T[:3, 3]
         self.grasp_events.append(GraspEvent("release", name, (float(p[0]), float(p[1]), float(p[2])), on))
-        return [drawing.set_transform(self._objects[name], placed.T)]

@@ -12,7 +12,7 @@ with ``H`` the rotation by ``theta`` about the line through ``hinge_point``
 along ``hinge_axis`` (right-handed). A part without ``hinge_axis`` never moves.
 
 :class:`GripperMounting` is the part of :class:`~umirobot_edu.viz.viewer.Viewer`
-that attaches them; the class using it provides ``_sink``, ``_lock``,
+that attaches them; the class using it provides ``_send(commands)``, ``_lock``,
 ``_gripper``, ``model`` and ``_check_open()``.
 """
 from __future__ import annotations
@@ -198,12 +198,12 @@ class GripperMounting:
                 paths.append(f"{FLANGE}/{sub}")
             if hide_default_gripper:
                 cmds += self._hide_default_gripper()
-            self._sink.send(cmds)
+        self._send(cmds)  # outside the lock: sending waits for the frame being delivered, which takes the lock
         return paths
 
-    def _gripper_part_commands(self, gripper: float) -> list:
-        """The moving parts' transforms at servo 5's angle ``gripper`` (none for a rigid gripper)."""
-        return [drawing.set_transform(f"{FLANGE}/{sub}", part.pose(gripper)) for sub, part in self._moving_parts.items()]
+    def _gripper_part_transforms(self, gripper: float) -> list[tuple[str, np.ndarray]]:
+        """(path, pose) of the moving parts at servo 5's angle ``gripper`` (none for a rigid gripper)."""
+        return [(f"{FLANGE}/{sub}", part.pose(gripper)) for sub, part in self._moving_parts.items()]
 
     def gripper_part_poses(self, gripper: float) -> dict[str, np.ndarray]:
         """Sub-path under the flange -> 4x4 pose of every moving part at ``gripper`` (for animations)."""

@@ -3,8 +3,8 @@
 :class:`SceneObjects` is the part of :class:`~umirobot_edu.viz.viewer.Viewer`
 that places named objects under ``/meshcat/umirobot/scene``; the shapes come
 from :mod:`umirobot_edu.viz.drawing`, the sizes and colours from
-:mod:`umirobot_edu.viz.scene`. A class using it provides ``_sink`` (a
-:class:`~umirobot_edu.viz.sink.CommandSink`) and ``_check_open()``.
+:mod:`umirobot_edu.viz.scene`. A class using it provides ``_send(commands)`` (to its
+:class:`~umirobot_edu.viz.sink.CommandSink`, after the pending frame) and ``_check_open()``.
 """
 from __future__ import annotations
 
@@ -68,7 +68,7 @@ class SceneObjects:
     def _add_object(self, name: str, parts: list, T: np.ndarray, placed: Placed | None = None) -> str:
         self._check_open()
         path = f"{ROOT}/scene/{name}"
-        self._sink.send(drawing.object_commands(path, parts, T))
+        self._send(drawing.object_commands(path, parts, T))
         self._objects[name] = path
         self._placed[name] = placed if placed is not None else Placed(T, 0.0, 0.0, ("circle", 0.0), False)
         return name
@@ -137,7 +137,7 @@ class SceneObjects:
         self._check_open()
         if name not in self._objects:
             raise ValueError(f"no scene object named {name!r}; objects: {sorted(self._objects)}")
-        self._sink.send([drawing.delete(self._objects.pop(name))])
+        self._send([drawing.delete(self._objects.pop(name))])
         self._boxes.pop(name, None)
         self._placed.pop(name, None)
         self._forget_held(name)

@@ -12,7 +12,12 @@ or it receives SIGTERM. Compared with meshcat's own ``zmqserver`` it
   watchdog polls ``getppid()``, and on Linux ``PR_SET_PDEATHSIG`` delivers
   SIGTERM at once when the parent is killed;
 * accepts a ``batch`` command (one zmq round trip carrying many meshcat
-  commands), so the whole arm is redrawn with one request per frame;
+  commands), and a ``frame`` (:mod:`umirobot_edu.viz.frames`: the
+  transforms that changed, packed), which goes to each browser as **one**
+  WebSocket message;
+* never queues frames for a browser that stops reading (a closed tab, a
+  stalled network): while its previous frame is still unsent, the next is
+  dropped, and the first frame it can take again carries every node;
 * serves ``/viewer/``, a page that opens its WebSocket relative to its own
   URL, so it also works behind jupyter-server-proxy (meshcat's page always
   connects to ``ws://<host>/``).
@@ -37,10 +42,17 @@ import warnings
 from pathlib import Path
 from typing import Sequence
 
+import json
+import logging
+import socket
+
 import umsgpack
 import zmq
 
+from .frames import FRAME_JS, FrameBook, FrameError, decode as decode_frame, transform_message
 from .sink import CommandSink, MeshcatCommand, ViewerError
+
+log = logging.getLogger(__name__)
 
 VIEWER_PAGE = """<!DOCTYPE html>
 <html>
@@ -50,8 +62,24 @@ VIEWER_PAGE = """<!DOCTYPE html>
 <body>
 <div id="meshcat-pane"></div>
 <script src="../static/main.min.js"></script>
+<script>""" + FRAME_JS + """</script>
 <script>
   var viewer = new MeshCat.Viewer(document.getElementById("meshcat-pane"));
+  // a message is a frame (our magic "UMF1": the transforms that changed) or one meshcat command
+  var paths = new Map();
+  window.umirobotFrames = 0;  // frames applied: read by the tests and benchmarks
+  viewer.handle_command_message = function (msg) {
+    viewer.num_messages_received++;
+    var data = msg.data;
+    if (data.byteLength >= 4 && new DataView(data).getUint32(0, true) === 0x31464d55) {
+      var frame = umirobotDecodeFrame(data);
+      if (frame === null) { console.warn("umirobot viewer: a malformed frame was dropped"); return; }
+      umirobotApplyFrame(viewer, paths, frame);
+      window.umirobotFrames++;
+    } else {
+      viewer.handle_command_bytearray(new Uint8Array(data));
+    }
+  };
   // the WebSocket lives at the server's root, i.e. this page's URL minus "viewer/..."
   var base = location.pathname.replace(/viewer\\/[^/]*$/, "");
   var scheme = location.protocol === "https:" ? "wss://" : "ws://";
@@ -60,6 +88,10 @@ VIEWER_PAGE = """<!DOCTYPE html>
 </body>
 </html>
 """
+#: a browser's WebSocket send buffer: small, so a browser that stops reading has frames dropped, not buffered
+WS_SEND_BUFFER_BYTES = 256 * 1024
+#: what a browser may send us (meshcat's page sends nothing we use): larger messages close its socket
+WS_MAX_INCOMING_BYTES = 64 * 1024
 
 #: meshcat's command names, the ones a batch may carry
 BATCHABLE = ("set_transform", "set_object", "delete", "set_property", "set_animation")
@@ -84,6 +116,7 @@ def _make_bridge(host: str):
     import tornado.ioloop
     import tornado.netutil
     import tornado.web
+    import tornado.websocket
     import zmq
     from meshcat.servers import zmqserver
     from meshcat.servers.tree import SceneTree, find_node
@@ -94,20 +127,54 @@ def _make_bridge(host: str):
             self.set_header("Cache-Control", "no-store")
             self.write(VIEWER_PAGE)
 
+    class BrowserSocket(zmqserver.WebSocketHandler):
+        """One browser's WebSocket: at most one frame in flight; a frame it cannot take yet is dropped."""
+
+        def open(self):
+            self.frame_in_flight = None
+            self.missed_frame = False
+            with contextlib.suppress(OSError, AttributeError):  # a small buffer: a stalled reader drops frames
+                self.stream.socket.setsockopt(socket.SOL_SOCKET, socket.SO_SNDBUF, WS_SEND_BUFFER_BYTES)
+            self.bridge.websocket_pool.add(self)
+            self.bridge.send_scene(self)
+
+        def on_message(self, message):
+            # meshcat's page sends nothing we use: never let a browser's bytes break the server
+            log.warning("viewer server: dropped a %d-byte message from a browser", len(message))
+
+        def on_close(self):
+            self.bridge.websocket_pool.discard(self)
+
+        def send_frame(self, data: bytes, commands: list[bytes]) -> bool:
+            if self.frame_in_flight is not None and not self.frame_in_flight.done():
+                self.missed_frame = True  # the next frame it takes carries every node
+                return False
+            if self.missed_frame:
+                data, self.missed_frame = self.bridge.book.full(commands), False
+            try:
+                self.frame_in_flight = self.write_message(data, binary=True)
+            except tornado.websocket.WebSocketClosedError:
+                self.bridge.websocket_pool.discard(self)
+                return False
+            return True
+
     class Bridge(zmqserver.ZMQWebSocketBridge):
-        """meshcat's bridge on OS-chosen ports, plus ``batch`` and ``/viewer/``."""
+        """meshcat's bridge on OS-chosen ports, plus ``batch``, ``frame`` and ``/viewer/``."""
 
         def __init__(self, host: str):  # noqa: D401 - deliberately not calling super().__init__
             self.host = host
             self.websocket_pool = set()
             self.tree = SceneTree()
+            self.book = FrameBook()
+            self.stats = {"frames_in": 0, "frames_out": 0, "frames_dropped": 0}
             self.app = tornado.web.Application(
                 [
                     (r"/viewer/?", ViewerPageHandler),
                     (r"/static/(.*)", zmqserver.StaticFileHandlerNoCache,
                      {"path": zmqserver.VIEWER_ROOT, "default_filename": zmqserver.VIEWER_HTML}),
-                    (r"/", zmqserver.WebSocketHandler, {"bridge": self}),
-                ]
+                    (r"/", BrowserSocket, {"bridge": self}),
+                ],
+                websocket_max_message_size=WS_MAX_INCOMING_BYTES,
             )
             self.ioloop = tornado.ioloop.IOLoop.current()
             self.zmq_socket, self.zmq_stream, _ = self.setup_zmq(f"tcp://{host}:*")
@@ -118,14 +185,17 @@ def _make_bridge(host: str):
             self.fileserver_port = sockets[0].getsockname()[1]
             self.web_url = f"http://{host}:{self.fileserver_port}/static/"
 
-        def _apply(self, cmd: str, path_bytes: bytes, data: bytes) -> None:
+        def _apply(self, cmd: str, path_bytes: bytes, data: bytes, broadcast: bool = True) -> None:
             # the same bookkeeping as meshcat's handle_zmq, without the reply
-            path = [p for p in path_bytes.decode("utf-8").split("/") if p]
+            path_str = path_bytes.decode("utf-8")
+            path = [p for p in path_str.split("/") if p]
             node = find_node(self.tree, path)
             cache_hit = cmd == "set_object" and node.object is not None and node.object == data
-            if not cache_hit:
-                for websocket in self.websocket_pool:
+            if broadcast and not cache_hit:
+                for websocket in list(self.websocket_pool):
                     websocket.write_message(data, binary=True)
+            if cmd in ("set_transform", "delete") and broadcast:
+                self.book.forget(path_str)  # newer than any frame's matrix for that subtree
             if cmd == "set_transform":
                 node.transform = data
             elif cmd == "set_object":
@@ -142,8 +212,46 @@ def _make_bridge(host: str):
                 else:
                     self.tree = SceneTree()
 
+        def send_scene(self, websocket):
+            super().send_scene(websocket)
+            # the names and latest matrices of every node frames move: the frames after this one name nothing new
+            websocket.write_message(self.book.full(), binary=True)
+
+        def _sync_tree(self) -> None:
+            # frames keep the latest matrices in the book (no msgpack per frame); a static page needs them
+            for node_id, m in self.book.latest.items():
+                path = self.book.paths[node_id]
+                find_node(self.tree, [p for p in path.split("/") if p]).transform = transform_message(path, m)
+
+        def _frame(self, data: bytes) -> None:
+            try:
+                frame = decode_frame(data)
+                commands = [(umsgpack.unpackb(c), c) for c in frame.commands]
+                if not all(isinstance(d, dict) and d.get("type") in BATCHABLE and isinstance(d.get("path"), str)
+                           for d, _ in commands):
+                    raise FrameError("a frame may carry only meshcat's drawing commands")
+                self.book.record(frame)
+            except (FrameError, umsgpack.UnpackException, ValueError) as exc:
+                log.warning("viewer server: dropped a malformed frame (%s)", exc)
+                self.zmq_socket.send(f"error: a malformed frame ({exc})".encode())
+                return
+            for d, c in commands:
+                self._apply(d["type"], d["path"].encode(), c, broadcast=False)
+            self.stats["frames_in"] += 1
+            for websocket in list(self.websocket_pool):
+                sent = websocket.send_frame(data, frame.commands)
+                self.stats["frames_out" if sent else "frames_dropped"] += 1
+            self.zmq_socket.send(b"ok")
+
         def handle_zmq(self, frames):
-            if frames and frames[0] == b"batch":
+            if frames and frames[0] == b"frame" and len(frames) == 2:
+                self._frame(frames[1])
+            elif frames and frames[0] == b"stats":
+                self.zmq_socket.send(json.dumps(dict(self.stats, clients=len(self.websocket_pool))).encode())
+            elif frames and frames[0] == b"get_scene":
+                self._sync_tree()
+                super().handle_zmq(frames)
+            elif frames and frames[0] == b"batch":
                 body = frames[1:]
                 if len(body) % 3:
                     self.zmq_socket.send(b"error: a batch needs (type, path, data) triples")
@@ -206,6 +314,7 @@ class MeshcatServer(CommandSink):
         self.viewer_url = f"http://{host}:{self.port}/viewer/"
         self._context = zmq.Context.instance()
         self._socket = None
+        self._book = FrameBook()  # the node ids of frames; the server process learns them from the frames
         self._connect()
 
     def _read_urls(self, timeout: float) -> dict[str, str]:
@@ -303,6 +412,29 @@ class MeshcatServer(CommandSink):
         for c in commands:
             frames += self._frames(c)
         self.request(frames)
+
+    def send_frame(self, transforms, commands: Sequence[MeshcatCommand] = ()) -> None:
+        """Send one frame (:mod:`umirobot_edu.viz.frames`): one round trip, one WebSocket message per browser."""
+        packed = [umsgpack.packb(c.lower()) for c in commands]
+        with self._lock:
+            data = self._book.encode(transforms, packed)
+            try:
+                self.request([b"frame", data])
+            except ViewerError:
+                self._book = FrameBook()  # the server may not have learnt the names: name every node again
+                raise
+
+    def check(self) -> None:
+        """Raise :class:`ViewerError` when the server process is gone (a cheap check, no request)."""
+        if self._socket is None:
+            raise ViewerError("the meshcat server was stopped; create a new Viewer()")
+        code = self.process.poll()
+        if code is not None:
+            raise ViewerError(f"the meshcat server exited (code {code}); create a new Viewer()")
+
+    def stats(self) -> dict:
+        """The server's frame counters: frames received, sent to browsers, dropped for browsers not reading."""
+        return json.loads(self.request([b"stats"]))
 
     def send_each(self, commands: Sequence[MeshcatCommand]) -> None:
         """Send commands one request each, as meshcat-python does (the benchmark's reference)."""

@@ -53,6 +53,18 @@ class CommandSink(ABC):
     def close(self) -> None:
         """Release the transport; sending afterwards raises :class:`ViewerError`. Safe to call twice."""
 
+    def send_frame(self, transforms: Sequence[tuple[str, Any]], commands: Sequence[MeshcatCommand] = ()) -> None:
+        """Deliver one frame: ``transforms`` ((path, 4x4) of the nodes that moved), then ``commands``, as one message.
+
+        The default sends them as ``set_transform`` commands in one :meth:`send`.
+        """
+        from .drawing import set_transform
+
+        self.send([set_transform(path, T) for path, T in transforms] + list(commands))
+
+    def check(self) -> None:
+        """Raise :class:`ViewerError` if this sink can no longer deliver (closed, its process gone); cheap."""
+
     def scene_html(self) -> str:
         """A self-contained HTML page of the scene drawn so far, if this sink keeps one."""
         raise ViewerError(f"{type(self).__name__} keeps no copy of the scene, so it cannot export a static page")
@@ -85,6 +97,10 @@ class CommandLog(CommandSink):
             self.commands += lowered
             if self.max_commands is not None and len(self.commands) > self.max_commands:
                 del self.commands[: len(self.commands) - self.max_commands]
+
+    def check(self) -> None:
+        if self._closed:
+            raise ViewerError("this CommandLog is closed")
 
     def close(self) -> None:
         self._closed = True

@@ -8,7 +8,12 @@
     viewer.show([0, 0.5, -0.5, 0, 0.3], gripper=0.4)
 
 The viewer builds meshcat's own commands (:mod:`umirobot_edu.viz.drawing`)
-and hands each frame to a command sink (:mod:`umirobot_edu.viz.sink`). By
+and hands them to a command sink (:mod:`umirobot_edu.viz.sink`). The live
+pose is drawn at the display's rate, not the caller's: :meth:`Viewer.show`
+records the latest pose and returns in microseconds, and at most ``max_fps``
+frames a second (30 by default) carry the transforms that changed, one
+message each (:mod:`umirobot_edu.viz.pacing`, :mod:`umirobot_edu.viz.frames`);
+an arm at rest sends nothing. A recording still keeps every sample. By
 default the sink is this kernel's meshcat server process
 (:mod:`umirobot_edu.viz.server`), shared by every :class:`Viewer` of the kernel,
 on ports the OS picks (``Viewer(new_server=True)`` starts a private one). It
@@ -29,6 +34,7 @@ from __future__ import annotations
 import contextlib
 import math
 import threading
+import warnings
 import weakref
 import webbrowser
 from collections import deque
@@ -44,6 +50,11 @@ from .follow import Follower
 from .grasping import Grasping
 from .gripper import GripperMounting
 from .objects import SceneObjects
+from .pacing import FramePacer
+
+with warnings.catch_warnings():  # meshcat imports zmq.eventloop.ioloop, deprecated in pyzmq 17+
+    warnings.simplefilter("ignore", DeprecationWarning)
+    from meshcat.commands import Delete, SetTransform
 from .notebook import NotebookView, browser_url, detect_mode, transport
 from .server import MeshcatServer, forget_shared_server, shared_server
 from .sink import CommandSink, ViewerError
@@ -79,11 +90,19 @@ class Viewer(Grasping, GripperMounting, SceneObjects):
     sink : CommandSink, optional
         Where to send the drawing instead of a meshcat server (then there is
         no live page: ``url`` and ``n_browsers()`` raise :class:`ViewerError`).
+    max_fps : float
+        The most frames a second the live pose is sent at (0 < max_fps <= 1000);
+        :meth:`show` at any higher rate only records the latest pose.
+    clock : callable, optional
+        The frame pacer's clock (seconds). Default: the monotonic clock, and a
+        thread sends the frames. A clock of one's own (a simulated one, in
+        tests) sends due frames in :meth:`show` and :meth:`poll_frame` instead.
     """
 
     def __init__(self, robot=None, open_browser: bool = False, *, new_server: bool = False,
                  show_frames: bool = False, trail: bool = False, trail_length: int = 500,
-                 mode: str | None = None, height: int = 480, sink: CommandSink | None = None):
+                 mode: str | None = None, height: int = 480, sink: CommandSink | None = None,
+                 max_fps: float = 30.0, clock=None):
         if robot is None:
             from umirobot_edu.maths.umirobot import UMIRobot
 
@@ -110,7 +129,13 @@ class Viewer(Grasping, GripperMounting, SceneObjects):
         if new_server:  # a private server goes when its Viewer is garbage collected
             weakref.finalize(self, self._server.stop)
         self._closed = False
-        self._lock = threading.RLock()
+        self._lock = threading.RLock()  # the drawn state: q, gripper, trail, objects
+        # one delivery at a time, in the order built: a frame, then the commands drawn after it
+        self._send_lock = threading.RLock()
+        self._frame_error: BaseException | None = None
+        self._pacer = FramePacer(self._send_frame, max_fps, clock, on_error=self._frame_failed)
+        self._views_have: dict[str, bytes] = {}  # path -> float32 matrix the views were last sent
+        self._trail_dirty = False
         self._q = np.zeros(robot.n)
         self._gripper = 0.0
         self._show_frames = bool(show_frames)
@@ -134,6 +159,82 @@ class Viewer(Grasping, GripperMounting, SceneObjects):
     def _check_open(self) -> None:
         if self._closed:
             raise ViewerError("this Viewer is closed; create a new one with Viewer()")
+        error, self._frame_error = self._frame_error, None
+        if error is not None:  # the frame thread failed: say so at the student's next call
+            raise ViewerError(f"drawing the last frame failed: {error}") from error
+        self._sink.check()
+
+    def _frame_failed(self, error: BaseException) -> None:
+        self._frame_error = error
+
+    def _send(self, commands: list) -> None:
+        """Deliver ``commands`` now, after the pending frame (so they apply on top of the latest pose)."""
+        with self._send_lock:
+            self._pacer.flush()
+            self._sink.send(commands)
+            # what they set or delete is no longer what the views were sent by frames: send it again
+            moved = [c.path.lower() for c in commands if isinstance(c, (SetTransform, Delete))]
+            if moved:
+                with self._lock:
+                    for path in moved:
+                        prefix = path.rstrip("/") + "/"
+                        for known in [k for k in self._views_have if k == path or k.startswith(prefix)]:
+                            del self._views_have[known]
+
+    def _frame_transforms(self, q: np.ndarray, gripper: float) -> list[tuple[str, np.ndarray]]:
+        """(path, pose) of every node a frame may move: 5 DH frames, 2 fingers, moving gripper parts, objects."""
+        frames = self.robot.frames(q)  # the robot's own kinematics, once per frame sent (frame 0 never moves)
+        left, right = self.model.finger_transforms(gripper)
+        return ([(f"{ARM}/f{i}", frames[i]) for i in range(1, 6)]
+                + [(f"{ARM}/f5/finger_l", left), (f"{ARM}/f5/finger_r", right)]
+                + self._gripper_part_transforms(gripper))
+
+    def _send_frame(self) -> bool:
+        """Build the frame of what changed since the last one and deliver it (the pacer calls this)."""
+        with self._send_lock:
+            with self._lock:
+                q, g = self._q, self._gripper
+                trail = list(self._trail) if self._trail_dirty and len(self._trail) >= 2 else None
+                self._trail_dirty = False
+            entries = self._frame_transforms(q, g)  # the kinematics, outside the lock: show() never waits for it
+            with self._lock:
+                entries += self._object_transforms()
+                changed = []
+                for path, T in entries:
+                    key = np.asarray(T, dtype="<f4").tobytes()
+                    if self._views_have.get(path) != key:
+                        self._views_have[path] = key
+                        changed.append((path, T))
+            commands = [] if trail is None else [drawing.trail_command(trail)]
+            if not changed and not commands:
+                return False
+            try:
+                self._sink.send_frame(changed, commands)
+            except BaseException:
+                with self._lock:
+                    self._views_have.clear()  # unknown what arrived: send every node next time
+                raise
+            return True
+
+    def poll_frame(self) -> bool:
+        """Send the pending frame if it is due by the pacer's clock (with a clock of one's own); whether it went out."""
+        return self._pacer.poll()
+
+    def flush(self) -> None:
+        """Send the pending frame now, due or not (``static_html`` and every other drawing call do this first)."""
+        self._check_open()
+        with self._send_lock:
+            self._pacer.flush()
+
+    @property
+    def max_fps(self) -> float:
+        """The most frames a second the live pose is sent at."""
+        return self._pacer.max_fps
+
+    @property
+    def frames_sent(self) -> int:
+        """Frames delivered to the sink so far (each one message)."""
+        return self._pacer.frames_sent
 
     def _check_q(self, q) -> np.ndarray:
         if isinstance(q, np.ndarray) and q.shape == (self.robot.n,) and q.dtype.kind == "f" and np.all(np.isfinite(q)):
@@ -153,36 +254,46 @@ class Viewer(Grasping, GripperMounting, SceneObjects):
         return value
 
     def show(self, q, gripper: float | None = None) -> None:
-        """Draw the arm at configuration ``q`` (radians, (5,)); all links move in one message.
+        """Draw the arm at configuration ``q`` (radians, (5,)): record it; the next frame draws it.
 
+        Returns in microseconds: a frame goes out at most ``max_fps`` times a
+        second with whatever changed (all links in one message), and the last
+        pose always reaches the view. A pose equal to the one drawn sends nothing.
         ``gripper`` is servo 5's angle in radians (-pi/2 closed .. +pi/2 open);
         ``None`` keeps the last one. Angles outside the joint limits are drawn
         as given. Closing the gripper around a scene object picks it up and
-        opening puts it down (:mod:`umirobot_edu.viz.grasping`).
+        opening puts it down (:mod:`umirobot_edu.viz.grasping`), judged on every
+        sample, not only on those a frame shows. A recording keeps every sample.
         """
         self._check_open()
         arr = self._check_q(q)
         g_val = self._gripper if gripper is None else self._check_gripper(gripper)
         with self._lock:
-            self._q, self._gripper = arr.copy(), g_val
-            frames = self.robot.frames(arr)
-            # frame 0 never moves: a whole-arm update is the 5 moving frames and the 2 fingers
-            cmds = drawing.pose_commands(frames, self.model, ARM, g_val, with_base=False)
-            cmds += self._gripper_part_commands(g_val) + self._grasp_commands(frames[5], g_val)
-            if self._trail_on:
-                cmds += self._trail_commands(frames[5][:3, 3])
             if self._recorder is not None:
                 self._recorder.add(arr, g_val)
-            self._sink.send(cmds)
+            moved = g_val != self._gripper or not np.array_equal(arr, self._q)
+            if moved:
+                self._q, self._gripper = arr.copy(), g_val
+                if self._trail_on or self._grasp_needs_flange(g_val):  # only then the kinematics per sample
+                    flange = self.robot.fkine(arr).as_matrix()  # the flange alone: the generated code
+                    self._grasp_sample(lambda: flange, g_val)
+                    if self._trail_on:
+                        self._trail_add(flange[:3, 3])
+                else:
+                    self._was_closed = g_val < self.grasp_below_rad
+        if moved:
+            self._pacer.mark()
 
     @property
     def q(self) -> np.ndarray:
-        """The configuration drawn last."""
-        return self._q.copy()
+        """The configuration drawn last (read under the viewer's lock: never half of a show)."""
+        with self._lock:
+            return self._q.copy()
 
     @property
     def gripper(self) -> float:
-        return self._gripper
+        with self._lock:
+            return self._gripper
 
     @property
     def show_frames(self) -> bool:
@@ -192,16 +303,15 @@ class Viewer(Grasping, GripperMounting, SceneObjects):
     def show_frames(self, value: bool) -> None:
         self._check_open()
         self._show_frames = bool(value)
-        self._sink.send(drawing.axes_visibility(ARM, self._show_frames))
+        self._send(drawing.axes_visibility(ARM, self._show_frames))
 
     # -- trail ------------------------------------------------------------------------------
-    def _trail_commands(self, point: np.ndarray) -> list:
+    def _trail_add(self, point: np.ndarray) -> None:
+        # every sample adds its point; the next frame sends the line (one command, however many points came)
         if self._trail and np.linalg.norm(self._trail[-1] - point) < drawing.TRAIL_MIN_STEP_M:
-            return []
+            return
         self._trail.append(np.array(point, dtype=float))
-        if len(self._trail) < 2:
-            return []
-        return [drawing.trail_command(self._trail)]
+        self._trail_dirty = True
 
     @property
     def trail(self) -> bool:
@@ -216,8 +326,10 @@ class Viewer(Grasping, GripperMounting, SceneObjects):
     def clear_trail(self) -> None:
         """Forget and erase the flange's path."""
         self._check_open()
-        self._trail.clear()
-        self._sink.send([drawing.delete(f"{ROOT}/trail")])
+        with self._lock:
+            self._trail.clear()
+            self._trail_dirty = False
+        self._send([drawing.delete(f"{ROOT}/trail")])
 
     # -- ghost -------------------------------------------------------------------------------
     def set_target_ghost(self, target=None, gripper: float = 0.0) -> None:
@@ -233,7 +345,7 @@ class Viewer(Grasping, GripperMounting, SceneObjects):
         """
         self._check_open()
         if target is None:
-            self._sink.send([drawing.set_property(GHOST, "visible", False),
+            self._send([drawing.set_property(GHOST, "visible", False),
                              drawing.set_property(GHOST_POSE, "visible", False)])
             return
         if hasattr(target, "as_matrix"):
@@ -247,11 +359,11 @@ class Viewer(Grasping, GripperMounting, SceneObjects):
             self._ghost_built = True
             cmds += drawing.pose_commands(self.robot.frames(arr), self.model, GHOST, g_val)
             cmds += [drawing.set_property(GHOST, "visible", True), drawing.set_property(GHOST_POSE, "visible", False)]
-            self._sink.send(cmds)
+            self._send(cmds)
             return
         T = scene.target_transform(arr)  # a pose or a position, else a clear error
         cmds = drawing.ghost_pose_commands(self.model, GHOST_POSE, T, gripper, marker=arr.shape == (3,))
-        self._sink.send(cmds + [drawing.set_property(GHOST, "visible", False)])
+        self._send(cmds + [drawing.set_property(GHOST, "visible", False)])
 
     # -- a student's gripper: attach_gripper_stl, attach_gripper (umirobot_edu.viz.gripper) -----------
     # -- grasping scene objects: held, grasp_events (umirobot_edu.viz.grasping) -------------------------
@@ -331,14 +443,14 @@ class Viewer(Grasping, GripperMounting, SceneObjects):
         self._check_open()
         if gripper is None and not isinstance(trajectory, Recording):
             gripper = self._gripper
-        self._sink.send([animation_command(self.robot, self.model, trajectory, gripper, fps=fps,
+        self._send([animation_command(self.robot, self.model, trajectory, gripper, fps=fps,
                                            repetitions=repetitions, prefix=ARM,
                                            gripper_parts=self.gripper_part_poses)])
 
     # -- export -------------------------------------------------------------------------------------
     def static_html(self) -> str:
-        """A self-contained HTML page of the scene (three.js inlined; works offline)."""
-        self._check_open()
+        """A self-contained HTML page of the scene (three.js inlined; works offline), the latest pose included."""
+        self.flush()
         return self._sink.scene_html()
 
     def save_html(self, path, overwrite: bool = False) -> Path:
@@ -407,6 +519,7 @@ class Viewer(Grasping, GripperMounting, SceneObjects):
             return
         self.stop_following()
         self._closed = True
+        self._pacer.stop()
         self._sink.close()
         if self._server is not None:
             forget_shared_server(self._server)
