@@ -48,9 +48,10 @@ def shipped_lines(folder: str, tmp: Path) -> dict[str, str]:
 def violations(course: Course, tmp: Path) -> list[str]:
     """``N ships M's solution line before M is due`` for every such line."""
     found = []
-    for n in course.assessments:
+    assignments = course.of_kind("assignment")  # quizzes and the challenge ship no files of an assignment
+    for n in assignments:
         shipped = shipped_lines(n.id, tmp)
-        for m in course.assessments:
+        for m in assignments:
             if m.id == n.id or m.due <= n.release:
                 continue  # its own, or due by the time N opens: allowed
             for line in sorted(solution_lines(m.id) & set(shipped)):

@@ -530,3 +530,26 @@ def test_gradescope_refuses_to_run_student_code_as_root(tmp_path, monkeypatch):
     data = json.loads((tmp_path / "results" / "results.json").read_text())
     assert data["score"] == 0 and "misconfigured" in data["output"] and "as root" in data["output"]
     assert not (tmp_path / "ran").exists()
+
+
+def test_every_student_version_ends_with_the_submit_cell_and_the_grader_never_runs_it(tmp_path):
+    """The Hand in cell students get (it uploads on a hub, zips on a laptop) is skipped by the grader: a graded
+    notebook that carries it, or whose copy of it would fail loudly if run, keeps full marks."""
+    from umirobot_edu.instructor.grading.commands import SUBMIT_TAGS, student_notebook, submit_cells
+    from umirobot_edu.instructor.grading.runner import read_code_cells
+
+    student = student_notebook(Assignment.load(A01))
+    text, code = student.cells[-2:]
+    assert text.cell_type == "markdown" and "umirobot-edu handin" in text.source
+    assert "submit_button('01_servo_maths')" in code.source and set(SUBMIT_TAGS) <= set(code.metadata["tags"])
+    assert student_notebook(Assignment.load(A01)) == student  # ids fixed: the same file every time
+    solved = nbformat.read(str(A01 / "01_servo_maths.ipynb"), as_version=4)
+    cells = submit_cells("01_servo_maths", {c.get("id") for c in solved.cells})
+    cells[1].source = "raise SystemExit('the grader ran the Submit cell')\n" + cells[1].source
+    solved.cells += cells
+    sub = tmp_path / "carol.ipynb"
+    nbformat.write(solved, str(sub))
+    assert len(solved.cells) - 1 not in {i for i, _ in read_code_cells(sub)}
+    (result,) = grade(A01, [sub], tmp_path / "out", **FAST)
+    assert result.score == result.max_score == 21, result.notes
+    assert not [n for n in result.notes if "Submit" in n or "SystemExit" in n], result.notes

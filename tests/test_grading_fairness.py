@@ -377,7 +377,10 @@ def test_padded_cell_start_messages_cost_the_attacker_only(attack_batch, run, mo
     assert len(refused) == ATTACK_CELLS, notes[:3000]
     assert "ATTACK padded_cell_start: cell" in notes
     replies = [t.output for t in attacker.tests if t.name == "test_counts_to_volts"]
-    assert replies and "counts_to_volts(1023)" in replies[0], replies  # its padded reply got it nothing
+    # its padded reply got it nothing: a wrong answer, or (its padding slows it, on a loaded machine) its own
+    # time limit used up; either way the honest submissions above lost nothing to it
+    assert replies and ("counts_to_volts(1023)" in replies[0]
+                        or "the test's time limit was used up" in replies[0]), replies
     # the batch's one reference and its cache served every submission: each value computed once
     assert len(references) == 1 and references[0].cache
     assert len(computed) == len(references[0].cache) < len(asked), (len(computed), len(asked))

@@ -229,3 +229,88 @@ def test_hub_modules_import_no_robot_package():
                 parts = name.split(".")
                 assert not (parts[0] == "umirobot_edu" and len(parts) > 1 and parts[1] in robot), (path, name)
                 assert parts[0] != "ipywidgets", (path, name)
+
+
+# -- the demo's first start: configurable-http-proxy, and the state it keeps --------------------------
+def _fake_npm(folder: Path) -> Path:
+    """An ``npm`` that records its arguments and installs a stand-in proxy where npm would (``--prefix``)."""
+    npm = folder / "npm"
+    npm.write_text("#!/bin/sh\necho \"$@\" >> \"$(dirname \"$0\")/npm.args\"\n"
+                   "while [ \"$1\" != --prefix ]; do shift; done\n"
+                   "mkdir -p \"$2/node_modules/.bin\" && printf '#!/bin/sh\\n' > \"$2/node_modules/.bin/"
+                   "configurable-http-proxy\" && chmod +x \"$2/node_modules/.bin/configurable-http-proxy\"\n")
+    npm.chmod(0o755)
+    return npm
+
+
+def test_the_hubs_first_start_installs_the_proxy_with_npm_and_says_so(tmp_path, monkeypatch):
+    from umirobot_edu.instructor.hub import demo
+
+    bin_dir = tmp_path / "bin"
+    bin_dir.mkdir()
+    _fake_npm(bin_dir)
+    monkeypatch.setenv("PATH", f"{bin_dir}{os.pathsep}/usr/bin:/bin")
+    said: list[str] = []
+    prefix = tmp_path / "venv"
+    found = demo.install_proxy(prefix, log=said.append)
+    assert found == str(prefix / "node_modules" / ".bin" / "configurable-http-proxy")
+    args = (bin_dir / "npm.args").read_text().split()
+    assert args[:3] == ["install", "--prefix", str(prefix)] and args[-1] == demo.PROXY_PACKAGE
+    assert "installing configurable-http-proxy@5" in said[0] and "first start only" in said[0]
+    said.clear()
+    assert demo.install_proxy(prefix, log=said.append) == found and not said  # installed: npm not run again
+    assert len((bin_dir / "npm.args").read_text().splitlines()) == 1
+
+
+def test_without_npm_the_hub_says_what_to_install(tmp_path, monkeypatch):
+    from umirobot_edu.instructor.hub import demo
+
+    monkeypatch.setenv("PATH", str(tmp_path))  # no npm, no proxy on PATH
+    with pytest.raises(demo.DemoError) as err:
+        demo.install_proxy(tmp_path / "venv", log=lambda line: None)
+    assert "npm (Node.js)" in str(err.value) and "apt-get install nodejs npm" in str(err.value)
+    monkeypatch.setattr(demo, "proxy_search_dirs", lambda: [tmp_path / "none"])
+    assert any("Node.js" in p for p in demo.problems())
+
+
+def test_the_demos_state_is_kept_and_fresh_moves_it_aside_never_deleting(tmp_path, monkeypatch):
+    from umirobot_edu.instructor.hub import demo
+
+    monkeypatch.setenv("UMIROBOT_CACHE", str(tmp_path / "cache"))
+    assert demo.default_state_dir() == tmp_path / "cache" / "hub-demo"
+    state = tmp_path / "state"
+    upload = state / "quiz-service" / "submissions" / "01_servo_maths" / "alice" / "0001.ipynb"
+    upload.parent.mkdir(parents=True)
+    upload.write_text("{}")
+    (state / "quiz-service" / "server.key").write_text("key")
+    said: list[str] = []
+    aside = demo.fresh_state(state, log=said.append)
+    assert not state.exists() and (aside / upload.relative_to(state)).read_text() == "{}"
+    assert (aside / "quiz-service" / "server.key").read_text() == "key" and str(aside) in said[0]
+    assert demo.fresh_state(state, log=said.append) is None  # nothing there: nothing moved
+    state.mkdir()
+    (state / "jupyterhub.pid").write_text(str(os.getpid()))  # a live process holds it
+    with pytest.raises(demo.DemoError, match="still runs on the state folder"):
+        demo.check_state_free(state)
+    (state / "jupyterhub.pid").write_text("999999999")
+    demo.check_state_free(state)  # a stale pid file: free
+
+
+def test_every_file_the_deploy_page_names_is_where_its_steps_use_it():
+    """docs/deploy.md's deploy/ files exist; those its Kubernetes steps use after ``cd EDITION`` ship in the
+    edition (the one-machine steps run jupyterhub_config.py from the instructor's checkout:
+    ``test_hub_service.py::test_one_machine_steps_as_written`` runs them)."""
+    import re
+
+    from umirobot_edu.instructor.release.content import FILES, TREES
+
+    text = (ROOT / "docs" / "deploy.md").read_text()
+    named = {p.rstrip("/.") for p in re.findall(r"deploy/jupyterhub/[\w./-]*", text)}
+    assert named and not [p for p in named if not (ROOT / p).exists()], named
+    kubernetes = text[text.index("## Kubernetes"):text.index("## How students log in")]
+    in_edition = {p.rstrip("/.") for p in re.findall(r"deploy/jupyterhub/[\w./-]*", kubernetes)}
+    shipped = [p for p in in_edition if p in FILES or any(p == t or p.startswith(t + "/") for t in TREES)]
+    assert sorted(shipped) == sorted(in_edition), f"named in the Kubernetes steps, not in the edition: " \
+                                                  f"{sorted(in_edition - set(shipped))}"
+    one_machine = text[text.index("## One machine, for a class"):text.index("## Kubernetes")]
+    assert "/srv/umirobot-hub/course/deploy/jupyterhub/jupyterhub_config.py" in one_machine

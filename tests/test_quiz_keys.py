@@ -168,7 +168,7 @@ def test_another_students_forged_file_is_detected_and_not_counted(signed_class, 
     assert bob.total == 1.0  # only his own why-slew: nothing of the forged files counts
     notes = " | ".join(bob.notes)
     assert "zz_from_carol.json: attempt 1 names 'Bob' but was signed with the key of 'carol'" in notes
-    assert "zz_unsigned.json: attempt 1 is not signed" in notes
+    assert "not counted: zz_unsigned.json is unsigned (no quiz key was installed" in notes  # beside signed: FAILED
     row = next(r for r in csv.DictReader(io.StringIO(report.grades_csv())) if r["student"].lower() == "bob")
     assert "zz_from_carol.json" in row["notes"] and row["verified"] == "FAILED"
     assert grade_of(report, "alice").verified == "key"

@@ -24,9 +24,15 @@ What it sets up (the shared part is ``umirobot_edu.instructor.hub.config.configu
   ``oauth`` or ``lti13``; see the blocks below. The demo's dummy authenticator
   (one shared password) is never an option here.
 
-Run it as root (the sandboxes get uids of their own only then)::
+It runs from the *instructor's* checkout (``/srv/umirobot-hub/course``): it
+needs ``umirobot_edu.instructor`` (the spawner, the quiz service), which the
+student edition does not ship; students' servers get only the edition's
+environment. Run it as root (the sandboxes get uids of their own only then)::
 
-    sudo UMIROBOT_HUB_ENV=... /srv/umirobot-hub/venv/bin/jupyterhub -f deploy/jupyterhub/jupyterhub_config.py
+    sudo UMIROBOT_HUB_ENV=... UMIROBOT_HUB_COURSE=/srv/umirobot-hub/course \
+        /srv/umirobot-hub/venv/bin/jupyterhub -f /srv/umirobot-hub/course/deploy/jupyterhub/jupyterhub_config.py
+
+(the whole sequence: docs/deploy.md, "One machine, for a class"; ``tests/test_hub_service.py`` runs it).
 """
 import os
 import sys
@@ -48,6 +54,9 @@ configure(c, HubSettings(
     workspace_template=students.template,
     proxy_command=find_proxy([Path(sys.prefix) / "node_modules" / ".bin"]) or "configurable-http-proxy",
     service_course=Path(os.environ["UMIROBOT_HUB_COURSE"]) if os.environ.get("UMIROBOT_HUB_COURSE") else None,
+    # the loopback ports behind the proxy (defaults 8081, 8001, 8002): change them only if taken
+    hub_port=int(os.environ.get("UMIROBOT_HUB_HUB_PORT", "8081")),
+    proxy_api_port=int(os.environ.get("UMIROBOT_HUB_PROXY_API_PORT", "8001")),
     service_port=int(os.environ.get("UMIROBOT_HUB_SERVICE_PORT", "8002")),
     service_due=os.environ.get("UMIROBOT_HUB_DUE", ""),
     service_max_upload_bytes=int(os.environ.get("UMIROBOT_HUB_MAX_UPLOAD_BYTES", "5000000")),

@@ -1,4 +1,4 @@
-"""Talking to the ``umirobot-quiz`` hub service from a student's server: quiz attempts and the Submit button.
+"""Talking to the ``umirobot-quiz`` hub service from a student's server: quiz attempts, the Submit button, feedback.
 
 Standard library only (``urllib``), so the students' environment needs nothing
 more. The token is a hub token: in a student's server ``$JUPYTERHUB_API_TOKEN``
@@ -16,11 +16,16 @@ import urllib.error
 import urllib.request
 from pathlib import Path
 
+from umirobot_edu.course.safe_files import write_atomic
+from umirobot_edu.course.workspace import WORKSPACE
+
 #: the service's name on the hub: its URL is ``HUB_URL/services/umirobot-quiz/``
 SERVICE_NAME = "umirobot-quiz"
 
 ENV_SERVICE_URL = "UMIROBOT_QUIZ_SERVICE_URL"
 ENV_TOKEN = "JUPYTERHUB_API_TOKEN"
+#: where a student's feedback is saved, relative to their home: inside the workspace JupyterLab shows
+FEEDBACK_FOLDER = f"{WORKSPACE}/feedback"
 
 
 class HubServiceError(RuntimeError):
@@ -83,3 +88,40 @@ def submit_notebook(path: str | Path, assignment: str, **kwargs) -> dict:
     data = Path(path).read_bytes()
     return request("POST", f"api/assignments/{assignment}", body=data,
                    content_type="application/x-ipynb+json", **kwargs)
+
+
+def feedback_file_name(assignment: str, version: int) -> str:
+    """``ASSIGNMENT.md`` for the first feedback published on an assignment, ``ASSIGNMENT.vN.md`` for later ones."""
+    if Path(assignment).name != assignment or assignment in ("", ".", ".."):
+        raise HubServiceError(0, f"the service sent a bad assignment name {assignment!r}")
+    return f"{assignment}.md" if version == 1 else f"{assignment}.v{int(version)}.md"
+
+
+def fetch_feedback(folder: str | Path | None = None, **kwargs) -> tuple[list[Path], list[dict]]:
+    """Fetch the feedback the instructor published for this hub user and save it in ``folder``.
+
+    ``folder`` defaults to ``~/umirobot-course/feedback`` (:data:`FEEDBACK_FOLDER`,
+    inside the workspace, so JupyterLab shows it). The service answers with the
+    caller's own feedback only (the token's user), every version in order; each is
+    saved as :func:`feedback_file_name`. A file already there is never
+    overwritten: the same text is left as it is, another text (the student's
+    notes in it) is kept and the service's copy is not written (it stays on the hub).
+
+    Returns
+    -------
+    (written, items)
+        The files written now, and every feedback item (``assignment``, ``version``,
+        ``time``, ``text``) the service sent.
+    """
+    data = request("GET", "api/feedback", **kwargs)
+    items = data.get("feedback", []) if isinstance(data, dict) else []
+    out = Path(folder) if folder is not None else Path.home() / FEEDBACK_FOLDER
+    written = []
+    for item in items:
+        path = out / feedback_file_name(str(item["assignment"]), int(item["version"]))
+        if path.exists():
+            continue  # the same version, fetched before (or the student's copy): never replaced
+        out.mkdir(parents=True, exist_ok=True)
+        write_atomic(path, str(item["text"]))
+        written.append(path)
+    return written, items

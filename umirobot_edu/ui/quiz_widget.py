@@ -24,6 +24,11 @@ attempt under your hub name with its own clock and signature: that copy is the
 one your instructor grades. No key is used or asked for there; the local file
 (unsigned) stays as your own record. The notebook never decides right or wrong
 on a hub, so an unreachable service means "not recorded, press Check again".
+
+Off the hub the widget ends with a short help (:func:`laptop_help`): how to
+install the key and how to hand the response files in (``umirobot-edu handin``,
+which zips them with the assignment notebooks for the LMS,
+:mod:`umirobot_edu.course.handin`); on the hub it says nothing is needed.
 """
 from __future__ import annotations
 
@@ -91,6 +96,24 @@ def _load_any(path: Path) -> dict:
     return load_student_quiz(path)
 
 
+LAPTOP_HELP = (
+    "<details class='umirobot-quiz-help'><summary>How your answers reach your instructor</summary>"
+    "<ul><li><b>Once:</b> install the quiz key your instructor sent you, in a terminal: "
+    "<code>umirobot-edu quiz install-key uqk1....</code> (the whole line). Then every answer is signed as yours; "
+    "without it your answers are saved but cannot be verified.</li>"
+    "<li><b>To hand in:</b> run <code>umirobot-edu handin</code> in your course folder (or press <i>Submit</i> "
+    "at the end of an assignment notebook): it puts your quiz answers (<code>responses/</code>) and your "
+    "assignment notebooks in one zip and says where it is. Upload that zip to the course's LMS.</li></ul>"
+    "</details>")
+HUB_HELP = ("<p class='umirobot-quiz-help'><i>On the course hub each Check is recorded by the hub under your "
+            "hub name: nothing to install, nothing to hand in.</i></p>")
+
+
+def laptop_help(hub_quiz: bool) -> str:
+    """The quiz widget's help line: a hub quiz's (nothing to do) or a laptop's (install the key, ``handin``)."""
+    return HUB_HELP if hub_quiz else LAPTOP_HELP
+
+
 class QuizWidget:
     """One quiz as widgets. ``select``/``check`` drive it without a browser.
 
@@ -134,6 +157,8 @@ class QuizWidget:
         for number, q in enumerate(quiz["questions"], start=1):
             rows.append(self._question_box(number, q))
         rows.append(self.status)
+        # a hub quiz is answered on the hub only (off it nothing is recorded): no key, no hand-in to explain
+        rows.append(w.HTML(laptop_help(self.hub_mode)))
         self.widget = w.VBox(rows)
         self.widget.add_class("umirobot-quiz")  # for the page's CSS and the browser tests
 

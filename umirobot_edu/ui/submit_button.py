@@ -1,4 +1,4 @@
-"""A "Submit" button for an assignment notebook on the course hub.
+"""The "Submit" button every assignment notebook ends with: an upload on the course hub, the hand-in zip on a laptop.
 
 In the assignment notebook::
 
@@ -8,8 +8,17 @@ In the assignment notebook::
 Clicking it asks the page to save the notebook, waits for the file on disk to
 change (at most ``save_wait_s``), then uploads it to the hub's
 ``umirobot-quiz`` service (:func:`umirobot_edu.course.hub_client.submit_notebook`),
-which records it under your hub name with the server's time. Off the hub the
-button says so and uploads nothing.
+which records it under your hub name with the server's time. Off the hub (a
+laptop) it saves the same way, then makes the hand-in zip of this notebook and
+your quiz response files (:func:`umirobot_edu.course.handin.make_handin`, what
+``umirobot-edu handin --assignment NAME`` does) and says where the zip is and
+where to upload it; with no quiz key installed it asks for your student id first.
+On the hub a second button, *My feedback*, fetches the feedback your
+instructor published for you into ``~/umirobot-course/feedback/``
+(:func:`umirobot_edu.course.hub_client.fetch_feedback`) and shows it.
+
+Every assignment notebook students get ends with this cell (``umirobot-edu
+assign`` adds it, tagged ``grader-skip``: the grader never runs it).
 
 Why the save goes through a widget of its own: a kernel cannot save a notebook
 (the unsaved edits live in the page), and output displayed from a button's
@@ -31,7 +40,9 @@ from pathlib import Path
 import anywidget
 import ipywidgets as w
 
-from umirobot_edu.course.hub_client import HubServiceError, on_hub, submit_notebook
+from umirobot_edu.course.handin import UPLOAD_HINT, HandinError, NoStudentId, find_workspace, make_handin
+from umirobot_edu.course.hub_client import FEEDBACK_FOLDER, HubServiceError, fetch_feedback, on_hub, submit_notebook
+from umirobot_edu.course.quiz.markdown import markdown_to_html
 
 __all__ = ["SaveRequest", "SubmitButton", "submit_button"]
 
@@ -102,7 +113,16 @@ class SubmitButton:
         self.status.add_class("umirobot-submit-status")
         self.saver = SaveRequest()
         self.button.on_click(lambda _b: self.submit())
-        self.widget = w.VBox([self.button, self.status])
+        #: a laptop's hand-in is named after the installed quiz key's id, else the id typed here
+        self.student_box = w.Text(description="Student id", placeholder="your student id")
+        self.student_box.layout.display = "none"  # shown only when no quiz key names the student
+        self.feedback_button = w.Button(description="My feedback", icon="comment")
+        self.feedback_button.add_class("umirobot-feedback")
+        self.feedback_button.on_click(lambda _b: self.show_feedback())
+        self.feedback = w.HTML()
+        self.feedback.add_class("umirobot-feedback-text")
+        buttons = [self.button, self.feedback_button] if on_hub() else [self.button]
+        self.widget = w.VBox([w.HBox(buttons), self.student_box, self.status, self.feedback])
 
     def _save(self) -> bool:
         """Ask the page to save; True once the file on disk changed (False: the wait ran out)."""
@@ -118,14 +138,12 @@ class SubmitButton:
 
     def submit(self, save: bool = True) -> dict | None:
         """Save (if asked), upload, say what happened; the service's record, or None."""
-        if not on_hub():
-            self.status.value = ("<span style='color:#b00'>Not on the course hub: submit this notebook "
-                                 "the way your instructor said (e.g. the LMS).</span>")
-            return None
         if not self.notebook.is_file():
             self.status.value = (f"<span style='color:#b00'>{html.escape(str(self.notebook))} not found; "
                                  "run this cell in the assignment's own notebook.</span>")
             return None
+        if not on_hub():
+            return self.hand_in(save)
         saved = self._save() if save else None
         try:
             entry = submit_notebook(self.notebook, self.assignment)
@@ -139,6 +157,48 @@ class SubmitButton:
         self.status.value = (f"Submitted as <b>{html.escape(entry['student'])}</b> at {html.escape(entry['time'])}"
                              f" ({entry['bytes']} bytes){late}. You may submit again; the last one counts.{unsaved}")
         return entry
+
+    def hand_in(self, save: bool = True):
+        """Off the hub: save (if asked), then write the hand-in zip; the :class:`~umirobot_edu.course.handin.Handin`, or None."""
+        saved = self._save() if save else None
+        try:
+            workspace = find_workspace(self.notebook.resolve().parent)
+            handin = make_handin(workspace, self.student_box.value.strip() or None, self.assignment)
+        except NoStudentId as exc:
+            self.student_box.layout.display = None  # now the student can type it in
+            self.status.value = (f"<span style='color:#b00'>{html.escape(str(exc))}.</span> Or type your "
+                                 "student id above and press Submit again.")
+            return None
+        except (HandinError, OSError) as exc:
+            self.status.value = f"<span style='color:#b00'>Not handed in: {html.escape(str(exc))}</span>"
+            return None
+        unsaved = ("" if saved is not False else
+                   " <b style='color:#b00'>The page did not save the notebook: the zip holds its last saved "
+                   "version. Save it (Ctrl-S) and press Submit again.</b>")
+        self.status.value = (f"Not on the course hub, so this notebook and your quiz answers are in the zip "
+                             f"<code>{html.escape(str(handin.path))}</code> ({len(handin.files)} files, as "
+                             f"<b>{html.escape(handin.student)}</b>). {html.escape(UPLOAD_HINT)}{unsaved}"
+                             + "".join(f"<br><i>{html.escape(w_)}</i>" for w_ in handin.warnings))
+        return handin
+
+    def show_feedback(self) -> list[Path]:
+        """On the hub: fetch the feedback published for you, save it, show it; the files written."""
+        try:
+            written, items = fetch_feedback()
+        except HubServiceError as exc:
+            self.feedback.value = f"<span style='color:#b00'>No feedback fetched: {html.escape(str(exc))}</span>"
+            return []
+        mine = [item for item in items if item["assignment"] == self.assignment]
+        if not mine:
+            self.feedback.value = (f"No feedback on {html.escape(self.assignment)} yet"
+                                   + (f" (feedback on {len(items)} other assignment(s) is in "
+                                      f"<code>~/{FEEDBACK_FOLDER}</code>)." if items else "."))
+            return written
+        last = mine[-1]
+        self.feedback.value = (f"<p>Feedback on {html.escape(self.assignment)}, published "
+                               f"{html.escape(last['time'])} (saved in <code>~/{FEEDBACK_FOLDER}</code>):</p>"
+                               + markdown_to_html(last["text"]))
+        return written
 
     def _repr_mimebundle_(self, **kwargs):  # pragma: no cover - needs a front end
         return self.widget._repr_mimebundle_(**kwargs)

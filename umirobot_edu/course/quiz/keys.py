@@ -36,7 +36,7 @@ from pathlib import Path
 
 from umirobot_edu.course.safe_files import write_atomic
 
-__all__ = ["normalise_id", "file_stem", "install_key", "find_key", "key_token",
+__all__ = ["normalise_id", "file_stem", "install_key", "find_key", "installed_ids", "key_token",
            "parse_token", "sign_new", "attempt_mac", "seal_mac", "KeyFileError", "ENV_KEY_DIR"]
 
 TOKEN_PREFIX = "uqk1"
@@ -111,6 +111,24 @@ def find_key(student_id: str, key_dir: str | Path | None = None) -> bytes | None
     except (OSError, ValueError):
         return None
     return key if sid == normalise_id(student_id) else None
+
+
+def installed_ids(key_dir: str | Path | None = None) -> list[str]:
+    """The (normalised) student ids whose keys are installed in ``key_dir`` (default: the key folder), sorted.
+
+    ``umirobot-edu handin`` names its zip after the one installed key; a file that
+    is no key token (a stray file, a damaged key) is left out, never an error.
+    """
+    folder = _key_dir(key_dir)
+    found = set()
+    for path in sorted(folder.glob("*.key")) if folder.is_dir() else []:
+        try:
+            sid = parse_token(path.read_text(encoding="utf-8"))[0]
+            if path.stem == file_stem(sid):  # a key copied under another student's name is not theirs
+                found.add(sid)
+        except (OSError, ValueError, UnicodeDecodeError):
+            continue
+    return sorted(found)
 
 
 # -- the chain --------------------------------------------------------------------------------

@@ -5,7 +5,10 @@
 * ``DIR/student/01_servo_maths.ipynb``: the notebook students get; every
   ``### BEGIN SOLUTION`` ... ``### END SOLUTION`` region is replaced by a stub
   raising ``NotImplementedError``, cells tagged ``instructor-only`` are
-  removed, outputs cleared; the hidden tests are not in it;
+  removed, outputs cleared; the hidden tests are not in it; it ends with the
+  *Hand in* cells (:func:`submit_cells`: the Submit button, which uploads on
+  the hub and makes the hand-in zip on a laptop), tagged ``grader-skip`` so the
+  grader never runs them;
 * ``DIR/grading/``: the instructor's grading bundle (manifest, instructor
   notebook, hidden tests), readable only by its owner;
 * ``DIR/01_servo_maths_autograder.zip``: the Gradescope autograder
@@ -57,6 +60,22 @@ from umirobot_edu.instructor.grading.workers import GradingWorker
 
 BEGIN, END = "### BEGIN SOLUTION", "### END SOLUTION"
 STUDENT_TEXT = "your code here"
+#: the Submit cell's tags: ``grader-skip`` (runner.SKIP_TAGS) keeps the grader from running it, ``submit`` names it
+SUBMIT_TAGS = ("grader-skip", "submit")
+#: fixed cell ids, so writing the student version twice gives the same file (the workspace sync and the
+#: edition compare files by their bytes)
+SUBMIT_CELL_IDS = ("hand-in", "hand-in-submit")
+HAND_IN_TEXT = """## Hand in
+
+Save your work, then run the cell below and press **Submit**:
+
+* **on the course's JupyterHub** it saves this notebook and uploads it under your hub name (you may submit
+  again; the last upload counts); *My feedback* shows the feedback your instructor published for you;
+* **on your own computer** it saves this notebook and makes a zip of it and your quiz answers (what
+  `umirobot-edu handin --assignment {name}` does in a terminal), and says where the zip is: upload that zip
+  to this assignment on the course's LMS. The zip is named after your quiz key's student id (install it once
+  with `umirobot-edu quiz install-key ...`, the line your instructor sent you), or the id you type.
+"""
 
 __all__ = ["assign", "grade", "student_notebook", "cli", "AssignmentError"]
 
@@ -114,6 +133,8 @@ def student_notebook(assignment: Assignment) -> nbformat.NotebookNode:
         elif BEGIN in cell.source:
             raise AssignmentError(f"{where}: solution markers are only supported in code cells")
         cells.append(cell)
+    if not any("submit" in c.get("metadata", {}).get("tags", []) for c in cells):
+        cells += submit_cells(assignment.name, {c.get("id") for c in cells})
     nb.cells = cells
     from umirobot_edu.course.launcher import with_course_kernel
 
@@ -134,6 +155,22 @@ def student_notebook(assignment: Assignment) -> nbformat.NotebookNode:
                               "function's def line outside its solution region")
     nbformat.validate(nb)
     return nb
+
+
+def submit_cells(assignment: str, taken_ids: set | frozenset = frozenset()) -> list[nbformat.NotebookNode]:
+    """The *Hand in* cells every student version ends with: a note and the Submit button of ``assignment``.
+
+    The code cell is tagged :data:`SUBMIT_TAGS` (the grader skips it: a graded
+    notebook never uploads or zips anything) and marked neither editable nor
+    deletable in JupyterLab; ids already taken in the notebook get a suffix.
+    """
+    text = nbformat.v4.new_markdown_cell(HAND_IN_TEXT.format(name=assignment))
+    code = nbformat.v4.new_code_cell("from umirobot_edu.ui.submit_button import submit_button\n\n"
+                                     f"submit_button({assignment!r})")
+    code.metadata = nbformat.from_dict({"tags": list(SUBMIT_TAGS), "editable": False, "deletable": False})
+    for cell, wanted in zip((text, code), SUBMIT_CELL_IDS):
+        cell.id = wanted if wanted not in taken_ids else f"{wanted}-{len(taken_ids)}"
+    return [text, code]
 
 
 def assign(src_dir, out_dir, force: bool = False) -> dict[str, Path]:
@@ -358,6 +395,7 @@ def result_record(assignment: Assignment, res: SubmissionResult) -> dict:
     data = res.to_gradescope()
     outputs = [t.output for t in res.tests]
     data["extra_data"] = {RECORD_KEY: {"submission": res.name, "file": res.path, "assignment": assignment.title,
+                                       "assignment_id": assignment.name,
                                        "notes": short_notes(res.notes, outputs, res.path)}}
     return data
 

@@ -9,6 +9,7 @@ regrading some submissions updates their rows and keeps the others.
     OUT/gradebook.csv          one row per submission (and per roster student without one)
     OUT/gradebook-moodle.csv   Moodle's "Import grades > CSV file" (map "ID number" or "Email address")
     OUT/gradebook-canvas.csv   Canvas's Gradebook import (Student, ID, SIS User ID, SIS Login ID, Section)
+    OUT/unmatched.csv          with a roster: submissions it does not match, kept out of the LMS files
     OUT/feedback/<name>.md     per-student feedback (``grading.feedback``)
     OUT/statistics.csv, OUT/histogram.png   per-test pass rates, score histogram (``grading.stats``)
 
@@ -67,17 +68,22 @@ def gradebook_csv(rows: list[Row], bom: bool = False, similarity: dict[str, str]
     return csv_text(table, bom)
 
 
-def moodle_csv(rows: list[Row], title: str, bom: bool = False) -> str:
+def _lms_score(r: Row, missing: str) -> str:
+    return "0" if r.score is None and missing == "zero" else _num(r.score)
+
+
+def moodle_csv(rows: list[Row], title: str, bom: bool = False, missing: str = "blank") -> str:
     """For Moodle's *Grades > Import > CSV file*: map "ID number" (or "Email address") to the
-    user field, the title column to the grade item and "Feedback" to its feedback."""
+    user field, the title column to the grade item and "Feedback" to its feedback.
+    ``missing="zero"`` writes 0 for a student without a submission (default: blank)."""
     table = [["ID number", "Email address", "Full name", title, "Feedback"]]
     for r in rows:
         s = r.student or RosterEntry(r.submission)
-        table.append([s.student_id, s.email, s.name, _num(r.score), _one_line(r.notes)])
+        table.append([s.student_id, s.email, s.name, _lms_score(r, missing), _one_line(r.notes)])
     return csv_text(table, bom)
 
 
-def canvas_csv(rows: list[Row], title: str, bom: bool = False) -> str:
+def canvas_csv(rows: list[Row], title: str, bom: bool = False, missing: str = "blank") -> str:
     """For Canvas's *Grades > Import*: Student, ID, SIS User ID, SIS Login ID, Section, then the
     assignment (name it ``Title (assignment id)`` to update an existing one), with a
     "Points Possible" row."""
@@ -87,7 +93,7 @@ def canvas_csv(rows: list[Row], title: str, bom: bool = False) -> str:
     for r in rows:
         s = r.student or RosterEntry(r.submission)
         table.append([s.name or s.student_id, s.canvas_id, s.student_id, s.sis_login_id or s.email,
-                      s.section, _num(r.score)])
+                      s.section, _lms_score(r, missing)])
     return csv_text(table, bom)
 
 
@@ -102,10 +108,12 @@ def install_roster(out_dir: str | Path, roster_path: str | Path) -> Roster:
 
 
 def rebuild(out_dir: str | Path, title: str | None = None, bom: bool = False, published: bool = False,
-            roster_path: str | Path | None = None) -> dict[str, Path]:
+            roster_path: str | Path | None = None, missing: str = "blank") -> dict[str, Path]:
     """Rebuild the gradebook, the exports, the feedback files and the statistics from ``OUT/results``.
 
-    Returns ``{what: path}`` of the files written (see the module docstring).
+    With a roster, a submission it does not match (or matches twice) is listed
+    in ``OUT/unmatched.csv`` and kept out of the Moodle and Canvas files: its
+    folder name is no LMS id. Returns ``{what: path}`` of the files written.
     """
     out = Path(out_dir)
     if roster_path is not None:
@@ -113,23 +121,33 @@ def rebuild(out_dir: str | Path, title: str | None = None, bom: bool = False, pu
     else:
         roster = load_roster(out / ROSTER_NAME) if (out / ROSTER_NAME).is_file() else None
     rows, _ = load_rows(out, roster)
-    title = title or _title_of(out) or out.name
+    title = title or batch_title(out) or out.name
     written = {"gradebook": out / "gradebook.csv", "moodle": out / "gradebook-moodle.csv",
                "canvas": out / "gradebook-canvas.csv"}
     from umirobot_edu.instructor.grading.similarity import load_column
 
+    lms_rows = [r for r in rows if r.student is not None] if roster is not None else rows
     write_atomic(written["gradebook"], gradebook_csv(rows, bom, load_column(out)))
-    write_atomic(written["moodle"], moodle_csv(rows, title, bom))
-    write_atomic(written["canvas"], canvas_csv(rows, title, bom))
+    write_atomic(written["moodle"], moodle_csv(lms_rows, title, bom, missing))
+    write_atomic(written["canvas"], canvas_csv(lms_rows, title, bom, missing))
+    if roster is not None:
+        from umirobot_edu.instructor.grading.lms import unmatched_csv
+
+        written["unmatched"] = out / "unmatched.csv"
+        write_atomic(written["unmatched"], unmatched_csv(
+            [(title, r.file or r.submission, r.submission, _one_line(r.notes[-1:])) for r in rows
+             if r.student is None], bom))
     written.update(write_statistics(out, rows))
     written["feedback"] = write_feedback(out / "feedback", rows, title, published)
     return written
 
 
-def _title_of(out: Path) -> str | None:
+def batch_title(out: Path, key: str = "assignment") -> str | None:
+    """The batch's assignment as its results record it: its title (``key="assignment"``) or its id
+    (``key="assignment_id"``, the folder name, e.g. ``01_servo_maths``); None without results."""
     for path in sorted((out / "results").glob("*.json"))[:1]:
         try:
-            return json.loads(path.read_text(encoding="utf-8"))["extra_data"][RECORD_KEY].get("assignment")
+            return json.loads(path.read_text(encoding="utf-8"))["extra_data"][RECORD_KEY].get(key)
         except (OSError, ValueError, KeyError, TypeError, AttributeError):
             return None
     return None
@@ -145,7 +163,15 @@ def has_results(out: Path, command: str) -> bool:
 
 
 def cli(command: str, argv: list[str]) -> int:
-    """``umirobot-edu gradebook OUT [--roster R] [--bom] [--title T] [--published]``."""
+    """``umirobot-edu gradebook OUT [--roster R] [--bom] [--title T] [--published] [--missing M]``.
+
+    With ``--course course.toml``: the course gradebook over every assessment
+    (:mod:`umirobot_edu.instructor.term.gradebook`).
+    """
+    if any(a == "--course" or a.startswith("--course=") for a in argv):
+        from umirobot_edu.instructor.term import gradebook as course_gradebook
+
+        return course_gradebook.cli(command, argv)
     parser = argparse.ArgumentParser(prog=f"umirobot-edu {command}",
                                      description="Rebuild gradebook.csv, the Moodle and Canvas exports, "
                                                  "feedback and statistics from OUT/results/.")
@@ -155,12 +181,14 @@ def cli(command: str, argv: list[str]) -> int:
     parser.add_argument("--title", default=None, help="the grade item's name in Moodle/Canvas")
     parser.add_argument("--published", action="store_true",
                         help="feedback files show every test (once grades are published)")
+    parser.add_argument("--missing", choices=("zero", "blank"), default="blank",
+                        help="a roster student without a submission: blank (default) or 0 in the LMS files")
     args = parser.parse_args(argv)
     out = Path(args.out)
     if not has_results(out, command):
         return 2
     try:
-        written = rebuild(out, args.title, args.bom, args.published, args.roster)
+        written = rebuild(out, args.title, args.bom, args.published, args.roster, args.missing)
     except (RosterError, OSError) as exc:
         print(f"umirobot-edu {command}: {exc}", file=sys.stderr)
         return 2

@@ -28,7 +28,11 @@ def cli(command: str, argv: list[str]) -> int:
                         help="the course folder students get installed: an edition released before "
                              "(default: release the student edition of this course now)")
     parser.add_argument("--state", type=Path, default=None,
-                        help="keep the hub's state (database, homes) here (default: a temporary folder, removed)")
+                        help="the hub's state (database, homes, the quiz service's key, attempts and uploads), kept "
+                             "between runs (default ~/.cache/umirobot-edu/hub-demo)")
+    parser.add_argument("--fresh", action="store_true",
+                        help="start from an empty state folder: the previous one is renamed STATE.old-TIME, "
+                             "never deleted")
     parser.add_argument("--cache", type=Path, default=None,
                         help="where the students' environment is built (default ~/.cache/umirobot-edu/hub)")
     args = parser.parse_args(argv)
@@ -38,7 +42,9 @@ def cli(command: str, argv: list[str]) -> int:
             env = build_environment(args.source or default_source(), args.cache)
             print(env.prefix)
             return 0
-        return run_demo(args.port, users, args.source, args.state, args.cache)
+        if args.fresh and not args.demo:
+            parser.error("--fresh starts the demo hub clean: use it with --demo")
+        return run_demo(args.port, users, args.source, args.state, args.cache, fresh=args.fresh)
     except (DemoError, BuildError, DirtySource, ReleaseLeak, NotAnEdition, CourseFileError) as exc:
         # the release of the edition the hub serves refused (uncommitted changes, a leak...): say why
         print(f"umirobot-edu {command}: {exc}", file=sys.stderr)

@@ -1,8 +1,10 @@
 """``umirobot-edu hub --demo --port PORT``: the course's JupyterHub on this machine, for a try-out.
 
 It builds the students' environment from the course source
-(:mod:`.environment`), writes a hub configuration into a state folder (a
-temporary one unless ``--state``), starts JupyterHub (which starts
+(:mod:`.environment`), writes a hub configuration into a state folder
+(``--state DIR``, default :func:`default_state_dir`, kept between runs),
+installs configurable-http-proxy into this venv with npm on the first start if
+it is missing (:func:`install_proxy`), starts JupyterHub (which starts
 configurable-http-proxy) on ``127.0.0.1:PORT`` only, and prints the demo users,
 the students' password and, on a line of its own, the admin's: the admin's
 token opens every student's quiz answers, so the students' password never signs
@@ -11,7 +13,12 @@ bubblewrap sandbox (:mod:`.spawner`) and opens the course workspace at its index
 
 Ctrl-C (or SIGTERM) stops the hub, which stops the proxy and every server;
 whatever of the hub's process tree is still running after that is killed,
-so nothing is left behind.
+so nothing is left behind. The state folder stays: the hub's database, the
+students' homes, and the quiz service's key, attempts, uploads and feedback
+(``STATE/quiz-service``), so the next start goes on where this one stopped.
+``--fresh`` starts from an empty state folder: the previous one is *renamed*
+``STATE.old-TIME``, never deleted (it may hold the only copy of students'
+uploads), and the command says where it went.
 """
 from __future__ import annotations
 
@@ -95,8 +102,96 @@ def instructor_course() -> Path:
 
 
 def proxy_search_dirs() -> list[Path]:
-    """Where ``./course`` installs configurable-http-proxy: ``<venv>/node_modules/.bin``."""
+    """Where ``./course`` and :func:`install_proxy` install configurable-http-proxy: ``<venv>/node_modules/.bin``."""
     return [Path(sys.prefix) / "node_modules" / ".bin"]
+
+
+#: what :func:`install_proxy` installs (the same as ``./course test``, course.py's PROXY_PACKAGE)
+PROXY_PACKAGE = "configurable-http-proxy@5"
+
+
+def find_npm() -> str | None:
+    """npm (Node.js), if installed."""
+    return shutil.which("npm")
+
+
+NO_NPM = ("configurable-http-proxy is not installed, and npm (Node.js) is not there to install it: install "
+          "Node.js (Debian/Ubuntu: sudo apt-get install nodejs npm; elsewhere https://nodejs.org), then start the "
+          "hub again, which installs the proxy into {prefix}/node_modules itself (or put configurable-http-proxy "
+          "on PATH)")
+
+
+def install_proxy(prefix: Path | None = None, log=print) -> str:
+    """configurable-http-proxy, installed with npm into ``prefix/node_modules`` (default this venv) if missing.
+
+    What ``./course test`` does, on the hub's first start instead, and said:
+    ``npm install --prefix PREFIX configurable-http-proxy@5``. Returns the
+    proxy's path; :class:`DemoError` when npm is missing (saying what to
+    install) or fails (with its output).
+    """
+    from umirobot_edu.instructor.hub.config import find_proxy
+
+    prefix = Path(prefix or sys.prefix)
+    found = find_proxy([prefix / "node_modules" / ".bin"])
+    if found:
+        return found
+    npm = find_npm()
+    if npm is None:
+        raise DemoError(NO_NPM.format(prefix=prefix))
+    log(f"hub: configurable-http-proxy is missing: installing {PROXY_PACKAGE} into {prefix / 'node_modules'} "
+        "with npm (first start only) ...")
+    done = subprocess.run([npm, "install", "--prefix", str(prefix), "--no-save", "--no-fund", "--no-audit",
+                           "--loglevel=error", PROXY_PACKAGE], stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                          text=True)
+    found = find_proxy([prefix / "node_modules" / ".bin"])
+    if done.returncode != 0 or not found:
+        raise DemoError(f"npm could not install {PROXY_PACKAGE} into {prefix} (exit {done.returncode}):\n"
+                        f"{done.stdout[-2000:]}")
+    log(f"hub: configurable-http-proxy installed: {found}")
+    return found
+
+
+def default_state_dir() -> Path:
+    """Where the demo keeps its state between runs: ``hub-demo`` in this user's cache folder.
+
+    ``~/.cache/umirobot-edu/hub-demo`` on Linux (``$UMIROBOT_CACHE`` moves it,
+    see :func:`umirobot_edu.course.course_files.user_cache_dir`).
+    """
+    from umirobot_edu.course.course_files import user_cache_dir
+
+    return user_cache_dir() / "hub-demo"
+
+
+def fresh_state(state_dir: Path, log=print) -> Path | None:
+    """Make ``state_dir`` empty for a clean start: a previous one is renamed ``STATE.old-TIME``, never deleted.
+
+    Returns where the previous state went (None: there was none, or it was empty).
+    """
+    state_dir = Path(state_dir)
+    if not state_dir.exists() or not any(state_dir.iterdir()):
+        return None
+    stamp = time.strftime("%Y%m%dT%H%M%S", time.gmtime())
+    aside = state_dir.with_name(f"{state_dir.name}.old-{stamp}")
+    n = 1
+    while aside.exists():
+        n += 1
+        aside = state_dir.with_name(f"{state_dir.name}.old-{stamp}-{n}")
+    os.rename(state_dir, aside)
+    log(f"hub: --fresh: the previous state (database, homes, quiz service's key, attempts and uploads) is kept "
+        f"in {aside}; delete it yourself once nothing in it is needed")
+    return aside
+
+
+def check_state_free(state_dir: Path) -> None:
+    """:class:`DemoError` if a hub still runs on ``state_dir`` (its pid file names a live process)."""
+    pid_file = Path(state_dir) / "jupyterhub.pid"
+    try:
+        pid = int(pid_file.read_text().strip())
+        os.kill(pid, 0)
+    except (OSError, ValueError):
+        return  # no pid file, a stale one, or a process gone: the state is free
+    raise DemoError(f"a hub (pid {pid}) still runs on the state folder {state_dir}: stop it first, or pass "
+                    "--state DIR for another one")
 
 
 def free_port() -> int:
@@ -113,10 +208,12 @@ def problems() -> list[str]:
     if not sys.platform.startswith("linux"):
         found.append("the demo hub's sandboxes need Linux namespaces (bubblewrap); use Linux or a VM")
     if importlib.util.find_spec("jupyterhub") is None:
-        found.append("JupyterHub is not installed: pip install 'jupyterhub>=5.4.4,<6' (./course test does)")
-    if find_proxy(proxy_search_dirs()) is None:
-        found.append("configurable-http-proxy is not installed: "
-                     f"npm install --prefix {sys.prefix} configurable-http-proxy@5 (./course test does)")
+        found.append("JupyterHub is not installed: pip install -e '.[hub]' (./course test does)")
+    if importlib.util.find_spec("pyseccomp") is None:  # the spawner's seccomp filter (grading.isolation)
+        found.append("pyseccomp is not installed (each server's seccomp filter): pip install -e '.[instructor]' "
+                     "and sudo apt-get install libseccomp2 (./course test does)")
+    if find_proxy(proxy_search_dirs()) is None and find_npm() is None:  # with npm, the start installs it
+        found.append(NO_NPM.format(prefix=sys.prefix))
     if shutil.which("bwrap") is None:
         found.append("bubblewrap is not installed: sudo apt-get install bubblewrap")
     elif shutil.which("setpriv") is None and os.geteuid() == 0:
@@ -248,15 +345,24 @@ def _wait_ready(hub: subprocess.Popen, url: str, log_path: Path, timeout_s: floa
 
 def start_demo(port: int, users: tuple[str, ...] = DEMO_USERS, source: Path | None = None,
                state_dir: Path | None = None, cache_dir: Path | None = None, log=print,
-               timeout_s: float = 60.0) -> DemoHub:
-    """Build the environment, write the config, start JupyterHub; return once it answers."""
+               timeout_s: float = 60.0, fresh: bool = False) -> DemoHub:
+    """Build the environment, write the config, start JupyterHub; return once it answers.
+
+    ``state_dir`` defaults to :func:`default_state_dir` and is kept; ``fresh``
+    starts from an empty one (:func:`fresh_state`: the old one is renamed, never deleted).
+    """
     missing = problems()
     if missing:
         raise DemoError("the demo hub cannot start:\n  " + "\n  ".join(missing))
     if not 0 < port < 65536:
         raise DemoError(f"--port must be a TCP port (1-65535), got {port}")
     users = check_users(tuple(users))
-    state_dir = Path(state_dir or tempfile.mkdtemp(prefix="umirobot-hub-demo-"))
+    state_dir = Path(state_dir or default_state_dir()).expanduser().absolute()
+    check_state_free(state_dir)
+    if fresh:
+        fresh_state(state_dir, log)
+    install_proxy(log=log)
+    log(f"hub: state folder (kept between runs; --fresh starts clean): {state_dir}")
     if source is None:
         log("hub: releasing the student edition, every assignment (the hub serves it, never this repository) ...")
         source = demo_source(state_dir / "edition")
@@ -280,10 +386,9 @@ def start_demo(port: int, users: tuple[str, ...] = DEMO_USERS, source: Path | No
 
 
 def run_demo(port: int, users: tuple[str, ...], source: Path | None, state_dir: Path | None,
-             cache_dir: Path | None) -> int:
-    """Start the demo hub, print how to log in, and run until Ctrl-C or SIGTERM."""
-    keep_state = state_dir is not None
-    demo = start_demo(port, users, source, state_dir, cache_dir)
+             cache_dir: Path | None, fresh: bool = False) -> int:
+    """Start the demo hub, print how to log in, and run until Ctrl-C or SIGTERM; the state folder stays."""
+    demo = start_demo(port, users, source, state_dir, cache_dir, fresh=fresh)
     print(demo.summary(), flush=True)
 
     def _terminate(signum, frame):
@@ -303,7 +408,6 @@ def run_demo(port: int, users: tuple[str, ...], source: Path | None, state_dir: 
         left = demo.stop()
         if left:
             print(f"hub: killed {len(left)} processes that outlived the hub: {left}", file=sys.stderr)
-        if not keep_state:
-            shutil.rmtree(demo.state_dir, ignore_errors=True)
-    print("hub: stopped; no process left.", flush=True)
+    print(f"hub: stopped; no process left. The state (homes, quiz service's key, attempts, uploads) stays in "
+          f"{demo.state_dir}.", flush=True)
     return status

@@ -1,4 +1,4 @@
-"""``umirobot-edu quiz check|student|grade|export|keys|install-key|collect``: the quiz command.
+"""``umirobot-edu quiz check|student|grade|term|export|keys|install-key|collect``: the quiz command.
 
 Only argument parsing and printing live here; the work is done by
 :mod:`umirobot_edu.course.quiz.format` (check), :mod:`umirobot_edu.course.quiz.student` (student files),
@@ -16,6 +16,7 @@ from pathlib import Path
 from umirobot_edu.course.quiz.cli import add_install_key, install
 from umirobot_edu.course.quiz.format import (
     MIN_QUESTIONS,
+    Problem,
     QuizFormatError,
     check_quizzes,
     load_quizzes,
@@ -26,7 +27,10 @@ from umirobot_edu.course.quiz.keys import KeyFileError, parse_token
 from umirobot_edu.course.quiz.student import write_student_quizzes
 from umirobot_edu.course.safe_files import write_atomic
 from umirobot_edu.instructor.quiz.export import EXPORTERS, export_quizzes
-from umirobot_edu.instructor.quiz.grade import grade_responses, save_report
+from umirobot_edu.instructor.grading.roster import load_roster
+from umirobot_edu.instructor.quiz import term
+from umirobot_edu.instructor.quiz.grade import grade_responses, keep_previous
+from umirobot_edu.instructor.quiz.term import MISSING
 from umirobot_edu.instructor.quiz.keys import issue_keys, load_keys
 
 __all__ = ["cli", "parser"]
@@ -51,6 +55,11 @@ def parser(command: str = "quiz") -> argparse.ArgumentParser:
     p.add_argument("--server-key", default=None,
                    help="the quiz server's key file: accept its signed attempts as vouched for")
     p.add_argument("--bom", action="store_true", help="write the CSVs as UTF-8 with BOM (Excel)")
+    p.add_argument("--roster", default=None,
+                   help="roster.csv: one row per roster student (absent ones too), unknown students apart")
+    p.add_argument("--missing", choices=MISSING, default="zero",
+                   help="with --roster: an absent student's score is 0 (default) or blank")
+    term.add_parser(sub)
     p = sub.add_parser("keys", help="issue each roster student a key (keeps keys already issued)")
     p.add_argument("--roster", required=True, help="roster.csv with a student_id column")
     p.add_argument("-o", "--output", default="keys.csv", help="keys file (0600; default keys.csv)")
@@ -83,13 +92,13 @@ def cli(command: str, argv: list[str]) -> int:
 
 
 def check(args: argparse.Namespace) -> int:
-    problems = check_quizzes(args.paths, args.min_questions)
+    problems = check_quizzes(args.paths, args.min_questions, surveys=True)
     for prob in problems:
         print(prob, file=sys.stderr)
     if problems:
         print(f"{len(problems)} problem(s)", file=sys.stderr)
         return 1
-    print(f"ok: {len(quiz_files(args.paths))} quiz file(s)")
+    print(f"ok: {len(quiz_files(args.paths, surveys=True))} quiz file(s)")
     return 0
 
 
@@ -102,6 +111,9 @@ def student(args: argparse.Namespace) -> int:
 def grade(args: argparse.Namespace) -> int:
     # one question is enough here: an instructor may grade a short quiz
     quiz = parse_quiz(args.quiz, min_questions=1)
+    if quiz.is_survey:  # its rating questions have no correct answer, and its answers are anonymous
+        raise ValueError(f"{args.quiz} is a survey: nothing to grade (its answers are anonymous, on the hub: "
+                         "umirobot-edu survey report)")
     keys = load_keys(args.keys) if args.keys else None
     server = parse_token(Path(args.server_key).read_text(encoding="utf-8"))[1] if args.server_key else None
     report = grade_responses(quiz, args.responses, policy=args.policy, keys=keys, server_key=server)
@@ -109,7 +121,16 @@ def grade(args: argparse.Namespace) -> int:
         print("signatures not checked (pass --keys keys.csv to detect forged or edited files)")
     out = Path(args.output or f"{quiz.name}-grades.csv")
     stats = Path(args.stats or out.with_name(out.stem.removesuffix("-grades") + "-stats.csv"))
-    for path, backup in save_report(report, out, stats, bom=args.bom).items():
+    texts = {out: report.grades_csv(args.bom), stats: report.stats_csv(args.bom)}
+    if args.roster:  # one row per roster student (absent ones too); who is on no row is a problem, not a row
+        rows, stray = term.roster_rows(report, load_roster(args.roster), args.missing)
+        texts[out] = term.quiz_csv(term.QuizResult(quiz.name, report, rows, stray), args.bom)
+        for g in stray:
+            report.problems.append(Problem(";".join(g.files), None, f"student {g.student!r} is not on the roster "
+                                           "(left out of the grades; add a roster row or fix the id)"))
+    for path, text in texts.items():
+        backup = keep_previous(path, text)
+        write_atomic(path, text)
         if backup:
             print(f"previous {path.name} differed; kept as {backup}")
     print(f"graded {len(report.grades)} student(s) -> {out}; statistics -> {stats}")
@@ -160,4 +181,4 @@ def collect(args: argparse.Namespace) -> int:
 
 #: ``quiz ACTION`` -> the function that runs it
 ACTIONS = {"check": check, "student": student, "grade": grade, "export": export, "keys": keys,
-           "install-key": install, "collect": collect}
+           "install-key": install, "collect": collect, "term": lambda args: term.run(args, sys.stderr)}

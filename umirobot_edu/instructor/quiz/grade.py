@@ -44,7 +44,7 @@ class StudentGrade:
     files: list[str]
     notes: list[str] = field(default_factory=list)
     selections: dict[str, str] = field(default_factory=dict)  # question id -> "a,c"
-    verified: str = "not checked"  # "key", "server", "FAILED" or "not checked" (no keys given)
+    verified: str = "not checked"  # "key", "server", "FAILED", "no key" (unsigned) or "not checked" (no keys given)
 
     @property
     def total(self) -> float:
@@ -194,7 +194,16 @@ def grade_responses(quiz: Quiz, paths, policy: str = "first", keys: dict[str, by
         entry["shown"] = entry["shown"] or data["student"].strip()
         if data.get("digest") != quiz.digest:
             entry["notes"].append(f"{path.name}: older quiz version")
-        if server_key is not None and keys is None and data.get("signer") != "server":
+        if keys is not None and _unsigned(data):
+            # nobody signed it: the student answered without an installed key (not a forgery: nothing to
+            # blame a key for), told apart so the instructor can send the key instead of asking about fraud
+            why = (f"not counted: {path.name} is unsigned (no quiz key was installed when answering; "
+                   "the student installs theirs with 'umirobot-edu quiz install-key TOKEN')")
+            entry["verified"].append("no key")
+            entry["notes"].append(why)
+            problems.append(Problem(str(path), None, f"student {data['student']!r}: {why}"))
+            data = dict(data, attempts=[])
+        elif server_key is not None and keys is None and data.get("signer") != "server":
             # a hub-graded folder: what the server did not sign is nobody's word but the file's
             why = (f"not counted: {path.name} is not signed by the quiz server (signer "
                    f"{data.get('signer', 'none')!r}); with --server-key only the server's attempts count")
@@ -245,10 +254,21 @@ def grade_responses(quiz: Quiz, paths, policy: str = "first", keys: dict[str, by
         # a file forged by someone else does not mark its victim; with nothing else verified, FAILED
         marks = set(entry["verified"])
         own = marks - {"forged"}
-        verified = ("FAILED" if "FAILED" in marks or (marks and not own) else "server" if own == {"server"} else
-                    "key" if own else "not checked")
+        signed = own - {"no key"}
+        # "no key" only when no file of theirs is signed: an unsigned file beside signed ones is not theirs
+        mixed = "no key" in own and bool(signed)
+        verified = ("FAILED" if "FAILED" in marks or (marks and not own) or mixed else
+                    "no key" if own == {"no key"} else
+                    "server" if signed == {"server"} else "key" if signed else "not checked")
         grades.append(StudentGrade(entry["shown"], scores, entry["files"], notes, selections, verified))
     return GradeReport(quiz, grades, problems, _statistics(quiz, grades))
+
+
+def _unsigned(data: dict) -> bool:
+    """A file no key touched: no signer, no seal, no attempt with a MAC (the widget without a key)."""
+    attempts = data.get("attempts") or []
+    return ("signer" not in data and "chain" not in data
+            and not any(isinstance(a, dict) and "mac" in a for a in attempts))
 
 
 def _entry(shown: str) -> dict:

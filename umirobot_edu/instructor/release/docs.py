@@ -78,6 +78,28 @@ macOS and `COM3` (or another COM number) on Windows: how to find it, the
 | `board --emulate` | run the firmware on an emulated UNO (simavr) |
 | `share PORT` | serve an arm to one remote client over RFC 2217 (see `docs/remote-teleoperation.md`) |
 | `quiz install-key TOKEN` | install the quiz key your instructor sent you: your quiz answers are then signed as yours |
+| `handin [--assignment NAME]` | bundle your quiz answers and assignment notebooks into one zip to upload to the LMS |
+
+## Quizzes and hand-in on your own computer
+
+On the course's JupyterHub nothing of this is needed: each quiz *Check* is
+recorded by the hub, and the *Submit* button at the end of each assignment
+uploads the notebook. On your own computer:
+
+1. **Once: install your quiz key.** Your instructor sends you one line,
+   `umirobot-edu quiz install-key uqk1....`; run it in a terminal in this
+   folder with the course's venv: `.venv/bin/umirobot-edu quiz install-key uqk1....`
+   (`.venv\\Scripts\\umirobot-edu` on Windows). From then on your quiz answers are
+   signed as yours; without the key they are saved, but your instructor cannot
+   tell they are yours.
+2. **Hand in.** Press *Submit* at the end of the assignment notebook (it
+   saves the notebook first), or, in a terminal in this folder,
+   `.venv/bin/umirobot-edu handin --workspace ~/umirobot-course` (everything;
+   `--assignment 01_servo_maths` for one; inside the workspace `--workspace`
+   is not needed). It writes
+   `handins/handin-YOURID-...-YYYYMMDDTHHMMSSZ.zip` (your quiz answers and the
+   notebook(s)), says where it is, and never overwrites an earlier one.
+   Upload that zip to the assignment on the course's LMS (Moodle or Canvas).
 
 ## Layout
 
@@ -86,7 +108,7 @@ macOS and `COM3` (or another COM number) on Windows: how to find it, the
 - `quizzes/` the weekly quizzes, taken in each lecture's last cell;
 - `umirobot_edu/` the library; `firmware/` the UNO sketch; `docs/` the guides;
   `tests/` the library's tests; `deploy/jupyterhub/image/` what the course's
-  JupyterHub installs.
+  JupyterHub installs, and `deploy/jupyterhub/values.yaml` its Kubernetes settings.
 
 ## Sources
 
@@ -113,7 +135,10 @@ ASSIGNMENTS_README = """\
 # Graded assignments
 
 One folder per assignment: the notebook you complete and hand in, and
-`assignment.json` (its title and the functions that are graded). Replace each
+`assignment.json` (its title and the functions that are graded). Each
+notebook ends with a *Hand in* cell: its *Submit* button uploads the notebook
+on the course's JupyterHub, and on your own computer makes the zip to upload
+to the LMS (`umirobot-edu handin`; see the edition's README). Replace each
 `raise NotImplementedError(...)` with your code; keep every function's name
 and `def` line. The cells at the end run a few public checks; more tests run
 when your notebook is graded. The packages listed as `forbidden_imports` in
@@ -131,6 +156,12 @@ QUIZZES_README = """\
 cell: every "Check" is saved to `responses/` next to the quiz in your
 workspace. The file holds no answer in clear, only what the notebook needs to
 say right or wrong at once.
+
+Install the quiz key your instructor sent you once
+(`umirobot-edu quiz install-key uqk1....`), so your answers are signed as
+yours, and hand them in with `umirobot-edu handin` (or the *Submit* button of
+an assignment notebook): it bundles `responses/` and your assignment notebooks
+into one zip to upload to the LMS. On the course's JupyterHub none of this is needed.
 """
 
 QUIZZES_README_HUB = """\
