@@ -29,7 +29,7 @@ def test_usage_and_unknown_command(capsys):
 
 def test_students_commands_are_in_every_table():
     assert set(cli.COMMANDS) <= set(cli.commands())
-    assert {"lab", "doctor", "firmware", "board", "share", "quiz"} == set(cli.COMMANDS)
+    assert {"lab", "doctor", "firmware", "board", "share", "quiz", "handin", "challenge", "survey"} == set(cli.COMMANDS)
 
 
 def test_the_instructors_commands_come_from_the_instructor_package():
@@ -38,6 +38,8 @@ def test_the_instructors_commands_come_from_the_instructor_package():
     table = cli.commands()
     assert {"assign", "grade", "gradebook", "release", "hub", "collect"} <= set(table)
     assert table["quiz"][0] == "umirobot_edu.instructor.quiz.cli"  # the superset replaces the students' quiz
+    for name in ("challenge", "survey"):  # the same: results and reports beside the students' actions
+        assert table[name][0] == "umirobot_edu.instructor.challenge.cli"
 
 
 def test_quiz_does_not_import_heavy_libraries():

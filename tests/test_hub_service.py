@@ -27,6 +27,7 @@ import time
 from datetime import datetime, timedelta, timezone
 from pathlib import Path
 
+import challenge_support as cs
 import hub_support
 import nbformat
 import pytest
@@ -144,7 +145,10 @@ def hub(tmp_path_factory):
     port = hub_support.free_port()
     past = (datetime.now(timezone.utc) - timedelta(days=1)).isoformat()
     env = dict(os.environ, UMIROBOT_HUB_DUE=f"02_quaternions={past}", UMIROBOT_HUB_MAX_UPLOAD_BYTES=str(MAX_UPLOAD))
-    cmd = [sys.executable, "-m", "umirobot_edu", "hub", "--demo", "--port", str(port), "--users", "alice,bob",
+    # the challenge's class (tests/challenge_support.py): its course file, which the service re-reads when it changes
+    env["UMIROBOT_HUB_COURSE_FILE"] = str(cs.course_toml(state / "course-file", semester=cs.PREVIOUS))
+    users = ",".join(["alice", "bob"] + cs.STUDENTS + cs.OTHER_SEMESTER)
+    cmd = [sys.executable, "-m", "umirobot_edu", "hub", "--demo", "--port", str(port), "--users", users,
            "--state", str(state)] + (["--cache", cache] if cache else [])
     t0 = time.monotonic()
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, cwd=ROOT, env=env)
@@ -171,11 +175,21 @@ def hub(tmp_path_factory):
         pytest.fail("the demo hub did not start:\n" + "".join(lines) + (log.read_text()[-4000:] if log.exists() else ""))
     FIGURES["hub start (edition release + env) s"] = time.monotonic() - t0
     info = {"proc": proc, "url": f"http://127.0.0.1:{port}", "port": port, "password": password, "state": state,
-            "tokens": {}}
+            "tokens": {}, "cmd": cmd, "env": env}
     for user in ("alice", "bob"):
         info["tokens"][user] = hub_support.login(info, user)[1]
     info["tokens"]["instructor"] = hub_support.login(dict(info, password=admin_password), "instructor")[1]
+    # the hub does not wait for its managed service: on a loaded machine the proxy answered 503 to the first test
+    import requests
+
+    deadline = time.monotonic() + 120
+    while requests.get(f"{info['url']}/services/umirobot-quiz/api/responses", timeout=30,
+                       headers={"Authorization": f"token {info['tokens']['instructor']}"}).status_code == 503:
+        assert time.monotonic() < deadline, "the quiz service did not answer in 120 s:\n" + (
+            state / "jupyterhub.log").read_text()[-4000:]
+        time.sleep(0.5)
     yield info
+    proc = info["proc"]  # the last test restarts the hub: stop the one running now
     if proc.poll() is None:
         proc.send_signal(signal.SIGINT)
         try:
@@ -332,3 +346,390 @@ def test_end_to_end_submit_collect_grade_gradebook(hub, tmp_path):
     # alice uploaded the instructor's solution, bob the student version with its stubs
     assert scores["alice"] > scores["bob"], scores
     FIGURES["end to end s"] = time.monotonic() - t0
+
+
+# ------------------------------------------------------------------ feedback returned (the same hub)
+def test_feedback_published_reaches_each_student_and_no_other(hub, tmp_path):
+    """The instructor publishes a batch's feedback; alice's server saves hers and never bob's; a student cannot publish."""
+    from umirobot_edu.course.hub_client import HubServiceError
+    from umirobot_edu.instructor.hub.feedback import FeedbackPublishError, publish_feedback
+
+    out = tmp_path / "results"
+    (out / "feedback").mkdir(parents=True)
+    (out / "feedback" / "alice.md").write_text("# feedback for alice\n\nalice-only-marker\n")
+    (out / "feedback" / "bob.md").write_text("# feedback for bob\n\nbob-only-marker\n")
+    with pytest.raises((HubServiceError, FeedbackPublishError)):  # a student's token lists no users / 403
+        publish_feedback(out, ASSIGNMENT, hub["url"], hub["tokens"]["alice"])
+    assert _call(hub, hub["tokens"]["alice"], "POST", f"api/feedback/{ASSIGNMENT}/bob", data=b"x").status_code == 403
+    assert publish_feedback(out, ASSIGNMENT, hub["url"], hub["tokens"]["instructor"]) == ["alice", "bob"]
+    _start_server(hub, "alice")
+    got = json.loads(run_code(hub, "alice", (
+        "import json, os\n"
+        "from umirobot_edu.course.hub_client import fetch_feedback\n"
+        "written, items = fetch_feedback()\n"
+        "print(json.dumps({'written': [str(p) for p in written], 'items': items,\n"
+        "                  'files': {n: open(os.path.expanduser('~/umirobot-course/feedback/' + n)).read()\n"
+        "                            for n in os.listdir(os.path.expanduser('~/umirobot-course/feedback'))}}))\n"
+    )).strip().splitlines()[-1])
+    assert list(got["files"]) == [f"{ASSIGNMENT}.md"] and "alice-only-marker" in got["files"][f"{ASSIGNMENT}.md"]
+    assert "bob-only-marker" not in json.dumps(got) and {i["student"] for i in got["items"]} == {"alice"}
+    bob = _call(hub, hub["tokens"]["bob"], "GET", "api/feedback").json()
+    assert [f["text"] for f in bob["feedback"]] == ["# feedback for bob\n\nbob-only-marker\n"]
+    assert "alice-only-marker" not in json.dumps(bob)
+
+
+# ------------------------------------------------------------------ a small term on the hub, end to end
+TERM_QUIZZES = ("01_welcome_and_the_kit", "02_servo_motors")
+
+
+def test_a_small_term_on_the_hub_ends_in_the_course_gradebook(hub, tmp_path):
+    """Six students of the hub answer two quizzes and hand in two assignments through the service (02 after
+    its due date); the instructor collects, grades, runs ``quiz term`` with the server's key and the course
+    gradebook, publishes 01's feedback to the hub and writes Moodle's feedback zip."""
+    import shutil
+    import zipfile
+
+    from umirobot_edu.course.quiz.format import parse_quiz
+    from umirobot_edu.instructor.grading.commands import grade
+    from grading_submissions.cases import FAST
+
+    t0 = time.monotonic()
+    students = cs.STUDENTS[:6]
+    for user in students:
+        hub["tokens"].setdefault(user, hub_support.login(hub, user)[1])
+    tok = hub["tokens"]
+    quizzes = {q: parse_quiz(ROOT / "quizzes" / f"{q}.md", min_questions=1) for q in TERM_QUIZZES}
+    right = dict(zip(students, (None, None, 1, 2, 0, "absent")))  # None: all right; n: the first n right
+    for user in students:
+        if right[user] == "absent":
+            continue
+        for quiz in quizzes.values():
+            for i, q in enumerate(quiz.questions):
+                ok = right[user] is None or i < right[user]
+                choices = sorted(q.correct_letters) if ok else [next(c.letter for c in q.choices if not c.correct)]
+                reply = _call(hub, tok[user], "POST", "api/attempts",
+                              json={"quiz": quiz.name, "question": q.id, "choices": choices[:1] if not q.multiple
+                                    else choices})
+                assert reply.status_code == 201, reply.text
+    stranger = cs.STUDENTS[6]  # a hub user on no row of this term's roster
+    tok.setdefault(stranger, hub_support.login(hub, stranger)[1])
+    q0 = quizzes[TERM_QUIZZES[0]].questions[0]
+    assert _call(hub, tok[stranger], "POST", "api/attempts", json={"quiz": TERM_QUIZZES[0], "question": q0.id,
+                 "choices": sorted(q0.correct_letters)[:1]}).status_code == 201
+    solution = {a: (ROOT / "assignments" / a / f"{a}.ipynb").read_bytes() for a in ("01_servo_maths", "02_quaternions")}
+    for user in students[:4]:
+        assert _call(hub, tok[user], "POST", "api/assignments/01_servo_maths", data=solution["01_servo_maths"]
+                     ).status_code == 201
+    for user in students[:2]:  # after 02's due date (the fixture's UMIROBOT_HUB_DUE): late
+        assert _call(hub, tok[user], "POST", "api/assignments/02_quaternions", data=solution["02_quaternions"]
+                     ).status_code == 201
+
+    # the instructor's course tree: the two assignments and quizzes, the roster of hub names, the course file
+    root = tmp_path / "course"
+    for a in solution:
+        shutil.copytree(ROOT / "assignments" / a, root / "assignments" / a)
+    (root / "quizzes").mkdir()
+    for q in TERM_QUIZZES:
+        shutil.copy(ROOT / "quizzes" / f"{q}.md", root / "quizzes")
+    (root / "roster.csv").write_text("student_id,email,name,submission\n" + "".join(
+        f"{u},{u}@uni.example,Student {u.upper()},{u}\n" for u in students))
+    (root / "course.toml").write_text(
+        'roster = "roster.csv"\n[categories]\nassignments = 50\nquizzes = 50\n'
+        + "".join(f'[[assessment]]\nid = "{a}"\nkind = "assignment"\nrelease = 2027-02-01\ndue = 2027-02-14\n'
+                  for a in solution)
+        + "".join(f'[[assessment]]\nid = "{q}"\nkind = "quiz"\nrelease = 2027-02-01\ndue = 2027-02-07\n'
+                  for q in TERM_QUIZZES))
+    env = dict(os.environ, JUPYTERHUB_API_TOKEN=tok["instructor"])
+    cli = [sys.executable, "-m", "umirobot_edu"]
+
+    def instructor(*args) -> subprocess.CompletedProcess:
+        return subprocess.run(cli + [str(a) for a in args], env=env, capture_output=True, text=True, timeout=300)
+
+    assert instructor("quiz", "collect", "--hub", hub["url"], "-o", tmp_path / "responses").returncode == 0
+    for a in solution:
+        done = instructor("collect", "--hub", hub["url"], a, "--out", root / "grading" / a / "submissions")
+        assert done.returncode == 0, done.stderr
+        for folder in (root / "grading" / a / "submissions").iterdir():  # this shared hub's other tests' uploads
+            if folder.is_dir() and folder.name not in students:
+                shutil.rmtree(folder)
+        grade(root / "assignments" / a, [root / "grading" / a / "submissions"], root / "grading" / a,
+              roster=root / "roster.csv", **FAST)
+    term = instructor("quiz", "term", tmp_path / "responses", "--course", root / "course.toml", "--server-key",
+                      hub["state"] / "quiz-service" / "server.key", "-o", root / "grading")
+    assert term.returncode in (0, 1), term.stdout + term.stderr  # 1: other tests' hub users are not on this roster
+    book = instructor("gradebook", "--course", root / "course.toml")
+    assert book.returncode in (0, 1), book.stdout + book.stderr
+    rows = {r["student_id"]: r for r in csv.DictReader((root / "grading" / "course" / "gradebook.csv").open())}
+    assert list(rows) == students
+    first, third, sixth = rows[students[0]], rows[students[2]], rows[students[5]]
+    assert first["01_servo_maths"] == first["02_quaternions"] == first["quizzes"] == first["total"] == "100.0"
+    assert "02_quaternions: late" in first["notes"]
+    n1, n2 = (len(quizzes[q].questions) for q in TERM_QUIZZES)
+    assert third["quizzes"] == f"{(100 / n1 + 100 / n2) / 2:.1f}" and third["02_quaternions"] == "0.0"
+    assert sixth["total"] == "0.0" and "01_welcome_and_the_kit: absent" in sixth["notes"]
+    moodle = list(csv.DictReader((root / "grading" / "course" / "gradebook-moodle.csv").open()))
+    assert [r["ID number"] for r in moodle] == students
+    stray = {r["name"] for r in csv.DictReader((root / "grading" / "course" / "unmatched.csv").open())}
+    assert stranger in stray  # on the hub, not on the roster: unmatched, in no LMS file
+    assert not any(stranger in json.dumps(r) for r in moodle)
+
+    # feedback: to each student on the hub (only their own), and as Moodle's zip
+    published = instructor("feedback", root / "grading" / "01_servo_maths", "--hub", hub["url"])
+    assert published.returncode == 0, published.stderr
+    mine = _call(hub, tok[students[1]], "GET", "api/feedback").json()["feedback"]
+    assert {f["assignment"] for f in mine} == {"01_servo_maths"} and all(f["student"] == students[1] for f in mine)
+    assert f"Student {students[0].upper()}" not in json.dumps(mine)
+    worksheet = tmp_path / "worksheet.csv"
+    worksheet.write_text("Identifier,Full name,Email address\n" + "".join(
+        f"Participant {700 + i},Student {u.upper()},{u}@uni.example\n" for i, u in enumerate(students)))
+    assert instructor("feedback", root / "grading" / "01_servo_maths", "--moodle", worksheet).returncode == 0
+    with zipfile.ZipFile(root / "grading" / "01_servo_maths" / "feedback-moodle.zip") as zf:
+        assert sorted(zf.namelist()) == sorted(f"Student {u.upper()}_{700 + i}_assignsubmission_file_/feedback.md"
+                                               for i, u in enumerate(students))
+    FIGURES["small term on the hub s"] = time.monotonic() - t0
+
+
+# ------------------------------------------------------------------ docs/deploy.md's one machine, as written
+def _one_machine_blocks() -> list[str]:
+    """The fenced bash blocks of docs/deploy.md's "One machine, for a class", in order (steps 1, 2, 4)."""
+    import textwrap
+
+    text = (ROOT / "docs" / "deploy.md").read_text()
+    section = text[text.index("## One machine, for a class"):text.index("## Kubernetes")]
+    return [textwrap.dedent(m.group(2)) for m in re.finditer(r"^( *)```bash\n(.*?)^\1```", section, re.M | re.S)]
+
+
+def test_one_machine_steps_as_written(hub, tmp_path):
+    """docs/deploy.md's one-machine steps, read from the page and run in a temporary folder.
+
+    Stands in for /srv/umirobot-hub: ``tmp_path``. COURSE_URL: a git repository of the working tree;
+    EDITION_URL: the edition the demo hub released (a git history, as students clone it); the students'
+    environment cache: the one the demo hub used (so the build is found up to date); free loopback
+    ports. Skipped lines: apt-get (bubblewrap is checked instead). Not run: systemd, TLS, OAuth/LTI.
+    """
+    import secrets
+    import shutil
+
+    from umirobot_edu.instructor.hub import processes
+    from umirobot_edu.instructor.hub.environment import copy_source, default_cache_dir
+
+    blocks = _one_machine_blocks()
+    assert len(blocks) == 3, blocks
+    root = tmp_path / "srv"
+    root.mkdir()
+    course = copy_source(ROOT, tmp_path / "course-src")  # the working tree, as a repository to clone
+    git = ["git", "-c", "user.name=test", "-c", "user.email=test@example.invalid"]
+    for cmd in (["init", "-q"], ["add", "-A"], ["commit", "-q", "-m", "snapshot"]):
+        subprocess.run(git + cmd, cwd=course, check=True, capture_output=True)
+    cache = Path(os.environ.get("UMIROBOT_HUB_CACHE") or default_cache_dir())
+    assert shutil.which("bwrap"), "bubblewrap (the skipped apt-get line) is missing"
+
+    def as_here(block: str) -> str:
+        block = block.replace("/srv/umirobot-hub/env", str(cache)).replace("/srv/umirobot-hub", str(root))
+        block = block.replace("COURSE_URL", str(course)).replace("EDITION_URL", str(hub["state"] / "edition"))
+        lines = [line for line in block.splitlines() if not line.startswith("apt-get ")]
+        return "\n".join(sys.executable + line[len("python3"):] if line.startswith("python3 ") else line
+                         for line in lines) + "\n"
+
+    def run(block: str, step: str, timeout_s: float) -> str:
+        t0 = time.monotonic()
+        # pip's own settings, not the page's commands: no byte-compiling (a third of an install's time; Python
+        # compiles what it imports) and no version check (offline here)
+        env = dict(os.environ, PIP_NO_COMPILE="1", PIP_DISABLE_PIP_VERSION_CHECK="1")
+        done = subprocess.run(["bash", "-euo", "pipefail", "-c", as_here(block)], cwd=tmp_path, text=True,
+                              capture_output=True, timeout=timeout_s, env=env)
+        assert done.returncode == 0, f"{as_here(block)}\n{done.stdout[-3000:]}\n{done.stderr[-3000:]}"
+        FIGURES[f"one machine: {step} s"] = time.monotonic() - t0
+        return done.stdout
+
+    run(blocks[0], "step 1", 900)  # clones, venv, pip install of the course's [hub], npm install of the proxy
+    assert (root / "course").stat().st_mode & 0o077 == 0 and (root / "edition" / ".git").is_dir()
+    assert (root / "venv" / "node_modules" / ".bin" / "configurable-http-proxy").is_file()
+    env_prefix = run(blocks[1], "step 2", 900).strip().splitlines()[-1]  # prints ENV
+    assert (Path(env_prefix) / "bin" / "jupyterhub-singleuser").is_file(), env_prefix
+    start = re.sub(r"(?<==)ENV\b", env_prefix, as_here(blocks[2]))
+    ports = {name: hub_support.free_port() for name in ("url", "hub", "proxy", "service")}
+    env = dict(os.environ, UMIROBOT_HUB_URL=f"http://127.0.0.1:{ports['url']}",
+               UMIROBOT_HUB_HUB_PORT=str(ports["hub"]), UMIROBOT_HUB_PROXY_API_PORT=str(ports["proxy"]),
+               UMIROBOT_HUB_SERVICE_PORT=str(ports["service"]))
+    log = (root / "jupyterhub.log").open("w")
+    proc = subprocess.Popen(["bash", "-c", start], cwd=root, env=env, stdout=log, stderr=subprocess.STDOUT,
+                            start_new_session=True)
+    url = env["UMIROBOT_HUB_URL"]
+    info = {"url": url, "port": ports["url"], "state": root, "tokens": {}, "password": secrets.token_urlsafe(16)}
+    try:
+        import requests
+
+        deadline = time.monotonic() + 120
+        while True:
+            assert proc.poll() is None, "the hub exited:\n" + (root / "jupyterhub.log").read_text()[-4000:]
+            try:
+                if requests.get(f"{url}/hub/api", timeout=5).status_code == 200:
+                    break
+            except requests.RequestException:
+                pass
+            assert time.monotonic() < deadline, (root / "jupyterhub.log").read_text()[-4000:]
+            time.sleep(0.5)
+        # step 3's default, NativeAuthenticator: the admin named in UMIROBOT_HUB_ADMINS signs up, approved at once
+        session = requests.Session()
+        page = session.get(f"{url}/hub/signup", timeout=10)
+        xsrf = session.cookies.get("_xsrf") or re.search(r'name="_xsrf" value="([^"]+)"', page.text).group(1)
+        signed = session.post(f"{url}/hub/signup", timeout=30, data={
+            "username": "instructor", "signup_password": info["password"],
+            "signup_password_confirmation": info["password"], "_xsrf": xsrf})
+        assert signed.status_code == 200, signed.text[:500]
+        info["tokens"]["instructor"] = hub_support.login(info, "instructor")[1]
+        admin = {"Authorization": f"token {info['tokens']['instructor']}"}
+        service = f"{url}/services/umirobot-quiz/api/responses"
+        assert requests.get(service, timeout=30).status_code == 403
+        assert requests.get(service, headers=admin, timeout=30).json() == {"signer": "server", "responses": {}}
+        took = hub_support.start_servers(info, ["instructor"])
+        FIGURES["one machine: server start s"] = took["instructor"]
+        assert (root / "homes").is_dir() and (root / "quiz-service" / "server.key").is_file()
+    finally:
+        tree = processes.descendants(proc.pid)
+        proc.send_signal(signal.SIGINT)  # the hub (bash runs it in its place) stops its proxy, services and servers
+        try:
+            proc.wait(60)
+        except subprocess.TimeoutExpired:
+            os.killpg(proc.pid, signal.SIGKILL)
+        processes.kill_all(tree)
+        log.close()
+        # the hub's log stays for a look after a failure; the venv and the clones (~1 GB) go now
+        shutil.copy2(root / "jupyterhub.log", tmp_path / "one-machine-jupyterhub.log")
+        shutil.rmtree(root, ignore_errors=True)
+        shutil.rmtree(course, ignore_errors=True)
+
+
+# ------------------------------------------------------------------ the challenge and the survey (the same hub)
+def test_challenge_and_survey_end_to_end_on_the_demo_hub(hub, tmp_path):
+    """Nine students in three teams score each other, write statements and hand in, through the hub's service;
+    thirteen answer the survey over two semesters; the instructor collects, posts the results and draws the chart.
+
+    Checked against tests/challenge_support.py's hand computations; a teammate's token reads no other's
+    statement or ballot; each bad input is refused on the hub with nothing lost; the deadline closes the ballots.
+    """
+    import shutil
+
+    t0 = time.monotonic()
+    for user in cs.STUDENTS + cs.OTHER_SEMESTER:
+        hub["tokens"][user] = hub_support.login(hub, user)[1]
+    tok = hub["tokens"]
+    course_file = hub["state"] / "course-file" / "course.toml"
+    cli = [sys.executable, "-m", "umirobot_edu"]
+
+    def as_student(user: str, *args: str) -> subprocess.CompletedProcess:
+        env = dict(os.environ, JUPYTERHUB_API_TOKEN=tok[user])
+        return subprocess.run(cli + list(args) + ["--hub", hub["url"]], env=env, capture_output=True, text=True,
+                              timeout=120)
+
+    # the previous semester's four answer the survey (the course file names that semester now)
+    for user, answers in zip(cs.OTHER_SEMESTER, cs.SURVEY_BEFORE):
+        assert _call(hub, tok[user], "POST", "api/survey", json={"answers": answers}).status_code == 201
+    cs.course_toml(course_file.parent, semester=cs.SEMESTER)  # the new term: the service reads it again
+    assert _call(hub, tok["s01"], "GET", "api/survey").json()["semester"] == cs.SEMESTER
+
+    # ballots: one with the command (a student's terminal), the rest straight to the API; s01 changes one
+    first, *rest = cs.ballots()
+    voter, team, scores = first
+    done = as_student(voter, "challenge", "ballot", team, *sum(([f"--{d}", str(v)] for d, v in scores.items()), []))
+    assert done.returncode == 0 and f"recorded on the hub for {voter}" in done.stdout, done.stderr
+    assert _call(hub, tok["s01"], "POST", "api/challenge/ballots",
+                 json={"team": "blue", "scores": dict(gripper=1, master=1, smoothness=1, presentation=1)}).status_code == 201
+    for voter, team, scores in rest:
+        reply = _call(hub, tok[voter], "POST", "api/challenge/ballots", json={"team": team, "scores": scores})
+        assert reply.status_code == 201, reply.text
+    # bad input, refused with its message on the hub, nothing recorded lost
+    mine = _call(hub, tok["s01"], "GET", "api/challenge").json()["ballots"]
+    for body, status, message in (({"team": "red", "scores": scores}, 403, "your own team"),
+                                  ({"team": "purple", "scores": scores}, 404, "no team 'purple'"),
+                                  ({"team": "green", "scores": dict(scores, master=7)}, 400, "master = 7"),
+                                  ({"team": "green", "scores": dict(scores, master=3.5)}, 400, "master = 3.5")):
+        reply = _call(hub, tok["s01"], "POST", "api/challenge/ballots", json=body)
+        assert reply.status_code == status and message in reply.json()["message"], reply.text
+    assert _call(hub, tok["s01"], "GET", "api/challenge").json()["ballots"] == mine
+    # statements; the handin of red, by s02, with the command (its recording's figures computed on the way)
+    for s in cs.STUDENTS:
+        assert _call(hub, tok[s], "POST", "api/challenge/statement",
+                     json={"team": cs.team_of(s), "text": f"{s} wired the master. secret-{s}"}).status_code == 201
+    other = _call(hub, tok["s01"], "POST", "api/challenge/statement", json={"team": "green", "text": "x"})
+    assert other.status_code == 403 and "not in team 'green'" in other.json()["message"]
+    (tmp_path / "gripper.stl").write_text("solid g\nendsolid g\n")
+    rec = cs.recording(tmp_path / "red-run.npz")
+    done = as_student("s02", "challenge", "handin", "--video", "https://video.example/red", "--design",
+                      str(tmp_path / "gripper.stl"), "--recording", str(rec))
+    assert done.returncode == 0 and "reversals per minute" in done.stdout, done.stderr
+    # a teammate's token: s02 sees the team's hand-in, never s01's statement or ballots
+    view = _call(hub, tok["s02"], "GET", "api/challenge").json()
+    assert view["handin"]["by"] == "s02" and view["statement"]["text"].endswith("secret-s02")
+    assert "secret-s01" not in json.dumps(view) and set(view["ballots"]) == {"green", "blue"}
+    assert view["ballots"] == {t: s for v, t, s in cs.ballots() if v == "s02"}
+    for path in ("api/challenge/collect", "api/survey/responses"):
+        assert _call(hub, tok["s02"], "GET", path).status_code == 403
+    # the survey: the nine of this semester; a second answer and an answer off the scale are refused
+    done = as_student("s01", "survey", "answer", *(f"{q}={v}" for q, v in cs.SURVEY_NOW[0].items()))
+    assert done.returncode == 0 and "without your name" in done.stdout, done.stderr
+    for user, answers in zip(cs.STUDENTS[1:], cs.SURVEY_NOW[1:]):
+        assert _call(hub, tok[user], "POST", "api/survey", json={"answers": answers}).status_code == 201
+    again = _call(hub, tok["s01"], "POST", "api/survey", json={"answers": cs.SURVEY_NOW[0]})
+    assert again.status_code == 409 and "already" in again.json()["message"]
+    done = as_student("p01", "survey", "answer", "groupwork=6")
+    assert done.returncode == 1 and "from 1 to 5" in done.stderr
+
+    # the instructor: collect, results, the survey's report
+    env = dict(os.environ, JUPYTERHUB_API_TOKEN=tok["instructor"])
+    private, posted, survey_dir, report = tmp_path / "private", tmp_path / "posted", tmp_path / "survey", tmp_path / "rep"
+    for args in (["challenge", "collect", "--hub", hub["url"], "-o", str(private)],
+                 ["challenge", "results", "--course", str(course_file), "--from", str(private / "collection.json"),
+                  "-o", str(posted), "--private", str(private)],
+                 ["survey", "collect", "--hub", hub["url"], "-o", str(survey_dir)],
+                 ["survey", "report", str(survey_dir / f"survey-{cs.PREVIOUS}.json"),
+                  str(survey_dir / f"survey-{cs.SEMESTER}.json"), "-o", str(report)]):
+        done = subprocess.run(cli + args, env=env, capture_output=True, text=True, timeout=180)
+        assert done.returncode == 0, f"{args}: {done.stdout}{done.stderr}"
+    from umirobot_edu.instructor.challenge.survey import load_collection, survey_stats
+
+    cs.check_results(json.loads((private / "results.json").read_text()))
+    cs.check_page(posted, private)
+    assert "smoothness" in (private / "report.md").read_text() and "reversals/min" in (private / "report.md").read_text()
+    cs.check_segments(*survey_stats([load_collection(survey_dir / f"survey-{s}.json") for s in (cs.PREVIOUS, cs.SEMESTER)]))
+    stored = (hub["state"] / "quiz-service" / "challenge" / "survey" / f"{cs.SEMESTER}.json").read_text()
+    assert all(s not in stored.split('"responses"')[1] for s in cs.STUDENTS)  # no name among the responses
+    # the deadline passes (the course file says so): a ballot is refused and the last ones stand
+    cs.course_toml(course_file.parent, semester=cs.SEMESTER, closes=datetime.now(timezone.utc) - timedelta(minutes=1))
+    late = _call(hub, tok["s01"], "POST", "api/challenge/ballots", json={"team": "green", "scores": scores})
+    assert late.status_code == 409 and "closed" in late.json()["message"]
+    assert _call(hub, tok["s01"], "GET", "api/challenge").json()["ballots"] == mine
+    cs.course_toml(course_file.parent, semester=cs.SEMESTER)
+    FIGURES["challenge and survey end to end s"] = time.monotonic() - t0
+    if os.environ.get("UMIROBOT_TEST_ARTIFACTS"):  # for a look at the page and the charts
+        out = Path(os.environ["UMIROBOT_TEST_ARTIFACTS"])
+        out.mkdir(parents=True, exist_ok=True)
+        for f in [*posted.iterdir(), report / "survey.png", report / "survey.md"]:
+            shutil.copy(f, out / f.name)
+
+
+# ------------------------------------------------------------------ the demo's state outlives a stop (last: restarts it)
+def test_stopping_and_starting_the_demo_keeps_the_key_the_uploads_and_the_tokens(hub, tmp_path):
+    """Ctrl-C, then the same command again: the quiz server's key, every upload and the tokens are still there."""
+    from umirobot_edu.instructor.hub.collect import collect_assignment
+
+    key = (hub["state"] / "quiz-service" / "server.key").read_bytes()
+    before = collect_assignment(ASSIGNMENT, tmp_path / "before", hub_url=hub["url"], token=hub["tokens"]["instructor"])
+    assert before, "the earlier tests uploaded nothing"
+    hub["proc"].send_signal(signal.SIGINT)
+    assert hub["proc"].wait(60) == 0
+    assert "state (homes, quiz service's key, attempts, uploads) stays in" in hub["proc"].stdout.read()
+    t0 = time.monotonic()
+    hub["proc"] = proc = subprocess.Popen(hub["cmd"], stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+                                          cwd=ROOT, env=hub["env"])
+    lines = []
+    while not any("admin password:" in line for line in lines):
+        line = proc.stdout.readline()
+        assert line, "the demo hub did not start again:\n" + "".join(lines)
+        lines.append(line)
+    FIGURES["restart on the kept state s"] = time.monotonic() - t0
+    assert (hub["state"] / "quiz-service" / "server.key").read_bytes() == key
+    after = collect_assignment(ASSIGNMENT, tmp_path / "after", hub_url=hub["url"], token=hub["tokens"]["instructor"])
+    assert [(e["student"], e["sha256"], e["uploads"]) for e in after] == \
+        [(e["student"], e["sha256"], e["uploads"]) for e in before]

@@ -150,17 +150,17 @@ def test_shipped_quizzes_pass_check():
     problems = qz.check_quizzes([QUIZ_DIR])
     assert problems == [], "\n".join(map(str, problems))
     quizzes = qz.load_quizzes([QUIZ_DIR])
-    assert [q.lecture[:2] for q in quizzes] == LECTURES
+    assert [q.lecture.split()[0] for q in quizzes] == LECTURES + ["A", "B"]  # the weekly ones, then on demand
     for quiz in quizzes:
         assert len(quiz.questions) >= 5, quiz.name
-        assert quiz.name.startswith(quiz.lecture[:2] + "_")
+        assert quiz.name.startswith(quiz.lecture.split()[0] + "_")
         assert all(q.explanation for q in quiz.questions)
     assert any(q.multiple for quiz in quizzes for q in quiz.questions)
 
 
 def test_cli_check(tmp_path, capsys):
     assert quiz_cli.cli("quiz", ["check", str(QUIZ_DIR)]) == 0
-    assert "13 quiz file(s)" in capsys.readouterr().out
+    assert "16 quiz file(s)" in capsys.readouterr().out  # 13 weekly, the on-demand A and B, the survey
     bad = tmp_path / "02_test_quiz.md"
     bad.write_text("\n".join(_set(B, head(1) + 5, "- [y] 3")) + "\n", encoding="utf-8")
     assert quiz_cli.cli("quiz", ["check", str(tmp_path)]) == 1

@@ -205,7 +205,7 @@ def test_a_workspace_synced_from_the_edition_holds_the_whole_course(edition, tmp
     report = launcher.sync_workspace(tmp_path / "ws", root=edition)
     files = set(report.added)
     assert len([f for f in files if f.startswith("assignments/") and f.endswith(".ipynb")]) == 6
-    assert len([f for f in files if f.startswith("quizzes/") and f.endswith(".quiz.json")]) == 13
+    assert len([f for f in files if f.startswith("quizzes/") and f.endswith(".quiz.json")]) == 13 + 2  # + on demand
     assert "lectures/lecture_checks/__init__.py" in files
     assert not [f for f in files if f.endswith(("tests_hidden.py", ".md", "assignment.json"))]
     index = json.loads((tmp_path / "ws" / launcher.INDEX).read_text())["cells"][0]["source"]
@@ -371,14 +371,14 @@ def test_a_course_file_that_is_wrong_says_what_and_where(tmp_path):
         with pytest.raises(CourseFileError, match=re.escape(message)):
             parse_course(text, Path("course.toml"))
     course = parse_course(good)
-    assert [a.id for a in course.assessments] == NAMES and course.quiz_mode == "hub"
+    assert [a.id for a in course.of_kind("assignment")] == NAMES and course.quiz_mode == "hub"
     assert parse_course(good.replace('quiz_mode = "hub"', "", 1)).quiz_mode == "local"  # the default
     day = lambda d: datetime.combine(d, datetime.min.time(), tzinfo=timezone.utc)  # noqa: E731
     assert course.released(day(date(2027, 3, 15))) == NAMES[:4]
 
 
 # -- the edition is the students' library only ---------------------------------------------------
-INSTRUCTOR_COMMANDS = {"assign", "grade", "similarity", "gradebook", "release", "hub", "collect"}
+INSTRUCTOR_COMMANDS = {"assign", "grade", "similarity", "gradebook", "feedback", "handins", "release", "hub", "collect"}
 
 
 def _edition_python(edition: Path, *args: str, cwd: Path | None = None) -> subprocess.CompletedProcess:
@@ -448,9 +448,9 @@ def test_the_editions_wheel_holds_no_instructor_module(edition, tmp_path):
     # and it is the course (issue 24): the lectures, their checks, the quizzes' student files, the released
     # assignments' student versions and the firmware, staged by the edition's own setup.py
     course = [n[len("umirobot_edu/_course/"):] for n in names if n.startswith("umirobot_edu/_course/")]
-    assert len([n for n in course if n.startswith("lectures/") and n.endswith(".ipynb")]) == 13
+    assert len([n for n in course if n.startswith("lectures/") and n.endswith(".ipynb")]) == 13 + 2  # + on demand
     assert "lectures/lecture_checks/lecture_08.py" in course and "firmware/UMIRobot/UMIRobot.ino" in course
-    assert len([n for n in course if n.startswith("quizzes/") and n.endswith(".quiz.json")]) == 13
+    assert len([n for n in course if n.startswith("quizzes/") and n.endswith(".quiz.json")]) == 13 + 2
     shipped = {p.relative_to(edition).as_posix() for folder in (edition / "assignments").iterdir()
                if (folder / "assignment.json").is_file() for p in folder.iterdir() if p.is_file()}
     assert shipped and {n for n in course if n.startswith("assignments/")} == shipped

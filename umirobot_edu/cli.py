@@ -24,6 +24,9 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "board": ("umirobot_edu.arms.firmware.emulator", "run the emulated UNO (--emulate) on a pty"),
     "share": ("umirobot_edu.arms.remote.cli", "serve an arm to one remote client over RFC 2217"),
     "quiz": ("umirobot_edu.course.quiz.cli", "install the quiz key your instructor sent you (install-key)"),
+    "challenge": ("umirobot_edu.course.challenge", "the challenge: score the other teams, your statement, the hand-in"),
+    "survey": ("umirobot_edu.course.survey", "answer the end-of-course survey (on the hub, anonymous)"),
+    "handin": ("umirobot_edu.course.handin", "bundle your quiz answers and assignment notebooks into a zip for the LMS"),
 }
 #: the instructor's tools, a package the student edition does not ship; named, never imported, here
 INSTRUCTOR = "umirobot_edu.instructor"

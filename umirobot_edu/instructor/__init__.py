@@ -12,6 +12,8 @@ other way round (``tests/test_layout.py``).
 ``release``    the student edition: its content, the leak scan, its own git history
 ``quiz``       quiz keys per student, grading of response files, LMS exports
 ``hub``        the course's JupyterHub: config, spawner, the quiz service, collection
+``challenge``  the challenge's peer-scored results and the survey's report
+``term``       the course gradebook over every assessment, LMS imports, Moodle's feedback zip
 =============  ==============================================================
 
 :data:`COMMANDS` are the instructor's ``umirobot-edu`` commands; the CLI adds
@@ -26,9 +28,17 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "grade": ("umirobot_edu.instructor.grading.commands", "grade submissions of an assignment"),
     "similarity": ("umirobot_edu.instructor.grading.commands",
                    "rerun a batch's similarity report (a flag for you, never a score)"),
-    "gradebook": ("umirobot_edu.instructor.grading.gradebook", "rebuild a batch's gradebook and exports from its results"),
+    "gradebook": ("umirobot_edu.instructor.grading.gradebook",
+                  "rebuild a batch's gradebook from its results; --course: the course gradebook of the term"),
+    "handins": ("umirobot_edu.instructor.term.handins",
+                "unpack laptop students' hand-in zips (an LMS download) for grade and quiz term"),
+    "feedback": ("umirobot_edu.instructor.term.moodle_feedback",
+                 "return a batch's feedback: Moodle's feedback zip (--moodle WORKSHEET.csv) or the hub (--hub URL)"),
     "release": ("umirobot_edu.instructor.release.edition", "write the student edition (the repository students clone)"),
     "quiz": ("umirobot_edu.instructor.quiz.cli", "check, grade or export the weekly quizzes; install a quiz key"),
     "hub": ("umirobot_edu.instructor.hub.cli", "run the course's JupyterHub on this machine (--demo)"),
     "collect": ("umirobot_edu.instructor.hub.collect", "collect an assignment's submissions from the hub (--hub URL)"),
+    "challenge": ("umirobot_edu.instructor.challenge.cli",
+                  "the challenge: teams, collect from the hub, results page and chart; the students' actions"),
+    "survey": ("umirobot_edu.instructor.challenge.cli", "the survey: collect from the hub, the paper's chart (report)"),
 }

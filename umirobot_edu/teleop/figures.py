@@ -271,3 +271,56 @@ def smoothness(recording: Recording, robot=None, threshold_rad: float = REVERSAL
         jerk = 0.0
     minutes = figures.completion_time_s / 60.0
     return Smoothness(count, figures.completion_time_s, count / minutes if minutes > 0 else 0.0, jerk)
+
+
+def figures_json(path) -> dict:
+    """The figures of the recording at ``path`` as JSON-ready numbers (what a challenge hand-in reports)."""
+    from .recording import load_recording
+
+    run = load_recording(path)
+    f, s = session_figures(run), smoothness(run)
+    return {"reversals": s.reversals, "reversals_per_min": s.reversals_per_min, "target_jerk": s.target_jerk,
+            "completion_time_s": f.completion_time_s, "duration_s": f.duration_s,
+            "path_length_m": f.path_length_m, "min_joint_margin_rad": f.min_joint_margin_rad}
+
+
+def main(argv: list[str] | None = None) -> int:
+    """``python -m umirobot_edu.teleop.figures [--json] FILE...``: each recording's figures.
+
+    The challenge's hand-in and results run this in a process of their own (the course and
+    instructor layers do not import the robot layers); a file that is not a recording is
+    refused with the loader's message and exit status 1.
+    """
+    import argparse
+    import json
+    import sys
+
+    parser = argparse.ArgumentParser(prog="python -m umirobot_edu.teleop.figures",
+                                     description="The judges' figures of recorded teleoperation runs.")
+    parser.add_argument("--json", action="store_true", help="print {file: figures} as JSON")
+    parser.add_argument("files", nargs="+")
+    args = parser.parse_args(argv)
+    out = {}
+    for name in args.files:
+        try:
+            out[name] = figures_json(name)
+        except (OSError, ValueError) as exc:  # RecordingError is a ValueError: the file is named with its problem
+            print(f"{name}: {exc}", file=sys.stderr)
+            return 1
+        if not args.json:
+            print(f"{name}\n{smoothness_table(out[name])}")
+    if args.json:
+        print(json.dumps(out))
+    return 0
+
+
+def smoothness_table(figures: dict) -> str:
+    """:func:`figures_json`'s numbers as three lines."""
+    return (f"  reversals per minute {figures['reversals_per_min']:.1f} ({figures['reversals']} in "
+            f"{figures['completion_time_s']:.1f} s; fewer is smoother)\n"
+            f"  commanded-path MSJ   {figures['target_jerk']:.3g} m^2/s^6 (ties)\n"
+            f"  closest to a limit   {figures['min_joint_margin_rad']:.3f} rad")
+
+
+if __name__ == "__main__":  # pragma: no cover
+    raise SystemExit(main())

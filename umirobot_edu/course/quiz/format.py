@@ -27,7 +27,8 @@ instructor edits by hand and reviews in a diff::
 Rules (each broken rule is reported as ``file:line: message``):
 
 * the first line is ``# Title``; then ``lecture: NN Lecture title`` where NN is
-  the file's two-digit prefix; blank lines and ``<!-- ... -->`` one-line
+  the file's two-digit prefix (an on-demand lecture's quiz, ``A_name.md``, has its
+  capital letter instead: ``lecture: A Inverse kinematics``); blank lines and ``<!-- ... -->`` one-line
   comments are allowed anywhere outside a question's code block;
 * each question starts with ``## id`` (``[a-z0-9][a-z0-9_-]*``, unique in the
   file), optionally followed by ``[multiple]``; its stem follows (Markdown,
@@ -37,6 +38,24 @@ Rules (each broken rule is reported as ``file:line: message``):
 * a single-answer question has exactly one ``[x]``; a ``[multiple]`` question
   has at least two (GIFT and Moodle turn a one-correct question into a
   single-answer one anyway).
+
+**Surveys.** A file whose header says ``survey: Intro text`` instead of
+``lecture: ...`` is a survey (``quizzes/survey.md``, any lower-case name): it is
+never graded, and each of its questions is a **rating question**, ``## id
+[rating]``, with no correct answer: either a numeric scale on a line of its
+own after the stem, ``scale: 1-5`` (integers, the first the lowest), or 2..8
+choices ``- [ ] text`` none of which is marked (the i-th choice is the value
+i); an explanation is optional. A weekly quiz holds no rating question (it
+would count for nothing) and a survey no graded one (see
+:attr:`Question.values`, :meth:`Question.rating_value`)::
+
+    # End-of-course survey
+    survey: Rate each part of the course from 1 (lowest) to 5 (highest).
+
+    ## groupwork [rating]
+    Groupwork
+
+    scale: 1-5
 
 Scoring is the same everywhere (in-notebook grading, Moodle, GIFT): a correct
 choice is worth ``1/n_correct``, a wrong one ``-1/n_wrong``; the question's
@@ -62,13 +81,19 @@ CHOICE_LETTERS = "abcdefgh"
 MIN_QUESTIONS = 5
 QUIZ_SUFFIX = ".md"
 
-_FILE_NAME = re.compile(r"^(\d{2})_[a-z0-9_]+$")
+#: the quiz files' names: a weekly lecture's two-digit number, or an on-demand lecture's capital letter
+QUIZ_NAME_GLOBS = ("[0-9][0-9]_*", "[A-Z]_*")
+_FILE_NAME = re.compile(r"^(\d{2}|[A-Z])_[a-z0-9_]+$")
+_SURVEY_NAME = re.compile(r"^[a-z][a-z0-9_]*$")
+_SCALE = re.compile(r"^scale:\s*(\d+)\s*-\s*(\d+)\s*$")
+#: the widest numeric scale a rating question may have
+MAX_SCALE_POINTS = 11
 _QUESTION_HEAD = re.compile(r"^##\s+(\S+)(?:\s+\[(\w+)\])?\s*$")
 _QUESTION_ID = re.compile(r"^[a-z0-9][a-z0-9_-]*$")
 _CHOICE = re.compile(r"^- \[([ xX])\]\s+(\S.*)$")
 _CHOICE_LIKE = re.compile(r"^\s*[-*]\s*\[")
 _META = re.compile(r"^([a-z_]+):\s*(.*)$")
-_LECTURE = re.compile(r"^(\d{2})\s+\S")
+_LECTURE = re.compile(r"^(\d{2}|[A-Z])\s+\S")
 _COMMENT = re.compile(r"^\s*<!--.*-->\s*$")
 
 
@@ -109,6 +134,40 @@ class Question:
     multiple: bool
     explanation: str
     line: int
+    #: a rating question (a survey's): no correct answer, see :attr:`values`
+    rating: bool = False
+    #: a rating question's numeric scale ``(lowest, highest)``; None for listed choices
+    scale: tuple[int, int] | None = None
+
+    @property
+    def values(self) -> tuple[int, ...]:
+        """A rating question's values: its scale's integers, or 1..n for its n listed choices."""
+        if not self.rating:
+            return ()
+        if self.scale is not None:
+            return tuple(range(self.scale[0], self.scale[1] + 1))
+        return tuple(range(1, len(self.choices) + 1))
+
+    def expected(self) -> str:
+        """What a rating question accepts, said for a message ("a whole number from 1 to 5", ...)."""
+        if self.scale is not None:
+            return f"a whole number from {self.scale[0]} to {self.scale[1]}"
+        return (f"one of the letters {', '.join(self.letters)} or the numbers 1..{len(self.choices)} "
+                f"({'; '.join(f'{i} = {c.text}' for i, c in enumerate(self.choices, 1))})")
+
+    def rating_value(self, answer) -> int:
+        """The value of ``answer`` to a rating question, or ``ValueError`` naming what it accepts.
+
+        A scale takes an integer within it (not a float, not a bool: ``4.5`` is refused, and so is
+        the string ``"4"``); listed choices take a letter or the choice's number.
+        """
+        if not self.rating:
+            raise ValueError(f"question {self.id!r} is not a rating question; it has a correct answer")
+        if self.scale is None and isinstance(answer, str) and answer.strip().lower() in self.letters:
+            return self.letters.index(answer.strip().lower()) + 1
+        if isinstance(answer, bool) or not isinstance(answer, int) or answer not in self.values:
+            raise ValueError(f"question {self.id!r}: {answer!r} is not on its scale; expected {self.expected()}")
+        return answer
 
     @property
     def correct_letters(self) -> tuple[str, ...]:
@@ -121,8 +180,10 @@ class Question:
     def score(self, selected: set[str] | list[str] | tuple[str, ...]) -> float:
         """Score a selection: ``max(0, k_right/n_correct - k_wrong/n_wrong)``.
 
-        Letters not in the question count as wrong choices.
+        Letters not in the question count as wrong choices. A rating question has no score.
         """
+        if self.rating:
+            raise ValueError(f"question {self.id!r} is a rating question: it has no correct answer to score")
         chosen = {str(x).strip().lower() for x in selected}
         right = set(self.correct_letters)
         if not self.multiple:  # one pick: all or nothing
@@ -140,10 +201,20 @@ class Quiz:
     questions: tuple[Question, ...]
     path: str = ""
     source: str = field(default="", repr=False, compare=False)
+    #: "quiz" (graded, ``lecture:``) or "survey" (rating questions only, ``survey:``)
+    kind: str = "quiz"
+    #: a survey's introduction (its ``survey:`` line)
+    intro: str = ""
 
     @property
-    def number(self) -> int:
-        return int(self.lecture[:2])
+    def is_survey(self) -> bool:
+        return self.kind == "survey"
+
+    @property
+    def number(self) -> int | str:
+        """The lecture's number (``2`` for ``"02 Servo motors"``), or an on-demand lecture's letter (``"A"``)."""
+        head = self.lecture.split()[0]
+        return int(head) if head.isdigit() else head
 
     def question(self, question_id: str) -> Question:
         for q in self.questions:
@@ -163,14 +234,18 @@ class Quiz:
             h.update(b"\0" + q.id.encode() + b"\0" + q.text.encode())
             for c in q.choices:
                 h.update(b"\0" + c.text.encode())
+            if q.scale is not None:
+                h.update(f"\0scale {q.scale[0]}-{q.scale[1]}".encode())
         return h.hexdigest()[:16]
 
 
 class _Builder:
     """Accumulates one question while lines arrive."""
 
-    def __init__(self, qid: str, multiple: bool, line: int):
-        self.id, self.multiple, self.line = qid, multiple, line
+    def __init__(self, qid: str, multiple: bool, line: int, rating: bool = False):
+        self.id, self.multiple, self.line, self.rating = qid, multiple, line, rating
+        self.scale: tuple[int, int] | None = None
+        self.scale_line = 0
         self.stem: list[str] = []
         self.choices: list[Choice] = []
         self.explanation: list[str] = []
@@ -199,7 +274,14 @@ def parse_quiz_text(text: str, path: str = "<quiz>", name: str | None = None,
         problems.append(Problem(path, line, message))
 
     file_match = _FILE_NAME.match(name)
-    if not file_match:
+    # a survey names itself in its header (before its first question); its file has no lecture number
+    head_lines = text.split("\n## ", 1)[0].splitlines()
+    is_survey = any(line.strip().startswith("survey:") for line in head_lines)
+    if is_survey:
+        file_match = None
+        if not _SURVEY_NAME.match(name):
+            err(None, f"file name {name!r} should be lower-case words joined by _ (e.g. survey{QUIZ_SUFFIX})")
+    elif not file_match:
         err(None, f"file name {name!r} should be NN_name{QUIZ_SUFFIX} "
                   "(two-digit lecture number, lower-case words joined by _)")
     title = ""
@@ -220,15 +302,16 @@ def parse_quiz_text(text: str, path: str = "<quiz>", name: str | None = None,
         head = _QUESTION_HEAD.match(line)
         if line.startswith("## ") or line == "##":
             if not head:
-                err(lineno, f"bad question heading {line!r}; expected '## id' or '## id [multiple]'")
+                err(lineno, f"bad question heading {line!r}; expected '## id', '## id [multiple]' or "
+                            "'## id [rating]'")
                 current = None
                 continue
             qid, flag = head.group(1), head.group(2)
             if not _QUESTION_ID.match(qid):
                 err(lineno, f"question id {qid!r} must match [a-z0-9][a-z0-9_-]*")
-            if flag is not None and flag != "multiple":
-                err(lineno, f"unknown question flag [{flag}]; the only flag is [multiple]")
-            current = _Builder(qid, flag == "multiple", lineno)
+            if flag is not None and flag not in ("multiple", "rating"):
+                err(lineno, f"unknown question flag [{flag}]; the flags are [multiple] and [rating]")
+            current = _Builder(qid, flag == "multiple", lineno, rating=flag == "rating")
             questions.append(current)
             continue
         if line.startswith("# ") and current is None and not questions:
@@ -243,8 +326,9 @@ def parse_quiz_text(text: str, path: str = "<quiz>", name: str | None = None,
                 title = "?"
             if m and not questions:
                 key, value = m.group(1), m.group(2).strip()
-                if key != "lecture":
-                    err(lineno, f"unknown field {key!r}; the only field is 'lecture: NN Lecture title'")
+                if key not in ("lecture", "survey"):
+                    err(lineno, f"unknown field {key!r}; a quiz has 'lecture: NN Lecture title', a survey "
+                                "'survey: introduction'")
                 elif key in meta:
                     err(lineno, f"'{key}' given twice (first on line {meta[key][1]})")
                 else:
@@ -254,11 +338,25 @@ def parse_quiz_text(text: str, path: str = "<quiz>", name: str | None = None,
             continue
         # Inside a question.
         choice = _CHOICE.match(line)
-        if line.startswith(">"):
-            if not current.choices:
+        scale = _SCALE.match(line.strip()) if current.rating else None
+        if scale:
+            lo, hi = int(scale.group(1)), int(scale.group(2))
+            if current.scale is not None:
+                err(lineno, f"question {current.id!r}: a second scale line (first on line {current.scale_line})")
+            elif current.choices:
+                err(lineno, f"question {current.id!r}: a scale and listed choices; give one of them")
+            elif not lo < hi or hi - lo + 1 > MAX_SCALE_POINTS:
+                err(lineno, f"question {current.id!r}: scale {lo}-{hi}; expected LOW-HIGH with LOW < HIGH and at "
+                            f"most {MAX_SCALE_POINTS} points, e.g. 'scale: 1-5'")
+            else:
+                current.scale, current.scale_line = (lo, hi), lineno
+        elif line.startswith(">"):
+            if not current.choices and current.scale is None:
                 err(lineno, f"question {current.id!r}: explanation before any choice")
             current.explanation.append(line[1:].strip())
         elif choice:
+            if current.scale is not None:
+                err(lineno, f"question {current.id!r}: listed choices after a scale line; give one of them")
             if current.explanation:
                 err(lineno, f"question {current.id!r}: choice after the explanation; "
                             "choices come before the '>' lines")
@@ -269,7 +367,7 @@ def parse_quiz_text(text: str, path: str = "<quiz>", name: str | None = None,
         elif _CHOICE_LIKE.match(line):
             err(lineno, f"question {current.id!r}: malformed choice {line.strip()!r}; "
                         "write '- [ ] text' or '- [x] text'")
-        elif current.choices or current.explanation:
+        elif current.choices or current.explanation or current.scale is not None:
             err(lineno, f"question {current.id!r}: unexpected text after the choices: "
                         f"{line.strip()!r} (the explanation lines start with '>')")
         else:
@@ -280,7 +378,13 @@ def parse_quiz_text(text: str, path: str = "<quiz>", name: str | None = None,
     if not title:
         err(1, "missing quiz title; the first line must be '# Title'")
     lecture = meta.get("lecture")
-    if lecture is None:
+    survey = meta.get("survey")
+    if survey is not None and lecture is not None:
+        err(survey[1], "both 'lecture:' and 'survey:'; a file is a weekly quiz or a survey, not both")
+    if survey is not None:
+        if not survey[0]:
+            err(survey[1], "'survey:' needs its introduction, e.g. 'survey: Rate each part of the course'")
+    elif lecture is None:
         err(None, "missing 'lecture: NN Lecture title' line (every quiz names its lecture)")
     else:
         lm = _LECTURE.match(lecture[0])
@@ -302,6 +406,16 @@ def parse_quiz_text(text: str, path: str = "<quiz>", name: str | None = None,
         stem = "\n".join(b.stem).strip()
         if not stem:
             err(b.line, f"question {b.id!r} has no text before its choices")
+        if survey is not None and not b.rating:
+            err(b.line, f"question {b.id!r}: a survey's questions are rating questions ('## {b.id} [rating]')")
+        if b.rating:
+            if survey is None:
+                err(b.line, f"question {b.id!r} is a rating question (no correct answer) in a weekly quiz, where "
+                            "it would count for nothing; put it in a survey file ('survey: ...' header)")
+            _check_rating(b, err)
+            built.append(Question(b.id, stem, tuple(b.choices), False, "\n".join(b.explanation).strip(), b.line,
+                                  rating=True, scale=b.scale))
+            continue
         n_choices, n_correct = len(b.choices), sum(c.correct for c in b.choices)
         if n_choices < 2:
             err(b.line, f"question {b.id!r} has {n_choices} choice(s); it needs at least 2")
@@ -327,12 +441,30 @@ def parse_quiz_text(text: str, path: str = "<quiz>", name: str | None = None,
         if not explanation:
             err(b.line, f"question {b.id!r} has no explanation; add lines starting with '>'")
         built.append(Question(b.id, stem, tuple(b.choices), b.multiple, explanation, b.line))
-    if len(built) < min_questions:
+    if survey is not None and not built:
+        err(None, "the survey has no question; add '## id [rating]' questions")
+    if survey is None and len(built) < min_questions:
         err(None, f"the quiz has {len(built)} question(s); a weekly quiz needs at least {min_questions}")
     if problems:
         raise QuizFormatError(problems)
     return Quiz(name=name, title=title, lecture=lecture[0] if lecture else "",
-                questions=tuple(built), path=path, source=text)
+                questions=tuple(built), path=path, source=text, kind="survey" if survey is not None else "quiz",
+                intro=survey[0] if survey is not None else "")
+
+
+def _check_rating(b: _Builder, err) -> None:
+    """A rating question's own rules: a scale or 2..8 unmarked choices, never a correct one."""
+    if b.multiple:
+        err(b.line, f"question {b.id!r}: [rating] and [multiple] do not mix")
+    if b.scale is None and len(b.choices) < 2:
+        err(b.line, f"question {b.id!r} is a rating question with neither a scale ('scale: 1-5') nor at least 2 "
+                    "listed choices")
+    if len(b.choices) > len(CHOICE_LETTERS):
+        err(b.choices[len(CHOICE_LETTERS)].line, f"question {b.id!r} has {len(b.choices)} choices; at most "
+                                                 f"{len(CHOICE_LETTERS)}")
+    for c in b.choices:
+        if c.correct:
+            err(c.line, f"question {b.id!r}: a rating question has no correct answer; write '- [ ] {c.text}'")
 
 
 def parse_quiz(path: str | Path, min_questions: int = MIN_QUESTIONS) -> Quiz:
@@ -345,22 +477,25 @@ def parse_quiz(path: str | Path, min_questions: int = MIN_QUESTIONS) -> Quiz:
     return parse_quiz_text(text, path=str(p), name=p.stem, min_questions=min_questions)
 
 
-def quiz_files(paths: list[str | Path]) -> list[Path]:
+def quiz_files(paths: list[str | Path], surveys: bool = False) -> list[Path]:
     """Expand directories to their ``NN_*.md`` quiz files, sorted."""
     found: list[Path] = []
     for item in paths:
         p = Path(item)
         if p.is_dir():
-            found += sorted(f for f in p.glob(f"[0-9][0-9]_*{QUIZ_SUFFIX}") if f.is_file())
+            found += sorted(f for pattern in QUIZ_NAME_GLOBS for f in p.glob(f"{pattern}{QUIZ_SUFFIX}") if f.is_file())
+            if surveys:  # left out unless asked for: grading, exports and student files want the weekly ones
+                found += sorted(f for f in p.glob(f"survey*{QUIZ_SUFFIX}") if f.is_file())
         else:
             found.append(p)
     return found
 
 
-def check_quizzes(paths: list[str | Path], min_questions: int = MIN_QUESTIONS) -> list[Problem]:
-    """Validate every quiz file; return all problems (empty = all good)."""
+def check_quizzes(paths: list[str | Path], min_questions: int = MIN_QUESTIONS,
+                  surveys: bool = False) -> list[Problem]:
+    """Validate every quiz file (and survey file, when ``surveys``); return all problems (empty = all good)."""
     problems: list[Problem] = []
-    files = quiz_files(paths)
+    files = quiz_files(paths, surveys)
     if not files:
         problems.append(Problem(", ".join(map(str, paths)), None, "no quiz files (NN_name.md) found"))
     for f in files:

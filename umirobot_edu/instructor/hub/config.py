@@ -10,12 +10,17 @@ password, see :mod:`.demo`).
 """
 from __future__ import annotations
 
+import os
 import shutil
 import sys
 from dataclasses import dataclass
 from pathlib import Path
 
 from umirobot_edu.course.workspace import WORKSPACE
+
+#: the course file the quiz service's challenge and survey read, when not the course folder's course.toml
+#: (read when the hub loads its configuration; the service itself does not see the hub's environment)
+ENV_COURSE_FILE = "UMIROBOT_HUB_COURSE_FILE"
 
 
 @dataclass
@@ -108,6 +113,8 @@ def add_quiz_service(c, settings: HubSettings) -> None:
                "--max-upload-bytes", str(settings.service_max_upload_bytes)]
     if settings.service_due:
         command += ["--due", settings.service_due]
+    if os.environ.get(ENV_COURSE_FILE):  # another course file than the course folder's (the demo's tests)
+        command += ["--course-file", os.environ[ENV_COURSE_FILE]]
     if settings.service_quotas:
         from umirobot_edu.instructor.hub.quotas import Quotas
 

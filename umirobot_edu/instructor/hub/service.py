@@ -19,6 +19,11 @@ API (below ``/services/umirobot-quiz``):
     every response file, signed by the server (``quiz grade --server-key``).
 ``GET /api/assignments/ASSIGNMENT``  (hub admins only)
     each student's last upload with its time and late mark.
+``/api/challenge...``, ``/api/survey...``
+    the challenge's peer ballots, contribution statements and hand-ins, and the anonymous survey:
+    :mod:`.service_challenge`.
+``POST /api/feedback/ASSIGNMENT/USER`` (hub admins only), ``GET /api/feedback`` (the caller's own)
+    feedback returned to students: :mod:`.service_feedback`.
 
 Storage is :class:`.service_store.Store`.
 
@@ -45,6 +50,8 @@ from pathlib import Path
 from jupyterhub.services.auth import HubAuth, HubAuthenticated, UserNotAllowed
 from tornado import ioloop, web
 
+from umirobot_edu.instructor.hub import service_feedback
+from umirobot_edu.instructor.hub.service_challenge import challenge_routes
 from umirobot_edu.instructor.hub.quotas import InFlight, QuotaExceeded, Quotas, SlidingWindow
 from umirobot_edu.instructor.hub.service_store import (DEFAULT_MAX_UPLOAD_BYTES, SERVICE_NAME, RequestError, Store,
                                                        prepare_notebook_check)
@@ -295,6 +302,8 @@ def make_app(store: Store, prefix: str = f"/services/{SERVICE_NAME}/", hub_auth:
         (rf"{prefix}api/attempts", AttemptsHandler, args),
         (rf"{prefix}api/responses", ResponsesHandler, args),
         (rf"{prefix}api/assignments/([A-Za-z0-9_.-]+)", AssignmentHandler, args),
+        (rf"{prefix}{service_feedback.ROUTE}", service_feedback.FeedbackHandler, args),  # see that module
+        *challenge_routes(prefix, args, _Handler, _BoundedBody),  # the challenge and the survey: see that module
     ], max_body_size=max(4 * store.max_upload_bytes, 64_000_000))
 
 
@@ -306,6 +315,8 @@ def main(argv: list[str] | None = None) -> int:
                         help="the instructor's course folder (its quizzes/ hold the answer keys)")
     parser.add_argument("--data", type=Path, required=True, help="where attempts and uploads are kept")
     parser.add_argument("--port", type=int, required=True, help="the loopback port to listen on")
+    parser.add_argument("--course-file", type=Path, default=None,
+                        help="the course file of the challenge's teams and the survey (default COURSE/course.toml)")
     parser.add_argument("--due", default="", help="ASSIGNMENT=ISO-TIME[,...]: uploads after it are marked late")
     parser.add_argument("--max-upload-bytes", type=int, default=DEFAULT_MAX_UPLOAD_BYTES)
     parser.add_argument("--quotas", default="", help="per-user limits, NAME=N[,...] (0: none); names and "
@@ -320,7 +331,7 @@ def main(argv: list[str] | None = None) -> int:
     except ValueError as exc:
         parser.error(str(exc))
     logging.basicConfig(level=logging.INFO, format="[umirobot-quiz %(asctime)s] %(message)s", force=True)
-    store = Store.from_course(args.data, args.course, args.due, args.max_upload_bytes, quotas)
+    store = Store.from_course(args.data, args.course, args.due, args.max_upload_bytes, quotas, args.course_file)
     prefix = os.environ.get("JUPYTERHUB_SERVICE_PREFIX", f"/services/{SERVICE_NAME}/")
     make_app(store, prefix, workers=args.workers).listen(args.port, address="127.0.0.1")
     log.info("serving %d quiz(zes), %d assignment(s) on 127.0.0.1:%d%s; quotas per user: %s", len(store.quizzes),

@@ -139,6 +139,10 @@ class Store:
     due: dict[str, datetime] = field(default_factory=dict)
     max_upload_bytes: int = DEFAULT_MAX_UPLOAD_BYTES
     quotas: Quotas = field(default_factory=Quotas)
+    #: the instructor's course folder and its course file (the challenge's teams and the survey:
+    #: :mod:`.service_challenge`); None when the store was made without a course
+    course_dir: Path | None = None
+    course_file: Path | None = None
 
     def __post_init__(self):
         self._locks: dict[str, threading.Lock] = defaultdict(threading.Lock)
@@ -154,12 +158,17 @@ class Store:
 
     @classmethod
     def from_course(cls, data_dir: Path, course: Path, due: str = "",
-                    max_upload_bytes: int = DEFAULT_MAX_UPLOAD_BYTES, quotas: Quotas | None = None) -> "Store":
-        """A store with the answer keys of ``course/quizzes`` and the names in ``course/assignments``."""
+                    max_upload_bytes: int = DEFAULT_MAX_UPLOAD_BYTES, quotas: Quotas | None = None,
+                    course_file: Path | None = None) -> "Store":
+        """A store with the answer keys of ``course/quizzes`` and the names in ``course/assignments``.
+
+        ``course_file`` is the course file the challenge and the survey read (default ``course/course.toml``).
+        """
         quiz_dir = Path(course) / "quizzes"
         quizzes = {q.name: q for q in load_quizzes([quiz_dir], min_questions=1)} if quiz_dir.is_dir() else {}
         return cls(Path(data_dir), quizzes, find_assignments(Path(course) / "assignments"), parse_due(due),
-                   max_upload_bytes, quotas or Quotas())
+                   max_upload_bytes, quotas or Quotas(), Path(course),
+                   Path(course_file) if course_file else Path(course) / "course.toml")
 
     def _lock(self, name: str) -> threading.Lock:
         with self._locks_lock:

@@ -114,4 +114,11 @@ def export_quizzes(quizzes: list[Quiz], fmt: str, top: str = "UMIRobot") -> str:
         exporter = EXPORTERS[fmt]
     except KeyError:
         raise ValueError(f"unknown export format {fmt!r}; expected one of {sorted(EXPORTERS)}") from None
+    # a rating question has no correct answer, and a Moodle or GIFT multichoice needs one (Moodle refuses
+    # the import of a question without a 100% choice): refuse here, naming the file, not at the LMS
+    rating = [f"{quiz.path or quiz.name}: {q.id}" for quiz in quizzes for q in quiz.questions if q.rating]
+    if rating:
+        raise ValueError(f"rating questions cannot be exported as LMS quiz questions (they have no correct answer; "
+                         f"Moodle's multichoice needs one): {', '.join(rating)}. Run the survey on the hub "
+                         "(umirobot-edu survey report), or leave the survey file out of the export")
     return exporter(quizzes, top)

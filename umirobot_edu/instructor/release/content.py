@@ -20,7 +20,7 @@ from pathlib import Path
 
 import nbformat
 
-from umirobot_edu.course.course_files import FIRMWARE_SUFFIXES, LECTURE_ASSETS
+from umirobot_edu.course.course_files import FIRMWARE_SUFFIXES, LECTURE_ASSETS, ON_DEMAND_DIR
 from umirobot_edu.instructor.release import docs
 
 #: the marker that makes a folder an edition: ``repo`` refuses any other folder
@@ -40,8 +40,9 @@ STUDENT_TESTS = (
     "test_firmware_core.py", "test_firmware_avr.py",
     "test_calibration.py", "test_teleop.py", "test_recording.py",
     "test_viz.py", "test_viz_browser.py", "test_widgets.py", "test_lab_e2e.py",
-    "test_selfcheck.py", "test_course.py", "test_cli.py",
+    "test_selfcheck.py", "test_course.py", "test_cli.py", "test_handin.py",
     "test_estop.py", "test_serial_board.py", "test_firmware_original.py", "test_widget_view.py",
+    "test_on_demand.py",
 )
 #: the tests that stay here: they grade with the solutions, read the quiz sources or the
 #: instructor tree, or build the edition (tests/test_release.py checks every test file is in one list)
@@ -51,13 +52,15 @@ INSTRUCTOR_TESTS = (
     "test_quiz_keys.py", "test_lectures.py", "test_layout.py", "test_hub.py", "test_hub_deploy.py", "test_hub_service.py",
     "test_hub_load.py", "test_release.py", "test_grading_no_library.py", "test_grading_seccomp.py",
     "test_grading_folders.py", "test_similarity.py", "test_hub_demo_auth.py", "test_quiz_hub_mode.py",
-    "test_assignment_policy.py", "test_hub_quotas.py", "test_grading_fairness.py", "test_joint_names.py",
-    "test_wheel.py", "test_pythons.py",
+    "test_assignment_policy.py", "test_hub_quotas.py", "test_hub_feedback.py", "test_grading_fairness.py", "test_joint_names.py",
+    "test_wheel.py", "test_pythons.py", "test_term.py",
     "test_course_launcher.py",  # it also tests the grading's POSIX guards, which the edition has not
     "test_licences.py",  # it builds a wheel from this tree's pyproject.toml and reads the instructor README
+    "test_challenge.py",  # the hub service's challenge and survey, the instructor's results and report
 )
 #: what those tests import from beside them (and the figure audit conftest.py gives the lectures' kernels)
-TEST_HELPERS = ("conftest.py", "fake_board.py", "waiting.py", "figure_audit/umirobot_figure_audit.py")
+TEST_HELPERS = ("conftest.py", "fake_board.py", "waiting.py", "state_checks.py",
+                "figure_audit/umirobot_figure_audit.py")
 
 #: top-level files copied as they are; ``README.md`` is the edition's own (see :mod:`.docs`) and
 #: ``pyproject.toml`` is written without its instructor tables (:func:`edition_pyproject`);
@@ -75,6 +78,10 @@ TREES: dict[str, tuple[str, ...]] = {
     "LICENSES": (".txt",),  # the licence texts pyproject.toml's license-files names (LICENSE is in TOP_FILES)
     "deploy/jupyterhub/image": ("",),  # requirements.txt, apt.txt, postBuild, Dockerfile
 }
+#: single files the edition ships as they are: Zero to JupyterHub's values, which docs/deploy.md's Kubernetes
+#: steps edit in the edition (the one-machine hub runs from the instructor's checkout: its
+#: jupyterhub_config.py needs umirobot_edu.instructor, which no edition holds)
+FILES = ("deploy/jupyterhub/values.yaml",)
 #: the instructor's package (this module's grandparent): in no edition, whatever it holds
 INSTRUCTOR_MODULE = __name__.rsplit(".", 2)[0]
 INSTRUCTOR_PACKAGE = INSTRUCTOR_MODULE.replace(".", "/")
@@ -164,9 +171,9 @@ def _without_instructor_extra(text: str) -> str:
 
 def _lectures(root: Path, staging: Path) -> list[str]:
     written = []
-    for path in sorted((root / "lectures").glob("*")):
+    for path in sorted([*(root / "lectures").glob("*"), *(root / "lectures" / ON_DEMAND_DIR).glob("*")]):
         if path.is_file() and path.suffix in LECTURE_ASSETS:
-            nb_rel = f"lectures/{path.name}"
+            nb_rel = path.relative_to(root).as_posix()  # lectures/NN_name or lectures/on_demand/L_name
             if path.suffix == ".ipynb":
                 from umirobot_edu.course.launcher import with_course_kernel
 
@@ -175,7 +182,7 @@ def _lectures(root: Path, staging: Path) -> list[str]:
                 for cell in nb.cells:
                     if cell.cell_type == "code":
                         cell.outputs, cell.execution_count = [], None
-                (staging / "lectures").mkdir(parents=True, exist_ok=True)
+                (staging / nb_rel).parent.mkdir(parents=True, exist_ok=True)
                 nbformat.write(nb, str(staging / nb_rel))
             else:
                 _copy(path, staging / nb_rel)
@@ -260,6 +267,11 @@ def stage_edition(root: Path, staging: Path, release: dict, assignments: list[st
     written.append("README.md")
     for rel, suffixes in TREES.items():
         written += _copy_tree(root, rel, suffixes, staging)
+    for rel in FILES:
+        if not (root / rel).is_file():
+            raise EditionContentError(f"{root / rel} is missing: the edition needs it")
+        _copy(root / rel, staging / rel)
+        written.append(rel)
     written += _lectures(root, staging) + _assignments(root, staging, assignments)
     written += _quizzes(root, staging, release.get("quiz_mode", "local"))  # the course file's quiz_mode
     written += _tests(root, staging)
