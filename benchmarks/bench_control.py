@@ -14,11 +14,11 @@ each pair on a fresh random configuration ``q`` within the limits (no cache
 hits), so a change of machine load (the machine is shared) hits both alike.
 Printed: the median CPU time of each (this thread's, so preemption by other
 processes does not count), and the min, 10th percentile and median of the per-pair ratios
-ours / reference (target for ``QPController.step``: <= 0.6), for a fixed target
+ours / reference (target for ``QPController.step``: <= 0.75, issue 31), for a fixed target
 (a regulation task: the target changes less often than ``q``), for a fresh
 random target every call, and with quadprog forced at every step (ours skips it
-when the unconstrained minimiser satisfies every row; the share of steps where a
-row binds is printed).
+when the unconstrained minimiser satisfies every row, and tries it first only
+after a step where no row bound; the share of steps where a row binds is printed).
 """
 from __future__ import annotations
 
@@ -117,7 +117,7 @@ def main(n: int = 20000) -> None:
     for _ in range(2):  # warm up, then measure
         fixed = interleaved(fast.step, reference, [(q, t_d, r_d) for q in qs],
                             [(q, np.array([0.0, *t_d]), r_d) for q in qs])
-    report("QPController.step, fixed target", *fixed, "(target <= 0.6)")
+    report("QPController.step, fixed target", *fixed, "(target <= 0.75)")
     moving = interleaved(fast.step, reference, [(q, p.translation, p.rotation) for q, p in zip(qs, targets)],
                          [(q, np.array([0.0, *p.translation]), p.rotation) for q, p in zip(qs, targets)])
     report("QPController.step, new target each call", *moving)

@@ -10,7 +10,8 @@ Run by hand (not a timed test)::
 Ours and the references are interleaved call by call, in a shuffled order, with a
 fresh random configuration every call, so load on the machine hits all of them
 alike. Each call is timed on its own; the table gives the minimum and the
-median per call, and the ratios ours / reference of both (< 1: ours is faster).
+median per call, and the ratios ours / reference of both (< 1: ours is faster;
+the target, issue 31: FK + J_t + J_r <= 1.0 x DQ Robotics' own calls).
 
 - DQ Robotics: ``DQ_SerialManipulatorDH`` built from the same DH table; ``fkm`` and
   ``pose_jacobian`` plus its translation and rotation Jacobians (what our call returns).

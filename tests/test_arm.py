@@ -6,6 +6,7 @@ References are written from docs/robot-facts.md#joint-limits: ``deg = round(180/
 from __future__ import annotations
 
 import math
+import threading
 
 import numpy as np
 import pytest
@@ -13,6 +14,7 @@ import pytest
 from umirobot_edu import Arm, ArmError, ArmState, connect
 from umirobot_edu.arms.base import counts_to_volts, targets_to_degrees, volts_to_counts
 from umirobot_edu.arms.sim import SimulatedArm
+from state_checks import assert_states_cannot_be_corrupted
 
 
 class RecordingArm(Arm):
@@ -149,3 +151,67 @@ def test_capabilities_default_to_none_and_inputs_set_all_one_by_one():
         pins.set_potentiometers([1.0] * 5)
     with pytest.raises(ValueError, match="0 or 1, got 0.5"):  # not truncated to 0 on the way
         pins.set_digital_inputs([1, 1, 0.5, 1, 1])
+
+
+@pytest.mark.parametrize("realtime", [False, True])
+def test_a_simulated_reading_cannot_be_changed_under_another_caller(realtime):
+    """The simulator hands every caller its cached last reading: it must be read-only, as the hardware's are."""
+    with SimulatedArm(realtime=realtime) as arm:
+        assert_states_cannot_be_corrupted(arm)
+        shared = arm.read()
+        if arm.read() is shared:  # the same object: a write through it would reach the other caller
+            assert not shared.q.flags.writeable
+        assert arm.read().q.tolist() == [0.0] * 5 and arm.read().servo_degrees.tolist() == [0] * 6
+
+
+def test_a_state_built_from_writable_arrays_keeps_its_own_read_only_copies():
+    q = np.zeros(5)
+    state = ArmState(q=q, gripper=0.0, potentiometers=np.zeros(6), digital_inputs=np.ones(5, dtype=int),
+                     time=0.0, servo_degrees=np.zeros(6, dtype=int))
+    q[0] = 0.5  # the caller's array changes later: the state does not
+    assert state.q[0] == 0.0 and not state.q.flags.writeable
+
+
+class TracedLock:
+    """An RLock that records who asked for it while another held it."""
+
+    def __init__(self):
+        self._lock, self.events = threading.RLock(), []
+
+    def __enter__(self):
+        if not self._lock.acquire(blocking=False):
+            self.events.append(("waited", threading.current_thread().name))
+            self._lock.acquire()
+        return self
+
+    def __exit__(self, *exc):
+        self._lock.release()
+
+
+def test_set_targets_from_two_threads_is_one_command_at_a_time():
+    """The loop, the panel and the e-stop call set_targets from their own threads: the check, the send and
+    the record of the last target happen under one lock, so target_degrees is always the last one sent."""
+    entered, release = threading.Event(), threading.Event()
+
+    class SlowSend(RecordingArm):
+        def _send_degrees(self, degrees):
+            super()._send_degrees(degrees)
+            if len(self.sent) == 1:  # the first send stalls (a slow serial write) until released
+                entered.set()
+                release.wait(30)
+
+    arm = SlowSend()
+    arm._command_lock = traced = TracedLock()
+    first = threading.Thread(target=arm.set_targets, args=([0.1, 0, 0, 0, 0],), name="loop")
+    first.start()
+    assert entered.wait(30)
+    second = threading.Thread(target=arm.set_targets, args=([0.2, 0, 0, 0, 0], 0.3), name="panel")
+    second.start()
+    while not traced.events and second.is_alive():  # wait for the panel to reach the lock (a condition)
+        second.join(0.001)
+    assert traced.events == [("waited", "panel")] and len(arm.sent) == 1  # it waited; nothing interleaved
+    release.set()
+    first.join(30)
+    second.join(30)
+    assert arm.sent == [[6, 0, 0, 0, 0, 0], [11, 0, 0, 0, 0, 17]]
+    assert arm.target_degrees.tolist() == arm.sent[-1]

@@ -7,20 +7,16 @@ tolerance scaled by H's condition number, against quadprog run on the readable
 matrices (and, for box constraints only, against an exact active-set solution in
 test_control.py).
 """
-import itertools
-import zlib
-
 import numpy as np
 import pytest
 import quadprog
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
 
 from umirobot_edu.control import QPController, SolverError, table_plane_constraint
 from umirobot_edu.maths import UMIRobot
 
 ROBOT = UMIRobot()
-ALPHAS = (0.0, 0.5, 0.999, 1.0)
-DAMPINGS = (0.001, 0.01, 0.3)
-GAINS = (0.5, 4.0, 20.0)
 
 
 def random_state(rng):
@@ -42,34 +38,55 @@ def with_extra_rows(ctrl, kind):
     return ctrl
 
 
-CASES = list(itertools.product(ALPHAS, DAMPINGS, GAINS, (1.0, 125.0), ("none", "speed", "table", "both")))  # k: the paper, 1/T
+EXTRA_KINDS = ("none", "speed", "table", "both")
 
 
-@pytest.mark.parametrize("alpha, damping, gain, limit_gain, extra", CASES[::3] + CASES[1::7])
-def test_fast_matrices_and_solution_match_the_readable_qp(alpha, damping, gain, limit_gain, extra):
+def check_one_state(ctrl, q, t_d, r_d) -> bool:
+    """The fused matrices equal the readable ones; the fused step equals quadprog on them (or both refuse).
+
+    Returns whether the state was solvable (the table plane can make one infeasible).
+    """
+    H, f, W, w = ctrl.qp_matrices(q, t_d, r_d)
+    H_fast, f_fast, W_fast, w_fast = ctrl._quadprog.matrices(q, t_d, r_d)
+    for name, ours, readable in (("H", H_fast, H), ("f", f_fast, f), ("W", W_fast, W), ("w", w_fast, w)):
+        assert ours.shape == readable.shape, name
+        np.testing.assert_allclose(ours, readable, rtol=1e-12, atol=1e-12, err_msg=name)
+    try:
+        u_readable = quadprog.solve_qp(H, -f, -W.T, -w, 0)[0]
+    except ValueError:  # infeasible: the fused step must refuse it as well
+        with pytest.raises(SolverError, match="quadprog"):
+            ctrl.step(q, t_d, r_d)
+        return False
+    u = ctrl.step(q, t_d, r_d)
+    tol = 1e-12 * np.linalg.cond(H) * (1.0 + np.linalg.norm(u))
+    assert np.linalg.norm(u - u_readable) <= tol, (q, t_d, r_d)
+    assert np.all(W @ u <= w + 1e-9 * np.maximum(1.0, np.abs(w)))
+    return True
+
+
+SOLVED: list[bool] = []
+
+
+@settings(max_examples=240, derandomize=True, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(alpha=st.sampled_from((0.0, 0.5, 0.999, 1.0)) | st.floats(0.0, 1.0),
+       damping=st.floats(1e-3, 0.3), gain=st.floats(0.5, 20.0),
+       limit_gain=st.sampled_from((1.0, 125.0)) | st.floats(1.0, 125.0),  # k: the paper's 1, and 1/T
+       extra=st.sampled_from(EXTRA_KINDS), seed=st.integers(0, 2**32 - 1))
+def test_fast_matrices_and_solution_match_the_readable_qp(alpha, damping, gain, limit_gain, extra, seed):
+    """One property over every parameter and every kind of extra row (derandomized: the same examples
+    on every run and machine), each example a random state within the limits."""
     ctrl = with_extra_rows(QPController(ROBOT, alpha=alpha, damping=damping, gain=gain, limit_gain=limit_gain),
                            extra)
-    rng = np.random.default_rng(zlib.crc32(repr((alpha, damping, gain, limit_gain, extra)).encode()))
-    solved = 0
-    for _ in range(12):
-        q, t_d, r_d = random_state(rng)
-        H, f, W, w = ctrl.qp_matrices(q, t_d, r_d)
-        H_fast, f_fast, W_fast, w_fast = ctrl._quadprog.matrices(q, t_d, r_d)
-        for name, ours, readable in (("H", H_fast, H), ("f", f_fast, f), ("W", W_fast, W), ("w", w_fast, w)):
-            assert ours.shape == readable.shape, name
-            np.testing.assert_allclose(ours, readable, rtol=1e-12, atol=1e-12, err_msg=name)
-        try:
-            u_readable = quadprog.solve_qp(H, -f, -W.T, -w, 0)[0]
-        except ValueError:  # the table plane can make a state infeasible: both must refuse it
-            with pytest.raises(SolverError, match="quadprog"):
-                ctrl.step(q, t_d, r_d)
-            continue
-        u = ctrl.step(q, t_d, r_d)
-        tol = 1e-12 * np.linalg.cond(H) * (1.0 + np.linalg.norm(u))
-        assert np.linalg.norm(u - u_readable) <= tol, (q, t_d, r_d)
-        assert np.all(W @ u <= w + 1e-9 * np.maximum(1.0, np.abs(w)))
-        solved += 1
-    assert solved >= 6
+    q, t_d, r_d = random_state(np.random.default_rng(seed))
+    SOLVED.append(check_one_state(ctrl, q, t_d, r_d))
+
+
+def test_the_property_solved_most_of_its_states():
+    """Run after the property (same file, same worker): most random states are feasible, so the
+    comparison of solutions, not only of matrices, was exercised."""
+    if not SOLVED:
+        pytest.skip("the property did not run in this process (run the file as a whole)")
+    assert sum(SOLVED) >= 0.5 * len(SOLVED), f"{sum(SOLVED)} of {len(SOLVED)} solvable"
 
 
 def test_fast_step_follows_changes_of_r_d_and_constraints():

@@ -21,6 +21,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from state_checks import assert_states_cannot_be_corrupted
 import serial
 from conftest import require_tool
 
@@ -358,6 +359,7 @@ def test_connect_emulated_drives_the_virtual_arm(elf):
 
     arm = connect("emulated")
     assert arm.board.elf == firmware.BUILD_DIR / "UMIRobot.elf"
+    assert_states_cannot_be_corrupted(arm)
     board = arm.board
     pid = board.pid
     try:

@@ -18,6 +18,7 @@ import threading
 
 import numpy as np
 import pytest
+from state_checks import assert_states_cannot_be_corrupted
 from fake_board import PtyBoard
 from hypothesis import given, settings
 from hypothesis import strategies as st
@@ -222,6 +223,14 @@ def test_default_bind_is_loopback_without_warning(board, server):
     url, _, server_err = server
     assert url.startswith("rfc2217://127.0.0.1:")
     assert not any(l and "WARNING" in l for l in server_err.lines)
+
+
+def test_a_remote_arms_readings_cannot_be_changed_under_another_caller(board, server):
+    from umirobot_edu import connect
+
+    url, _, _ = server
+    with connect(url, reset_wait=10.0) as arm:
+        assert_states_cannot_be_corrupted(arm)
 
 
 def test_lost_serial_port_stops_the_server_with_a_message(board, server):

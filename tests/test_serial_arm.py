@@ -25,6 +25,7 @@ import tty
 
 import numpy as np
 import pytest
+from state_checks import assert_states_cannot_be_corrupted
 import serial
 import serial.rfc2217
 import serial.tools.list_ports
@@ -537,6 +538,7 @@ def test_connect_dispatches_to_the_serial_driver(make_board, arms):
     arms.append(arm)
     assert isinstance(arm, SerialArm)
     arm.read()
+    assert_states_cannot_be_corrupted(arm)  # every transport: pty, socket, RFC 2217
 
 
 @pytest.mark.parametrize("make_board", ["pty"], indirect=True)

@@ -11,11 +11,13 @@ import signal
 import subprocess
 import sys
 import textwrap
+import time
 import uuid
 from pathlib import Path
 
 import numpy as np
 import pytest
+from state_checks import assert_states_cannot_be_corrupted
 from waiting import wait_until
 
 from umirobot_edu.arms.base import ArmDisconnected, ArmError
@@ -83,6 +85,7 @@ def test_read_state_and_send_targets_across_processes(name, host):
     arm = SharedArm.attach(name)
     state = arm.read()
     assert np.allclose(state.potentiometers, np.array([0.5, 1.0, 1.5, 2.0, 2.5, 3.0]), atol=5 / 1023)
+    assert_states_cannot_be_corrupted(arm)
     t0 = state.time
     wait_until(lambda: arm.read().time > t0, "live state updates")
     arm.set_targets(np.radians([10, -10, 5, 0, 0]), np.radians(7))
@@ -274,6 +277,84 @@ def test_a_writer_killed_mid_update_does_not_freeze_later_writers(name):
     sim.close()
 
 
+def test_a_torn_copy_is_never_accepted_whatever_order_the_stores_became_visible_in(name):
+    """What an ARM core may show a reader of a seqlock without barriers: the new (even) sequence number
+    with only some of the new payload, under the old or the new checksum. Every such copy is refused;
+    only the whole old and the whole new state are ever read."""
+    from umirobot_edu.arms.shared import host as shared
+
+    sim = SimulatedArm(realtime=False)
+    with SharedArmHost(sim, name=name) as owner:
+        owner._stop.set()  # the owner's loop stops: what is in memory is what this test writes
+        owner._thread.join(DEADLINE_S)
+        v = owner._v
+        old = v.copy()
+        sim.set_targets(np.radians([30, -20, 10, 5, -5]), gripper=0.4)
+        sim.step(40)
+        owner._publish(sim.read())
+        new = v.copy()
+        payload = range(shared.STATE_PAYLOAD.start, shared.STATE_PAYLOAD.stop)
+        assert not np.array_equal(old[shared.STATE_PAYLOAD], new[shared.STATE_PAYLOAD])
+        arm = SharedArm.attach(name, stale_after_s=0.1)
+
+        def read():  # the stopped owner's heartbeat kept fresh: only the copy's consistency decides
+            v[shared.HEARTBEAT] = time.monotonic()
+            return arm.read()
+
+        v[:] = old
+        accepted = {"old": read().q.tolist()}
+        v[:] = old
+        accepted["again old"] = read().q.tolist()
+        torn = 0
+        for k in range(1, len(payload)):  # the first k slots of the new payload visible, the rest old
+            for check in (old, new):
+                for visible in (payload[:k], payload[k:]):
+                    v[:] = old
+                    v[shared.STATE_SEQ] = new[shared.STATE_SEQ]  # the number became visible early
+                    v[shared.STATE_CHECK] = check[shared.STATE_CHECK]
+                    for i in visible:
+                        v[i] = new[i]
+                    if np.array_equal(v[shared.STATE_PAYLOAD], new[shared.STATE_PAYLOAD]) and check is new:
+                        continue  # a whole new state, not a torn one
+                    torn += 1
+                    with pytest.raises(ArmError, match="could not read a consistent state|stopped"):
+                        read()  # refused, retried until the share would count as stale
+        v[:] = new
+        accepted["new"] = read().q.tolist()
+        assert torn > 2 * len(payload)
+        assert accepted["old"] == accepted["again old"] == old[shared.Q].tolist()
+        assert accepted["new"] == new[shared.Q].tolist() != accepted["old"]
+        arm.close()
+    sim.close()
+
+
+def test_a_torn_target_is_never_taken(name):
+    """The same on the writer's side: a target copy mixing two posts is never applied."""
+    from umirobot_edu.arms.shared import writer as w
+
+    sim = SimulatedArm(realtime=False)
+    with SharedArmHost(sim, name=name) as owner:
+        writer = SharedArm.attach(name)
+        writer.set_targets(np.radians([5, 0, 0, 0, 0]), 0.0)
+        wait_until(lambda: owner.targets_applied == 1, "the first target")
+        owner._stop.set()
+        owner._thread.join(DEADLINE_S)
+        slots = writer._outbox._w
+        old = slots.copy()
+        writer._outbox.post(np.array([-7, 12, 3, 0, 0, 0]))
+        new = slots.copy()
+        inbox = owner._inbox
+        for k in range(1, 6):
+            slots[:] = old
+            slots[w.W_SEQ] = new[w.W_SEQ]
+            slots[w.W_TARGET.start:w.W_TARGET.start + k] = new[w.W_TARGET][:k]
+            assert inbox.take() is None, k  # torn: not taken
+        slots[:] = new
+        assert inbox.take().tolist() == [-7, 12, 3, 0, 0, 0]
+        writer.close()
+    sim.close()
+
+
 @pytest.mark.parametrize("field, value", [
     ("SERVO_DEG", 91.0), ("SERVO_DEG", 1.5), ("Q", float("nan")), ("POTS", 7.0), ("DIGITAL", 2.0),
     ("STATE_TIME", float("inf")), ("HOST_PID", -3.0), ("HOST_PID", float("nan")), ("HEARTBEAT", float("nan")),
@@ -290,6 +371,8 @@ def test_garbage_in_any_field_is_an_arm_error(name, field, value):
         arm.read()
         poke = Poke(name)
         poke.v[getattr(shared, field)] = value
+        # an owner that *published* the garbage: its checksum matches (a torn copy is another test's case)
+        poke.v[shared.STATE_CHECK] = shared.payload_check(poke.v[shared.STATE_SEQ], poke.v[shared.STATE_PAYLOAD])
         with pytest.raises(ArmError, match="garbage|not a umirobot-edu") as info:
             arm.read()
         assert type(info.value) is ArmError  # garbage, not a disconnection

@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import math
+import threading
 import types
 
 import numpy as np
@@ -169,6 +170,42 @@ def test_background_loop_with_two_realtime_simulated_arms():
     teleop.stop()
     master_arm.close()
     follower.close()
+
+
+class BlockingArm(SimulatedArm):
+    """A stepped simulated arm whose set_targets blocks until released: a stalled link, seen from the loop."""
+
+    def __init__(self):
+        super().__init__(realtime=False)
+        self.entered, self.release = threading.Event(), threading.Event()
+
+    def set_targets(self, q, gripper=None):
+        self.entered.set()
+        self.release.wait()
+        super().set_targets(q, gripper)
+
+
+def test_stop_keeps_a_loop_that_did_not_stop_and_a_second_loop_on_its_arm_is_refused():
+    master_arm, follower = SimulatedArm(realtime=False), BlockingArm()
+    first = Teleoperation(master_arm, follower, JointSpaceMaster(FULL), rate_hz=50)
+    second = Teleoperation(master_arm, follower, JointSpaceMaster(FULL), rate_hz=50)
+    first.start()
+    assert follower.entered.wait(30), "the loop never reached the follower"
+    with pytest.raises(TeleoperationError, match="did not stop within 0.05 s"):
+        first.stop(timeout_s=0.05)  # its thread is blocked in set_targets: kept, not forgotten
+    assert first.running
+    with pytest.raises(TeleoperationError, match="already driven by another teleoperation loop"):
+        second.start()
+    follower.release.set()
+    first.stop()  # now it stops, and gives the arm up
+    assert not first.running
+    second.start()
+    second.stop()
+    other_follower = SimulatedArm(realtime=False)  # a loop on another arm was never refused
+    third = Teleoperation(master_arm, other_follower, JointSpaceMaster(FULL), rate_hz=50).start()
+    third.stop()
+    for arm in (master_arm, follower, other_follower):
+        arm.close()
 
 
 # -- task-space master -------------------------------------------------------------------

@@ -5,7 +5,6 @@ and the assignment's own provided code. Read it, use it; the grader uses its own
 """
 from __future__ import annotations
 
-import math
 import numpy as np
 
 
@@ -22,12 +21,14 @@ def dh_transform(theta: float, d: float, a: float, alpha: float) -> np.ndarray:
 
     Parameters
     ----------
-    theta : float or array (N,)
-        Rotation about z (rad), joint angle plus offset; an array gives (N, 4, 4).
-    d, a : float
+    theta : float or array
+        Rotation about z (rad), joint angle plus offset; an array of shape S gives (S, 4, 4).
+    d, a : float or array
         Translation along z, then along the new x (m).
-    alpha : float
-        Rotation about the new x (rad).
+    alpha : float or array
+        Rotation about the new x (rad). Arrays broadcast with ``theta``: one
+        call gives every joint's transform (``theta + q``, ``d``, ``a``, ``alpha``
+        of a whole table).
 
     Examples
     --------
@@ -41,15 +42,16 @@ def dh_transform(theta: float, d: float, a: float, alpha: float) -> np.ndarray:
     >>> dh_transform(np.zeros(3), 0.0, 0.0, 0.0).shape
     (3, 4, 4)
     """
-    th = np.asarray(theta, dtype=float)
+    # every argument may be an array (one value per joint, or per configuration): they broadcast together
+    th, d, a, alpha = np.broadcast_arrays(*(np.asarray(x, dtype=float) for x in (theta, d, a, alpha)))
     ct, st = np.cos(th), np.sin(th)
-    ca, sa = math.cos(alpha), math.sin(alpha)
+    ca, sa = np.cos(alpha), np.sin(alpha)
     zero, one = np.zeros_like(th), np.ones_like(th)
     T = np.stack(
         [
             ct, -st * ca, st * sa, a * ct,
             st, ct * ca, -ct * sa, a * st,
-            zero, zero + sa, zero + ca, zero + d,
+            zero, sa, ca, d,
             zero, zero, zero, one,
         ],
         axis=-1,

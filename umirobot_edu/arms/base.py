@@ -15,7 +15,6 @@ Units are the same everywhere:
 """
 from __future__ import annotations
 
-import math
 import numbers
 import threading
 from abc import ABC, abstractmethod
@@ -70,6 +69,15 @@ class ArmState:
     time: float
     servo_degrees: np.ndarray = field(default=None, repr=False)  # (6,) int, raw
 
+    def __post_init__(self) -> None:
+        # frozen=True stops ``state.q = ...`` but not ``state.q[0] = ...``: each array is the state's own
+        # read-only copy, so a reading handed to several callers (the simulator caches its last one) can
+        # never be changed under them, on any backend
+        for name in ("q", "potentiometers", "digital_inputs", "servo_degrees"):
+            value = getattr(self, name)
+            if value is not None:
+                object.__setattr__(self, name, _read_only(value))
+
     @classmethod
     def from_firmware(cls, servo_degrees, pot_counts, digital, time: float) -> "ArmState":
         """Build a state from the firmware's integer units (degrees, ADC counts)."""
@@ -84,6 +92,13 @@ class ArmState:
             time=float(time),
             servo_degrees=deg,
         )
+
+
+def _read_only(values) -> np.ndarray:
+    """A read-only copy of ``values`` that owns its memory (no writable base to reach it through)."""
+    arr = np.array(values)
+    arr.flags.writeable = False
+    return arr
 
 
 def counts_to_volts(counts) -> np.ndarray:
@@ -119,12 +134,12 @@ def targets_to_degrees(q, gripper: float, limit_rad: float = JOINT_LIMIT_RAD) ->
         raise ValueError(
             f"joint targets must have shape (5,) (radians, one per joint), got shape {arr.shape}"
         )
-    # plain floats: this runs once per command, at the loop's rate, and NumPy's per-call cost dominates
-    full = arr.tolist() + [float(gripper)]
-    if not all(map(math.isfinite, full)):
-        raise ValueError(f"joint targets must be finite numbers, got q={full[:N_JOINTS]}, gripper={full[-1]}")
+    full = np.append(arr, float(gripper))  # [q0, ..., q4, gripper]
+    if not np.isfinite(full).all():
+        raise ValueError(f"joint targets must be finite numbers, got q={full[:N_JOINTS].tolist()}, "
+                         f"gripper={float(full[-1])}")
     tol = 1e-9
-    bad = [i for i, v in enumerate(full) if abs(v) > limit_rad + tol]
+    bad = np.flatnonzero(np.abs(full) > limit_rad + tol).tolist()
     if bad:
         names = [f"q{i}" if i < N_JOINTS else "gripper" for i in bad]
         raise ValueError(
@@ -132,12 +147,8 @@ def targets_to_degrees(q, gripper: float, limit_rad: float = JOINT_LIMIT_RAD) ->
             + ", ".join(f"{n}={full[i]:.4f}" for n, i in zip(names, bad))
             + " (clip them first, e.g. np.clip(q, robot.q_min, robot.q_max))"
         )
-    # round half to even, as np.rint; 180/pi as np.rad2deg multiplies
-    deg = [min(max(round(v * _DEG_PER_RAD), -SERVO_LIMIT_DEG), SERVO_LIMIT_DEG) for v in full]
-    return np.array(deg, dtype=int)
-
-
-_DEG_PER_RAD = 180.0 / math.pi
+    deg = np.rint(np.rad2deg(full)).astype(int)  # round half to even
+    return np.clip(deg, -SERVO_LIMIT_DEG, SERVO_LIMIT_DEG)
 
 
 def _check_real(value, what: str) -> None:
@@ -218,6 +229,10 @@ class Arm(ABC):
         self._target_degrees: np.ndarray | None = None  # the last command sent, (6,) int
         self._closed = False
         self._lock = threading.Lock()
+        # one command at a time, whoever sends it (the loop, the panel, the e-stop run in different threads):
+        # the check, the send and the record of the last target happen together. Re-entrant, and not
+        # ``_lock``, which a backend may hold while it sends (the simulator's condition is built on it).
+        self._command_lock = threading.RLock()
 
     # -- what a backend provides ------------------------------------------------
     @abstractmethod
@@ -242,12 +257,13 @@ class Arm(ABC):
         gripper : float, optional
             Servo 5's (the gripper's) angle in radians; ``None`` keeps the previous gripper target.
         """
-        self._check_open()
-        g = self._gripper_target if gripper is None else gripper
-        deg = targets_to_degrees(q, g)
-        self._send_degrees(deg)
-        self._gripper_target = float(g)
-        self._target_degrees = deg.copy()
+        with self._command_lock:
+            self._check_open()
+            g = self._gripper_target if gripper is None else gripper
+            deg = targets_to_degrees(q, g)
+            self._send_degrees(deg)
+            self._gripper_target = float(g)
+            self._target_degrees = deg.copy()
 
     @property
     def target_degrees(self) -> np.ndarray | None:
@@ -257,7 +273,8 @@ class Arm(ABC):
         not where the servos are now (``read().servo_degrees``): the firmware
         slews toward it at 1 degree per loop.
         """
-        deg = self._target_degrees
+        with self._command_lock:
+            deg = self._target_degrees
         return None if deg is None else deg.copy()
 
     # -- optional capabilities (``None`` where a backend has not got them) -----------

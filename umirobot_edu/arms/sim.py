@@ -49,9 +49,8 @@ import weakref
 
 import numpy as np
 
-from umirobot_edu.arms.base import Arm, ArmError, ArmState, Inputs, Stepping
+from umirobot_edu.arms.base import Arm, ArmError, ArmState, Inputs, Stepping, volts_to_counts
 from umirobot_edu.arms.firmware.board import (
-    ADC_MAX_COUNTS,
     ADC_REFERENCE_V,
     N_DIGITAL_INPUTS,
     N_POTENTIOMETERS,
@@ -402,14 +401,12 @@ def _check_volts(volts, n: int = N_POTENTIOMETERS) -> list[int]:
     v = np.asarray(volts, dtype=float)
     if v.shape != (n,):
         raise ValueError(f"potentiometer voltages must have shape ({n},) (volts), got shape {v.shape}")
-    values = v.tolist()  # plain floats: called once per loop step, where NumPy's per-call cost dominates
-    if not all(0.0 <= x <= ADC_REFERENCE_V for x in values):  # NaN fails too
+    if not np.all((v >= 0.0) & (v <= ADC_REFERENCE_V)):  # NaN fails too
         raise ValueError(
             f"potentiometer voltages must be finite and within [0, {ADC_REFERENCE_V}] V "
-            f"(the UNO's ADC range), got {values}"
+            f"(the UNO's ADC range), got {v.tolist()}"
         )
-    # the nearest count, as volts_to_counts (round half to even, like np.rint)
-    return [round(x / ADC_REFERENCE_V * ADC_MAX_COUNTS) for x in values]
+    return volts_to_counts(v).tolist()  # the nearest count (round half to even)
 
 
 def _check_digital(values, n: int = N_DIGITAL_INPUTS) -> np.ndarray:

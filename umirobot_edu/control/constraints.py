@@ -133,10 +133,7 @@ def stacked_rows(constraints, q: np.ndarray, pose, J_t: np.ndarray):
     if not constraints:
         return None, None
     rows = [c.rows(q, pose, J_t) for c in constraints]
-    if len(rows) == 1:  # the usual case (the table plane): no stacking, which costs more than the row
-        W_x, w_x = rows[0]
-        return np.atleast_2d(W_x), np.atleast_1d(w_x)
-    return np.vstack([r[0] for r in rows]), np.concatenate([r[1] for r in rows])
+    return np.vstack([W for W, _ in rows]), np.concatenate([np.atleast_1d(w) for _, w in rows])
 
 
 def checked_solution(u, lo: np.ndarray, hi: np.ndarray, W_x: np.ndarray | None, w_x: np.ndarray | None,
@@ -171,19 +168,15 @@ def checked_solution(u, lo: np.ndarray, hi: np.ndarray, W_x: np.ndarray | None, 
     n = lo.shape[0]
     if u is None or np.shape(u) != (n,):
         raise SolverError(f"{solver} returned no usable solution: u = {u!r}")
-    # plain floats: five numpy calls here would cost more than the QP's assembly
-    values, lows, highs = np.asarray(u, dtype=float).tolist(), lo.tolist(), hi.tolist()
-    inside = all(lo_i - tolerance <= x <= hi_i + tolerance for x, lo_i, hi_i in zip(values, lows, highs))  # NaN: False
+    u = np.asarray(u, dtype=float)
+    inside = bool(np.all((lo - tolerance <= u) & (u <= hi + tolerance)))  # NaN compares False: not inside
     if inside and W_x is not None:
-        u_arr = np.asarray(u, dtype=float)
-        inside = bool(np.all(W_x @ u_arr - w_x <= tolerance * np.maximum(1.0, np.abs(w_x))))
+        inside = bool(np.all(W_x @ u - w_x <= tolerance * np.maximum(1.0, np.abs(w_x))))
     if not inside:
-        u_arr = np.asarray(u, dtype=float)
-        if not np.isfinite(u_arr).all():
-            raise SolverError(f"{solver} returned no usable solution: u = {u_arr.tolist()}")
-        over = float(np.max(np.maximum(lo - u_arr, u_arr - hi)))
+        if not np.isfinite(u).all():
+            raise SolverError(f"{solver} returned no usable solution: u = {u.tolist()}")
+        over = float(np.max(np.maximum(lo - u, u - hi)))
         if W_x is not None:
-            over = max(over, float(np.max((W_x @ u_arr - w_x) / np.maximum(1.0, np.abs(w_x)))))
-        raise SolverError(f"{solver} returned a solution violating a constraint by {over:.3g}: u = {u_arr.tolist()}")
-    clipped = [lo_i if x < lo_i else hi_i if x > hi_i else x for x, lo_i, hi_i in zip(values, lows, highs)]
-    return np.array(clipped) if clipped != values else np.asarray(u, dtype=float)
+            over = max(over, float(np.max((W_x @ u - w_x) / np.maximum(1.0, np.abs(w_x)))))
+        raise SolverError(f"{solver} returned a solution violating a constraint by {over:.3g}: u = {u.tolist()}")
+    return np.minimum(np.maximum(u, lo), hi)

@@ -57,7 +57,8 @@ the table plane (not in the paper), whose row has its own gain
 Two solvers give the same optimum (compare them by cost: the Hessian is poorly
 conditioned, so equally optimal ``u`` can differ): ``solver="quadprog"`` (tens of
 microseconds a step with the kinematics, for real time; :mod:`.qp_fast` assembles
-the same matrices in preallocated buffers, and skips quadprog when no row binds)
+the same matrices in preallocated buffers, and skips quadprog when no row binds: the
+library's only speed code besides the generated kinematics)
 and ``solver="cvxpy"``, the same problem written in cvxpy so that it reads like the
 equations above (:mod:`.qp_cvxpy`).
 """
@@ -314,7 +315,8 @@ class QPController:
         With quadprog this runs :class:`~umirobot_edu.control.qp_fast.QuadprogStep`: the
         same ``H, f, W, w`` assembled in preallocated buffers (a test checks both agree),
         solved by one Cholesky solve of ``H u = -f`` when that ``u`` satisfies every row
-        (then it is the QP's unique solution), else by quadprog.
+        (then it is the QP's unique solution), else by quadprog (which goes first while
+        rows bind: a step after one that needed quadprog most likely needs it too).
 
         Parameters
         ----------

@@ -12,9 +12,10 @@ as it can (each costs ~0.5-1 us, more than the arithmetic on these 5 x 5 matrice
 1. one stacked buffer ``X = [[J_t, t - t_d], [J_r, vec4(r)]]`` (7 x (n+1); the zero
    first rows of ``J_t`` and ``vec4(t - t_d)`` dropped);
 2. ONE product ``B X`` with the 7 x 7 ``B = diag(sqrt(weights)) blockdiag(I_3, H-(r_d) C4)``
-   (kept while ``r_d`` stays; weights ``alpha`` on the translation rows, ``1 - alpha``
-   on the rotation rows), written into the top of a buffer ``Y`` whose last ``n`` rows
-   are the constant ``[lambda I, 0]``::
+   (kept while ``r_d`` stays, its block ``H-(r_d) C4`` written out in plain floats:
+   ``[[w, x, y, z], [x, -w, -z, y], [y, z, -w, -x], [z, -y, x, -w]]``; weights ``alpha``
+   on the translation rows, ``1 - alpha`` on the rotation rows), written into the top of
+   a buffer ``Y`` whose last ``n`` rows are the constant ``[lambda I, 0]``::
 
        Y = [[sqrt(alpha) J_t,     sqrt(alpha) e_t              ],
             [sqrt(1-alpha) J_e,   sqrt(1-alpha) vec4(r* r_d)    ],
@@ -29,21 +30,47 @@ as it can (each costs ~0.5-1 us, more than the arithmetic on these 5 x 5 matrice
    point and would stop there). Otherwise quadprog solves
    ``min 1/2 u'Gu - a'u  s.t.  C'u >= b`` with ``G = H``, ``a = -f``, ``C = -W'``
    (the limit part constant, Fortran order), ``b = -w``, and its answer is checked
-   (:func:`~umirobot_edu.control.constraints.checked_solution`).
+   (:func:`~umirobot_edu.control.constraints.checked_solution`; the usual answer, inside
+   every bound, in plain floats). While rows bind (quadprog's last answer had active
+   rows) quadprog goes first, without the Cholesky attempt: consecutive states are alike,
+   so a step after one that needed quadprog most likely needs it too.
+
+The inputs are checked as :mod:`.validate` checks them, the usual ones (finite float64
+arrays) in plain floats, anything else by :mod:`.validate` itself (its messages).
 
 ``tests/test_control_fast.py`` checks that ``H, f, W, w`` equal the readable ones
 to 1e-12 on random states and that both give the same ``u``.
 """
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import quadprog
 
 from .constraints import LinearConstraint, SolverError, checked_solution, stacked_rows
-from .errors import branch_offset, rotation_error_map
-from .validate import as_vector
+from .errors import branch_offset
+from .validate import as_unit_quaternion, as_vector
 
 __all__ = ["QuadprogStep"]
+
+
+def _finite_vector(x, n: int, name: str, unit: str) -> np.ndarray:
+    """:func:`~umirobot_edu.control.validate.as_vector`, the usual ``x`` (a float64 array) checked in plain floats."""
+    if type(x) is np.ndarray and x.shape == (n,) and x.dtype == np.float64 and math.isfinite(sum(x.tolist())):
+        return x  # inf and NaN propagate through the sum
+    return as_vector(x, n, name, unit)
+
+
+def _unit_quaternion(h) -> list[float]:
+    """:func:`~umirobot_edu.control.validate.as_unit_quaternion` of ``r_d`` as four floats (the usual ``h``
+    in plain floats)."""
+    if type(h) is np.ndarray and h.shape == (4,) and h.dtype == np.float64:
+        w, x, y, z = h.tolist()
+        norm = math.sqrt(w * w + x * x + y * y + z * z)
+        if math.isfinite(norm) and norm >= 1e-9:
+            return [w / norm, x / norm, y / norm, z / norm]
+    return as_unit_quaternion(h, "r_d").tolist()
 
 
 def _no_cholesky_solver(H, a):
@@ -83,43 +110,54 @@ class QuadprogStep:
         self.constraints = constraints
         self.tolerance = tolerance
         self.sqrt_alpha, self.sqrt_beta = float(np.sqrt(alpha)), float(np.sqrt(1.0 - alpha))
-        self.X = np.zeros((7, n + 1))                # [[J_t, t - t_d], [J_r, vec4(r)]]
-        self.Y = np.zeros((7 + n, n + 1))            # [B X; lambda I, 0]
-        self.Y[7:, :n] = damping * np.eye(n)
+        self.X = X = np.zeros((7, n + 1))            # [[J_t, t - t_d], [J_r, vec4(r)]]
+        self.Y = Y = np.zeros((7 + n, n + 1))        # [B X; lambda I, 0]
+        Y[7:, :n] = damping * np.eye(n)
+        self.P = P = np.zeros((n + 1, n + 1))        # Y'Y = [[H, f / eta], [f' / eta, .]]
+        self.a = np.zeros(n)                         # -f
+        # the parts of the buffers that each step writes, as views made once
+        self._X_parts = X[:3, :n], X[3:, :n], X[:3, n], X[3:, n]
+        self._Y_top, self._Y_transposed = Y[:7], Y.T
+        self._H, self._P_f = P[:n, :n], P[:n, n]
         self.C_limits = np.asfortranarray(np.hstack([np.eye(n), -np.eye(n)]))  # -W' of the joint-limit rows
-        self._r_d_key: tuple | None = None
+        self._r_d_key: list | None = None
         self._B = np.zeros((7, 7))                   # its rotation block is filled for each new r_d
         self._B[:3, :3] = self.sqrt_alpha * np.eye(3)
+        self._B_rotation = self._B[3:, 3:]
+        self.rows_bound = False                      # whether rows bound quadprog's last answer
 
     def weighted_map(self, r_d) -> np.ndarray:
         """``B = diag(sqrt(weights)) blockdiag(I_3, H-(r_d) C4)``, kept while ``r_d`` stays the same.
 
-        ``H-(r_d) C4`` is :func:`~umirobot_edu.control.errors.rotation_error_map`.
+        ``H-(r_d) C4`` is :func:`~umirobot_edu.control.errors.rotation_error_map`, here in plain floats.
         """
-        key = tuple(r_d.tolist()) if type(r_d) is np.ndarray and r_d.shape == (4,) else None
+        key = r_d.tolist() if type(r_d) is np.ndarray and r_d.shape == (4,) else None
         if key is None or key != self._r_d_key:
-            np.multiply(rotation_error_map(r_d), self.sqrt_beta, out=self._B[3:, 3:])
+            s = self.sqrt_beta
+            w, x, y, z = [s * v for v in _unit_quaternion(r_d)]
+            self._B_rotation.flat = [w, x, y, z, x, -w, -z, y, y, z, -w, -x, z, -y, x, -w]  # row by row
             self._r_d_key = key
         return self._B
 
     def objective(self, q, t_d, r_d):
         """``(H, a, pose, J_t, q)`` at this state, with ``a = -f`` (quadprog's sign).
 
-        ``H`` is a view into this object's buffer, overwritten by the next call.
+        ``H`` and ``a`` are views into this object's buffers, overwritten by the next call.
         """
-        n, X = self.n, self.X
         pose, J_t, J_r = self.robot.fkine_and_jacobians(q)
-        t_d = as_vector(t_d, 3, "t_d", "desired translation in metres")
+        t_d = _finite_vector(t_d, 3, "t_d", "desired translation in metres")
         B = self.weighted_map(r_d)
-        X[:3, :n] = J_t[1:]
-        X[3:, :n] = J_r
-        np.subtract(pose.translation, t_d, out=X[:3, n])
-        X[3:, n] = pose.rotation
-        Y = self.Y
-        np.matmul(B, X, out=Y[:7])      # [[sqrt(alpha) [J_t, e_t]], [sqrt(1-alpha) [J_e, vec4(r* r_d)]]]
+        X_Jt, X_Jr, X_t, X_r = self._X_parts
+        X_Jt[...] = J_t[1:]
+        X_Jr[...] = J_r
+        np.subtract(pose.translation, t_d, out=X_t)
+        X_r[...] = pose.rotation
+        Y, n = self.Y, self.n
+        np.matmul(B, self.X, out=self._Y_top)  # [[sqrt(alpha) [J_t, e_t]], [sqrt(1-alpha) [J_e, vec4(r* r_d)]]]
         Y[3, n] += branch_offset(Y[3, n], self.sqrt_beta)  # sqrt(1-alpha) e_r, the switching error
-        P = Y.T @ Y                     # [[H, f / eta], [f' / eta, .]]
-        return P[:n, :n], P[:n, n] * -self.eta, pose, J_t, np.asarray(q, dtype=float)
+        np.matmul(self._Y_transposed, Y, out=self.P)       # [[H, f / eta], [f' / eta, .]]
+        np.multiply(self._P_f, -self.eta, out=self.a)
+        return self._H, self.a, pose, J_t, np.asarray(q, dtype=float)
 
     def rows(self, q: np.ndarray, W_x: np.ndarray | None, w_x: np.ndarray | None):
         """quadprog's rows ``(C, b)`` at this state: ``C = -W'``, ``b = -w`` (extra rows ``W_x u <= w_x`` last)."""
@@ -152,19 +190,38 @@ class QuadprogStep:
             return None
         return u
 
+    def checked(self, u: np.ndarray, b: np.ndarray, W_x: np.ndarray | None, w_x: np.ndarray | None) -> np.ndarray:
+        """:func:`~umirobot_edu.control.constraints.checked_solution` of quadprog's ``u``.
+
+        The usual ``u`` (no extra rows, within ``tolerance`` of every bound
+        ``b[:n] <= u <= -b[n:2n]``; NaN fails) is checked and clipped onto the bounds in
+        plain floats; any other goes to ``checked_solution``, which raises saying what is wrong.
+        """
+        n, tol = self.n, self.tolerance
+        lo, hi = b[:n], -b[n:2 * n]
+        if W_x is None and type(u) is np.ndarray and u.shape == (n,):
+            values, lows, highs = u.tolist(), lo.tolist(), hi.tolist()
+            if all(lo_i - tol <= x <= hi_i + tol for x, lo_i, hi_i in zip(values, lows, highs)):
+                clipped = [lo_i if x < lo_i else hi_i if x > hi_i else x for x, lo_i, hi_i in zip(values, lows, highs)]
+                return np.array(clipped) if clipped != values else u
+        return checked_solution(u, lo, hi, W_x, w_x, self.tolerance, "quadprog")
+
     def __call__(self, q, t_d, r_d) -> np.ndarray:
         """Solve the QP at this state: the joint velocity ``u`` (n,), rad/s."""
         H, a, pose, J_t, qa = self.objective(q, t_d, r_d)
         W_x, w_x = stacked_rows(self.constraints, qa, pose, J_t)
-        u = self.unconstrained_if_feasible(H, a, qa, W_x, w_x)
-        if u is not None:
-            return u
+        if not self.rows_bound:  # the last answer had no active row: this one likely has none either
+            u = self.unconstrained_if_feasible(H, a, qa, W_x, w_x)
+            if u is not None:
+                return u
         C, b = self.rows(qa, W_x, w_x)
         try:
-            u = quadprog.solve_qp(H, a, C, b, 0, False)[0]
+            # (u, cost, the unconstrained u, iterations, multipliers, the active rows)
+            solution = quadprog.solve_qp(H, a, C, b, 0, False)
         except ValueError as exc:
             hint = " (damping must be > 0 for quadprog)" if "positive definite" in str(exc) else ""
             raise SolverError(f"quadprog could not solve the controller QP: {exc}{hint}; "
                               f"extra constraints: {[c.name for c in self.constraints]}") from exc
-        n = self.n
-        return checked_solution(u, b[:n], -b[n:2 * n], W_x, w_x, self.tolerance, "quadprog")
+        u = self.checked(solution[0], b, W_x, w_x)
+        self.rows_bound = len(solution[5]) > 0
+        return u

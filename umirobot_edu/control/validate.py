@@ -1,8 +1,7 @@
 """Input checks shared by the control layer: vectors of numbers and unit quaternions.
 
 Each check returns a float array and raises ``ValueError`` saying what was
-wrong and what was expected. The controllers run them at every step, so the
-common case (a finite float64 array of the right shape) is checked cheaply.
+wrong and what was expected.
 """
 from __future__ import annotations
 
@@ -40,9 +39,6 @@ def as_vector(x, n: int, name: str, unit: str) -> np.ndarray:
     >>> as_vector([0.1, 0.2, 0.3], 3, "t_d", "metres")
     array([0.1, 0.2, 0.3])
     """
-    if type(x) is np.ndarray and x.shape == (n,) and x.dtype == np.float64:
-        if math.isfinite(sum(x.tolist())):  # the hot path: inf and NaN propagate through the sum
-            return x
     try:
         arr = np.asarray(x, dtype=float)
     except (TypeError, ValueError) as exc:
@@ -67,11 +63,6 @@ def as_unit_quaternion(h, name: str = "r_d") -> np.ndarray:
     >>> as_unit_quaternion([2.0, 0.0, 0.0, 0.0])
     array([1., 0., 0., 0.])
     """
-    if type(h) is np.ndarray and h.shape == (4,) and h.dtype == np.float64:  # the hot path, in plain floats
-        w, x, y, z = h.tolist()
-        norm = math.sqrt(w * w + x * x + y * y + z * z)
-        if math.isfinite(norm) and norm >= 1e-9:
-            return h / norm
     try:
         arr = np.asarray(h, dtype=float)
     except (TypeError, ValueError) as exc:

@@ -17,7 +17,16 @@ What the generated module holds, per named table ``name``:
   ``ROTATION_JACOBIAN`` (4 x 5 each, row-major: ``JACOBIAN_SHAPE``);
 - ``name_fk(q0, ..., q4)``: the first ``FK_SIZE`` of them (t, r);
 - ``name_fk_batch(q, out)``: t, r of every row of ``q`` (N, 5) into ``out`` (N, ``FK_SIZE``);
-- ``FUNCTIONS``: :meth:`DHTable.fingerprint` -> the three functions.
+- ``name_pose_jacobians(q)`` and ``name_pose(q)``: the same results as numpy arrays,
+  ``(t, r, J_t, J_r)`` and ``(t, r)``, for ``q`` a float64 array (5,) of finite angles,
+  and ``None`` for any other ``q`` (the caller checks and converts it, then calls again);
+- ``FUNCTIONS``: :meth:`DHTable.fingerprint` -> the five functions.
+
+What :class:`~umirobot_edu.maths.umirobot.UMIRobot` needs for speed is all here, so that
+its own code stays plain: the angles taken from ``q`` with one ``tolist`` and checked with
+one sum (inf and NaN propagate through it), and the results turned into numpy with one
+``struct`` pack into a fresh buffer, ``t``, ``r``, ``J_t`` and ``J_r`` being arrays over its
+parts (about half the time of ``np.array`` of the floats and views of that).
 """
 from __future__ import annotations
 
@@ -140,7 +149,7 @@ class _Program:
         return lines, [sp.sympify(e).xreplace(swap) for e in outputs]
 
     def source(self, outputs: list[sp.Expr]) -> tuple[list[str], str]:
-        """The assignments that the outputs need (dead ones dropped) and the return tuple.
+        """The assignments that the outputs need (dead ones dropped) and the outputs, comma-separated.
 
         Variables that the outputs use negated are flipped (``x = b - a`` instead of
         ``x = a - b`` and ``-x`` at the end) whenever that makes the program shorter.
@@ -161,7 +170,7 @@ class _Program:
             if flipped_cost < cost:
                 (lines, outputs), cost = flipped, flipped_cost
         body = [f"    {name} = {self.show(expr)}" for name, expr in lines]
-        return body, "    return (" + ", ".join(self.show(e) for e in outputs) + ",)"
+        return body, ", ".join(self.show(e) for e in outputs)
 
 
 def _float_printer():
@@ -188,7 +197,7 @@ def _float_printer():
     return FloatPrinter({"fully_qualified_modules": False})
 
 
-def _scalar_function(dh: DHTable, name: str, jacobians: bool = True) -> str:
+def _scalar_functions(dh: DHTable, name: str, array_name: str, jacobians: bool = True) -> tuple[str, str]:
     """FK and both Jacobians as float code, built with the geometric formulas::
 
         p_i, z_i  from  R_i = R_{i-1} Rz(theta_i + q_i) Rx(alpha_i)
@@ -198,6 +207,9 @@ def _scalar_function(dh: DHTable, name: str, jacobians: bool = True) -> str:
     constants folded by sympy, common subexpressions named once, signs kept
     symbolic (``b - a`` rather than ``-(a - b)``), the rx(alpha) factors
     ``cos(alpha/2)`` applied once at the end, and ``1/2 r`` named once for ``J_r``.
+
+    Two functions of the same program: ``name(q0, ..., q4)``, the floats, and
+    ``array_name(q)``, the same as numpy arrays (see :func:`_array_function`).
     """
     prog = _Program(_float_printer())
     n = dh.n_joints
@@ -254,9 +266,42 @@ def _scalar_function(dh: DHTable, name: str, jacobians: bool = True) -> str:
     else:  # the same program; unused lines (the Jacobians) are dropped
         outs = t + r
         lines.append('    """FK_SIZE floats: TRANSLATION, ROTATION."""')
-    body, ret = prog.source(outs)
-    lines += _half_angles(dh, "", "q") + body + [ret]
-    return "\n".join(lines)
+    body, values = prog.source(outs)
+    body = _half_angles(dh, "", "q") + body
+    floats = "\n".join(lines + body + [f"    return ({values},)"])
+    return floats, _array_function(array_name, n, jacobians, body, values)
+
+
+def _array_function(name: str, n: int, jacobians: bool, body: list[str], values: str) -> str:
+    """``name(q)``: the float code's ``body`` on the angles of ``q``, its ``values`` as arrays.
+
+    ``q`` is taken as it is when it is a float64 array (n,) of finite angles (one
+    ``tolist``; one sum tests them all, as inf and NaN propagate through it, and a sum
+    that overflows is tested angle by angle); any other ``q`` gives ``None``. The values
+    are packed into a fresh buffer (one ``struct`` pack) and ``t``, ``r`` (and ``J_t``,
+    ``J_r``) returned as arrays over its parts: about half the time of ``np.array`` of
+    the values and views of that.
+    """
+    layout = output_layout(n)
+    results = [("t", layout["TRANSLATION"], (3,)), ("r", layout["ROTATION"], (4,))]
+    if jacobians:
+        results += [("J_t", layout["TRANSLATION_JACOBIAN"], layout["JACOBIAN_SHAPE"]),
+                    ("J_r", layout["ROTATION_JACOBIAN"], layout["JACOBIAN_SHAPE"])]
+    angles = [f"q{i}" for i in range(n)]
+    views = ", ".join(f"ndarray({shape!r}, _DOUBLE, buf, {8 * part.start})" for _, part, shape in results)
+    return "\n".join([
+        f"def {name}(q):",
+        f'    """({", ".join(label for label, _, _ in results)}) at q as arrays over one fresh buffer, for q a float64',
+        '    array (N_JOINTS,) of finite angles; None for any other q (check and convert it, then call again)."""',
+        "    if type(q) is not ndarray or q.shape != (N_JOINTS,) or q.dtype != _DOUBLE:",
+        "        return None",
+        f"    {', '.join(angles)}, = q.tolist()",
+        f"    if not isfinite({' + '.join(angles)}) and not all(map(isfinite, ({', '.join(angles)},))):",
+        "        return None",
+        *body,
+        f"    buf = bytearray({'_PACK_FK_JACOBIANS' if jacobians else '_PACK_FK'}({values}))",
+        f"    return ({views})",
+    ])
 
 
 def _batch_function(dh: DHTable, name: str) -> str:
@@ -271,6 +316,14 @@ def _batch_function(dh: DHTable, name: str) -> str:
     for i, o in enumerate(outs):
         lines.append(f"    out[:, {i}] = {o}")
     return "\n".join(lines)
+
+
+#: What the array functions share: the dtype of their arrays and the packing of their values.
+_ARRAY_HELPERS = """\
+#: The array functions' dtype, and the packing of their values into one fresh buffer.
+_DOUBLE = numpy.dtype(float)
+_PACK_FK = struct.Struct(f"{FK_SIZE}d").pack
+_PACK_FK_JACOBIANS = struct.Struct(f"{FK_JACOBIANS_SIZE}d").pack"""
 
 
 def output_layout(n_joints: int) -> dict[str, object]:
@@ -322,14 +375,17 @@ def generate_source(tables: dict[str, DHTable] | None = None) -> str:
         '"""Generated by umirobot_edu.maths.codegen: do not edit by hand.',
         "",
         "Closed-form forward kinematics and Jacobians of the UMIRobot's DH tables:",
-        "straight-line float code (one configuration) and sympy.cse'd numpy code (a batch).",
+        "straight-line float code (one configuration), the same results as numpy arrays",
+        "(*_pose, *_pose_jacobians) and sympy.cse'd numpy code (a batch).",
         '"""',
         "# fmt: off",
         "import math",
-        "from math import cos, sin, sqrt",
+        "import struct",
+        "from math import cos, isfinite, sin, sqrt",
         "from types import SimpleNamespace",
         "",
         "import numpy",
+        "from numpy import ndarray",
         "",
         "#: The number of joints of every table here.",
         f"N_JOINTS = {layout['N_JOINTS']!r}",
@@ -344,17 +400,19 @@ def generate_source(tables: dict[str, DHTable] | None = None) -> str:
         f"ROTATION_JACOBIAN = {layout['ROTATION_JACOBIAN']!r}",
         f"JACOBIAN_SHAPE = {layout['JACOBIAN_SHAPE']!r}",
         "",
+        _ARRAY_HELPERS,
+        "",
         "",
     ]
     registry = []
     for name, dh in tables.items():
-        for source in (_scalar_function(dh, f"{name}_fk_jacobians"),
-                       _scalar_function(dh, f"{name}_fk", jacobians=False),
-                       _batch_function(dh, f"{name}_fk_batch")):
+        fk_jacobians, pose_jacobians = _scalar_functions(dh, f"{name}_fk_jacobians", f"{name}_pose_jacobians")
+        fk, pose = _scalar_functions(dh, f"{name}_fk", f"{name}_pose", jacobians=False)
+        for source in (fk_jacobians, fk, _batch_function(dh, f"{name}_fk_batch"), pose_jacobians, pose):
             parts += [source, "", ""]
         registry.append(
             f"    {dh.fingerprint()!r}: SimpleNamespace(fk={name}_fk, fk_jacobians={name}_fk_jacobians, "
-            f"fk_batch={name}_fk_batch),"
+            f"fk_batch={name}_fk_batch, pose={name}_pose, pose_jacobians={name}_pose_jacobians),"
         )
     parts.append("#: DHTable.fingerprint() -> the generated functions of that table")
     parts.append("FUNCTIONS = {")

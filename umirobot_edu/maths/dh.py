@@ -16,7 +16,10 @@ z axis and ``p_{i-1}`` the origin of frame ``i-1`` in the base frame::
     J_r[:, i] = vec4( 1/2 z_{i-1} r ) = 1/2 H+(z_{i-1}) vec4(r)
 
 The second holds because ``d rz(theta+q)/dq = 1/2 k rz(theta+q)`` and
-``r_{0,i-1} k r_{0,i-1}^* = z_{i-1}``.
+``r_{0,i-1} k r_{0,i-1}^* = z_{i-1}``. The geometric Jacobian (6 x n) stacks the
+flange's velocity over its angular velocity ``omega`` (``r_dot = 1/2 omega r``)::
+
+    J[:, i] = [ z_{i-1} x (t - p_{i-1}) ;  z_{i-1} ]
 
 :class:`umirobot_edu.maths.umirobot.UMIRobot` runs the same maths through
 generated closed-form code for its own two tables.
@@ -30,7 +33,7 @@ import numpy as np
 
 from . import quaternion as quat
 
-__all__ = ["DHTable", "Pose", "SerialManipulator", "dh_transform", "check_q"]
+__all__ = ["DHTable", "Pose", "SerialManipulator", "dh_transform", "check_q", "manipulability"]
 
 
 @dataclass(frozen=True)
@@ -111,12 +114,14 @@ def dh_transform(theta: float, d: float, a: float, alpha: float) -> np.ndarray:
 
     Parameters
     ----------
-    theta : float or array (N,)
-        Rotation about z (rad), joint angle plus offset; an array gives (N, 4, 4).
-    d, a : float
+    theta : float or array
+        Rotation about z (rad), joint angle plus offset; an array of shape S gives (S, 4, 4).
+    d, a : float or array
         Translation along z, then along the new x (m).
-    alpha : float
-        Rotation about the new x (rad).
+    alpha : float or array
+        Rotation about the new x (rad). Arrays broadcast with ``theta``: one
+        call gives every joint's transform (``theta + q``, ``d``, ``a``, ``alpha``
+        of a whole table).
 
     Examples
     --------
@@ -130,15 +135,16 @@ def dh_transform(theta: float, d: float, a: float, alpha: float) -> np.ndarray:
     >>> dh_transform(np.zeros(3), 0.0, 0.0, 0.0).shape
     (3, 4, 4)
     """
-    th = np.asarray(theta, dtype=float)
+    # every argument may be an array (one value per joint, or per configuration): they broadcast together
+    th, d, a, alpha = np.broadcast_arrays(*(np.asarray(x, dtype=float) for x in (theta, d, a, alpha)))
     ct, st = np.cos(th), np.sin(th)
-    ca, sa = math.cos(alpha), math.sin(alpha)
+    ca, sa = np.cos(alpha), np.sin(alpha)
     zero, one = np.zeros_like(th), np.ones_like(th)
     T = np.stack(
         [
             ct, -st * ca, st * sa, a * ct,
             st, ct * ca, -ct * sa, a * st,
-            zero, zero + sa, zero + ca, zero + d,
+            zero, sa, ca, d,
             zero, zero, zero, one,
         ],
         axis=-1,
@@ -273,14 +279,13 @@ class SerialManipulator:
                [0.5, 0. , 0. ]])
         """
         arr = self._check(q)
-        batch = arr.ndim == 2
-        qq = arr if batch else arr[None, :]
-        out = np.empty((qq.shape[0], self.n + 1, 4, 4))
-        out[:, 0] = np.eye(4)
+        # every joint's A_i at once (the table's rows broadcast over the configurations), then the product
+        A = dh_transform(self._theta + arr, self.dh.d, self.dh.a, self.dh.alpha)  # (..., n, 4, 4)
+        out = np.empty(arr.shape[:-1] + (self.n + 1, 4, 4))
+        out[..., 0, :, :] = np.eye(4)
         for i in range(self.n):
-            A = dh_transform(self._theta[i] + qq[:, i], self.dh.d[i], self.dh.a[i], self.dh.alpha[i])
-            out[:, i + 1] = out[:, i] @ A
-        return out if batch else out[0]
+            out[..., i + 1, :, :] = out[..., i, :, :] @ A[..., i, :, :]
+        return out
 
     def _fkine_general(self, arr: np.ndarray) -> Pose:
         """``t`` and ``r`` by composing quaternions joint by joint (vectorised over N)."""
@@ -369,6 +374,37 @@ class SerialManipulator:
         """
         return self.fkine_and_jacobians(q)[2]
 
+    def geometric_jacobian(self, q) -> np.ndarray:
+        """The geometric Jacobian, 6 x n: ``[t_dot; omega] = J(q) q_dot``, both in the base frame.
+
+        Joint ``q_i`` turns everything after it about the unit axis ``z_i`` through
+        ``p_i`` (frame ``i``'s z axis and origin, frame 0 the base; the module's
+        ``z_{i-1}`` counted from 1), so at 1 rad/s it moves the flange at
+        ``z_i x (t - p_i)`` and turns it at ``z_i``::
+
+            J[:3, i] = z_i x (t - p_i),    J[3:, i] = z_i
+
+        ``omega`` is the angular velocity of ``r_dot = 1/2 omega r``, i.e. ``omega = 2 r_dot r*``
+        (:func:`umirobot_edu.maths.quaternion.angular_velocity`).
+
+        Examples
+        --------
+        One joint turning a 0.1 m link about z: the tip moves along y and turns about z.
+
+        >>> arm = SerialManipulator(DHTable((0,), (0,), (0.1,), (0,), (-2,), (2,)))
+        >>> arm.geometric_jacobian([0.0]).ravel().tolist()
+        [0.0, 0.1, 0.0, 0.0, 0.0, 1.0]
+        """
+        q1 = self._check(q, allow_batch=False)
+        F = self.frames(q1)
+        t = F[self.n, :3, 3]
+        J = np.zeros((6, self.n))
+        for i in range(self.n):
+            z, p = F[i, :3, 2], F[i, :3, 3]
+            J[:3, i] = np.cross(z, t - p)
+            J[3:, i] = z
+        return J
+
     def to_urdf(self, name: str | None = None) -> str:
         """This arm as a URDF document (links, revolute joints with limits, simple visuals).
 
@@ -386,3 +422,29 @@ class SerialManipulator:
 
     def __repr__(self) -> str:
         return f"{type(self).__name__}(dh={self.dh.name!r}, n={self.n})"
+
+
+def manipulability(J) -> float:
+    """Yoshikawa's manipulability of a Jacobian ``J`` (m x n): the product of its singular values.
+
+    ``w = sqrt(det(J J^T))`` when ``m <= n`` (the usual form), ``w = sqrt(det(J^T J))`` when
+    ``m > n`` (a 6 x 5 geometric Jacobian, whose ``J J^T`` is always singular); both are
+    ``sigma_1 sigma_2 ... sigma_min(m,n)``, computed from the SVD so that nothing cancels.
+    ``w = 0`` exactly where ``J`` loses rank, and ``w`` is the volume of the image of the unit
+    ball of joint speeds (up to a constant).
+
+    Examples
+    --------
+    >>> manipulability([[2.0, 0.0, 0.0], [0.0, 3.0, 0.0]])
+    6.0
+    >>> manipulability([[1.0, 0.0], [0.0, 0.5], [0.0, 0.0]])  # 3 x 2: sqrt(det(J^T J))
+    0.5
+    >>> manipulability([[1.0, 2.0], [2.0, 4.0]])  # rank 1
+    0.0
+    """
+    arr = np.asarray(J, dtype=float)
+    if arr.ndim != 2 or arr.size == 0 or not np.all(np.isfinite(arr)):
+        raise ValueError(f"J must be a finite 2-D matrix, got shape {arr.shape}")
+    sigma = np.linalg.svd(arr, compute_uv=False)
+    w = float(np.prod(sigma))
+    return 0.0 if w < 1e-15 * max(1.0, float(sigma[0])) ** len(sigma) else w

@@ -177,11 +177,7 @@ class Calibration:
     def fractions(self, volts) -> np.ndarray:
         """Each channel's position within its sweep, (6,) in [0, 1] (inversion applied)."""
         v = self._volts(volts)
-        out = []
-        for c, x in zip(self.channels, v.tolist()):  # plain floats: six scalars at 50 Hz
-            f = min(max((x - c.v_min) / c.span_v, 0.0), 1.0)
-            out.append(1.0 - f if c.inverted else f)
-        return np.array(out)
+        return np.array([c.fraction(x) for c, x in zip(self.channels, v)], dtype=float)
 
     def angles(self, volts) -> np.ndarray:
         """All six mapped angles (radians): ``[q0..q4, gripper]``, each clamped to its range."""

@@ -60,21 +60,14 @@ def commandable_joints(q, q_min, q_max) -> np.ndarray:
         would fall outside ``[ceil(deg lo), floor(deg hi)]`` is set to that
         whole degree instead. Joints well inside their range are unchanged.
     """
-    # per joint in plain math: five scalars at 50 Hz, where numpy's per-call overhead dominates
-    out = []
-    for qi, lo, hi in zip(np.asarray(q, dtype=float).tolist(), np.asarray(q_min, dtype=float).tolist(),
-                          np.asarray(q_max, dtype=float).tolist()):
-        lo, hi = max(lo, -JOINT_LIMIT_RAD), min(hi, JOINT_LIMIT_RAD)
-        qi = min(max(qi, lo), hi)
-        deg = round(math.degrees(qi))  # the arm sends round-half-even whole degrees, as np.rint
-        deg_lo = math.ceil(math.degrees(lo) - _TOL_DEG)
-        deg_hi = math.floor(math.degrees(hi) + _TOL_DEG)
-        if deg > deg_hi:
-            qi = math.radians(deg_hi)
-        elif deg < deg_lo:
-            qi = math.radians(deg_lo)
-        out.append(qi)
-    return np.array(out)
+    lo = np.maximum(np.asarray(q_min, dtype=float), -JOINT_LIMIT_RAD)
+    hi = np.minimum(np.asarray(q_max, dtype=float), JOINT_LIMIT_RAD)
+    out = np.clip(np.asarray(q, dtype=float), lo, hi)
+    deg = np.rint(np.degrees(out))  # the arm sends round-half-even whole degrees
+    deg_lo = np.ceil(np.degrees(lo) - _TOL_DEG)
+    deg_hi = np.floor(np.degrees(hi) + _TOL_DEG)
+    out = np.where(deg > deg_hi, np.radians(deg_hi), out)
+    return np.where(deg < deg_lo, np.radians(deg_lo), out)
 
 
 def commandable_gripper(gripper: float) -> float:

@@ -47,6 +47,11 @@ __all__ = ["Teleoperation", "TeleoperationError", "RESUME_RATE_RAD_S"]
 RESUME_RATE_RAD_S = 0.5
 
 _RATE_WINDOW_S = 2.0
+#: how long stop() waits for the loop's thread by default (a step that blocks longer is reported, not forgotten)
+STOP_TIMEOUT_S = 5.0
+#: the follower arms a running loop drives: at most one loop per arm (two would fight over its targets)
+_DRIVEN: "weakref.WeakKeyDictionary[Arm, Teleoperation]" = weakref.WeakKeyDictionary()
+_DRIVEN_LOCK = threading.Lock()
 
 
 class TeleoperationError(RuntimeError):
@@ -139,7 +144,7 @@ class Teleoperation:
         self.estop = EmergencyStop() if estop is None else estop
         self._send_lock = threading.RLock()  # a hold from another thread never lands between check and send
         self._holding = False  # the hold command has been sent for the current engagement
-        self._resume_from: tuple[list[float], float] | None = None  # ramping back after a release
+        self._resume_from: tuple[np.ndarray, float] | None = None  # ramping back after a release
         # a weak reference: a latch shared with the panel must not keep a discarded loop alive
         self.estop.add_listener(on_engage=_weak_listener(self._on_engage))
 
@@ -202,7 +207,7 @@ class Teleoperation:
                     self._holding = False
                     start = self.follower_arm.read()
                     self.master.reset(start.q, start.gripper)
-                    self._resume_from = (start.q.tolist(), float(start.gripper))
+                    self._resume_from = (np.array(start.q, dtype=float), float(start.gripper))
                 q, g = self.safe_target(*self.master.update(reading, dt))
                 if self._resume_from is not None:
                     q, g = self._ramp(q, g, dt)
@@ -245,11 +250,11 @@ class Teleoperation:
         """Move from the previous target toward ``(q, gripper)`` at most ``RESUME_RATE_RAD_S``; ends once caught up."""
         prev_q, prev_g = self._resume_from
         d = RESUME_RATE_RAD_S * dt
-        out = [min(max(qi, p - d), p + d) for qi, p in zip(q.tolist(), prev_q)]
+        out = np.clip(q, prev_q - d, prev_q + d)
         g = min(max(gripper, prev_g - d), prev_g + d)
-        caught_up = g == gripper and out == q.tolist()
+        caught_up = g == gripper and np.array_equal(out, q)
         self._resume_from = None if caught_up else (out, g)
-        return (q, gripper) if caught_up else (np.array(out), g)
+        return (q, gripper) if caught_up else (out, g)
 
     def run_steps(self, n: int, dt: float | None = None) -> None:
         """Run ``n`` steps now, in this thread (deterministic with stepped simulations)."""
@@ -261,6 +266,13 @@ class Teleoperation:
         """Run the loop in a background thread until :meth:`stop` (or an error)."""
         if self.running:
             raise TeleoperationError("the teleoperation loop is already running; call stop() first")
+        with _DRIVEN_LOCK:
+            other = _DRIVEN.get(self.follower_arm)
+            if other is not None and other is not self and other._thread is not None:
+                raise TeleoperationError(
+                    f"{self.follower_arm.description} is already driven by another teleoperation loop "
+                    f"({other.status()}); stop() that one first: two loops would fight over one arm's targets")
+            _DRIVEN[self.follower_arm] = self
         self._error = None
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._loop, args=(self._stop,), daemon=True, name="Teleoperation loop")
@@ -300,13 +312,30 @@ class Teleoperation:
                 with self._lock:
                     self._latency = float(rtt)
 
-    def stop(self, raise_error: bool = True) -> None:
-        """Stop the loop (the follower keeps its last target); re-raise the error that stopped it, if any."""
+    def stop(self, raise_error: bool = True, timeout_s: float = STOP_TIMEOUT_S) -> None:
+        """Stop the loop (the follower keeps its last target); re-raise the error that stopped it, if any.
+
+        Raises
+        ------
+        TeleoperationError
+            If the loop's thread is still running after ``timeout_s`` (a step
+            blocked, e.g. on a stalled link): the loop keeps its claim on the
+            follower, so no second loop can start on it; call ``stop()`` again.
+            Also the error that stopped the loop, when ``raise_error``.
+        """
         self._stop.set()
         for thread in (self._thread, self._probe_thread):
             if thread is not None and thread is not threading.current_thread():
-                thread.join(timeout=5.0)
+                thread.join(timeout=timeout_s)
+        loop = self._thread
+        if loop is not None and loop is not threading.current_thread() and loop.is_alive():
+            # forgetting it would let a second loop start on the same arm while this one may still send
+            raise TeleoperationError(f"the teleoperation loop did not stop within {timeout_s:g} s (a step is "
+                                     "blocked); it still holds the follower: call stop() again")
         self._thread = self._probe_thread = None
+        with _DRIVEN_LOCK:
+            if _DRIVEN.get(self.follower_arm) is self:
+                del _DRIVEN[self.follower_arm]
         error, self._error = self._error, None
         if error is not None:
             self._last_error_text = _describe(error)

@@ -24,6 +24,8 @@ import numpy as np
 
 from umirobot_edu.arms.base import ArmState
 from umirobot_edu.arms.firmware.board import GRIPPER_CLOSED_RAD, GRIPPER_OPEN_RAD, N_DIGITAL_INPUTS, N_JOINTS
+from umirobot_edu.control.loop import integrate
+from umirobot_edu.maths import quaternion as quat
 
 from .calibration import Calibration
 from .limits import GRIPPER_LIMIT_RAD, TABLE_GUARD_Z_M, guard_table
@@ -64,24 +66,23 @@ class InputFilter:
 
     def reset(self) -> None:
         """Forget the past: the next sample initialises the filter again."""
-        self._low: list[float] | None = None
-        self._out: list[float] | None = None
+        self._low: np.ndarray | None = None  # y, the low-pass output
+        self._out: np.ndarray | None = None  # z, the deadband output
 
     def __call__(self, x, dt: float) -> np.ndarray:
         """Filter one sample ``x`` (n,) taken ``dt`` s after the previous one; the output (n,)."""
-        # plain floats: numpy's per-call overhead dominates on six channels at 50 Hz
-        values = np.asarray(x, dtype=float).reshape(self.n).tolist()
+        x = np.array(x, dtype=float).reshape(self.n)  # a copy: the caller's array is never kept
         if self._low is None:
-            self._low, self._out = values, list(values)
-            return np.array(self._out)
+            self._low, self._out = x, x.copy()
+            return self._out.copy()
         if self.cutoff_hz is None:
-            self._low = values
+            self._low = x
         else:
             a = 1.0 - math.exp(-2.0 * math.pi * self.cutoff_hz * max(0.0, float(dt)))
-            self._low = [lo + a * (v - lo) for lo, v in zip(self._low, values)]
+            self._low = self._low + a * (x - self._low)
         d = self.deadband
-        self._out = [min(max(o, lo - d), lo + d) for o, lo in zip(self._out, self._low)]
-        return np.array(self._out)
+        self._out = np.clip(self._out, self._low - d, self._low + d)
+        return self._out.copy()
 
 
 class Master(ABC):
@@ -211,8 +212,6 @@ class TaskSpaceMaster(Master):
         self.r_home = np.asarray(home.rotation, dtype=float).copy()
         self.translation_range = _positive3(translation_range, "translation_range")
         self.rotation_range = _positive3(rotation_range, "rotation_range")
-        self._t_home, self._r_home = self.t_home.tolist(), tuple(self.r_home.tolist())
-        self._translation_range, self._rotation_range = self.translation_range.tolist(), self.rotation_range.tolist()
         if gripper_button is not None and not (isinstance(gripper_button, int) and 0 <= gripper_button < N_DIGITAL_INPUTS):
             raise ValueError(f"gripper_button must be a digital input 0..4 or None, got {gripper_button!r}")
         for name, g in (("gripper_open", gripper_open), ("gripper_closed", gripper_closed)):
@@ -221,8 +220,6 @@ class TaskSpaceMaster(Master):
         self.gripper_button = gripper_button
         self.gripper_open, self.gripper_closed = float(gripper_open), float(gripper_closed)
         self.q_d = self.home_q.copy()
-        self._q_min = np.asarray(robot.q_min, dtype=float).tolist()
-        self._q_max = np.asarray(robot.q_max, dtype=float).tolist()
         self._pending_s = 0.0
         #: controller steps run so far
         self.controller_steps = 0
@@ -236,17 +233,17 @@ class TaskSpaceMaster(Master):
             self.q_d = np.clip(np.asarray(q, dtype=float).reshape(self.robot.n), self.robot.q_min, self.robot.q_max)
 
     def desired_pose(self, z: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """``(t_d, r_d)`` for knob positions ``z`` (6,) in [0, 1] (see the class docstring)."""
-        # plain math on 3- and 4-element values (the loop's hot path); the same as
-        # quat.from_axis_angle and quat.hamilton_product, which a test checks
-        s = [2.0 * v - 1.0 for v in np.asarray(z, dtype=float).reshape(6).tolist()]
-        t_d = [t + si * rho for t, si, rho in zip(self._t_home, s[0:3], self._translation_range)]
-        hx, hy, hz = (0.5 * si * beta for si, beta in zip(s[3:6], self._rotation_range))
-        rx = (math.cos(hx), math.sin(hx), 0.0, 0.0)
-        ry = (math.cos(hy), 0.0, math.sin(hy), 0.0)
-        rz = (math.cos(hz), 0.0, 0.0, math.sin(hz))
-        r_d = _hamilton(_hamilton(_hamilton(rz, ry), rx), self._r_home)
-        return np.array(t_d), np.array(r_d)
+        """``(t_d, r_d)`` for knob positions ``z`` (6,) in [0, 1] (see the class docstring).
+
+        ``s = 2 z - 1`` in [-1, 1]; ``t_d = t_home + s[0:3] * translation_range`` and
+        ``r_d = r_z r_y r_x r_home`` with ``r_a = from_axis_angle(e_a, s_a * rotation_range_a)``.
+        """
+        s = 2.0 * np.asarray(z, dtype=float).reshape(6) - 1.0
+        t_d = self.t_home + s[0:3] * self.translation_range
+        angles = s[3:6] * self.rotation_range
+        rx, ry, rz = (quat.from_axis_angle(axis, angle) for axis, angle in zip(np.eye(3), angles))
+        r_d = quat.hamilton_product(quat.hamilton_product(quat.hamilton_product(rz, ry), rx), self.r_home)
+        return t_d, r_d
 
     def update(self, state: ArmState, dt: float) -> tuple[np.ndarray, float]:
         """Step the controller for the ``dt`` s elapsed; ``(q_d (5,), gripper)`` in radians."""
@@ -259,27 +256,14 @@ class TaskSpaceMaster(Master):
         steps = int(self._pending_s / T + 1e-9)
         self._pending_s -= steps * T
         q = self.q_d
-        lo, hi = self._q_min, self._q_max
         for _ in range(steps):
-            u = self.controller.step(q, self.t_d, self.r_d).tolist()
-            # integrate() (umirobot_edu.control.loop) in plain floats: clip(q + u T, q_min, q_max)
-            q = np.array([min(max(qi + ui * T, a), b) for qi, ui, a, b in zip(q.tolist(), u, lo, hi)])
+            q = integrate(q, self.controller.step(q, self.t_d, self.r_d), T, self.robot.q_min, self.robot.q_max)
         self.controller_steps += steps
         self.q_d = q
         gripper = self.gripper_open
         if self.gripper_button is not None and int(state.digital_inputs[self.gripper_button]) == 0:
             gripper = self.gripper_closed
         return q.copy(), gripper
-
-
-def _hamilton(a, b) -> tuple[float, float, float, float]:
-    """The Hamilton product ``a b`` of two ``(w, x, y, z)`` tuples, in plain floats."""
-    aw, ax, ay, az = a
-    bw, bx, by, bz = b
-    return (aw * bw - ax * bx - ay * by - az * bz,
-            aw * bx + ax * bw + ay * bz - az * by,
-            aw * by - ax * bz + ay * bw + az * bx,
-            aw * bz + ax * by - ay * bx + az * bw)
 
 
 def _positive3(value, name: str) -> np.ndarray:

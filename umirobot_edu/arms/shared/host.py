@@ -85,6 +85,8 @@ from umirobot_edu.arms.shared.segment import (
     SEGMENT_BYTES,
     SERVO_DEG,
     STALE_AFTER_S,
+    STATE_CHECK,
+    STATE_PAYLOAD,
     STATE_SEQ,
     STATE_TIME,
     TARGETS_APPLIED,
@@ -95,6 +97,7 @@ from umirobot_edu.arms.shared.segment import (
     destroy_own,
     is_umirobot_share,
     lock_path,
+    payload_check,
     pid_alive,
     segment_name,
     slots,
@@ -197,6 +200,7 @@ class SharedArmHost:
         deg = state.servo_degrees if state.servo_degrees is not None else np.rint(
             np.rad2deg(np.append(state.q, state.gripper)))
         v[SERVO_DEG] = deg
+        v[STATE_CHECK] = payload_check(v[STATE_SEQ] + 1, v[STATE_PAYLOAD])  # readers' test of a whole copy
         v[STATE_SEQ] += 1  # even: consistent
 
     def _set_error(self, text: str) -> None:
@@ -351,7 +355,10 @@ class SharedArm(Arm):
                 if s1 % 2:
                     continue
                 snap = v.copy()
-                if float(v[STATE_SEQ]) == s1:
+                # the sequence number says no update overlapped the copy (on x86); the checksum says the copy
+                # is one update's on any CPU, whatever order another core's stores became visible in
+                if float(v[STATE_SEQ]) == s1 and snap[STATE_SEQ] == s1 \
+                        and snap[STATE_CHECK] == payload_check(s1, snap[STATE_PAYLOAD]):
                     self._check_state(snap)
                     return ArmState(
                         q=snap[Q].copy(), gripper=float(snap[GRIPPER]), potentiometers=snap[POTS].copy(),

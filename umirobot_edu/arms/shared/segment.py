@@ -29,6 +29,7 @@ import mmap
 import os
 import stat
 import tempfile
+import zlib
 from multiprocessing import shared_memory
 from pathlib import Path
 
@@ -36,13 +37,13 @@ import numpy as np
 
 from umirobot_edu.arms.base import N_DIGITAL_INPUTS, N_JOINTS, N_POTENTIOMETERS, N_SERVOS, ArmError
 
-__all__ = ["STALE_AFTER_S", "MAGIC_NUMBER", "LAYOUT_VERSION", "SEGMENT_BYTES", "ERROR_OFFSET", "ERROR_BYTES", "MAGIC", "LAYOUT", "STATE_SEQ", "HOST_PID", "HOST_ALIVE", "HEARTBEAT", "WRITER_PID", "Q", "GRIPPER", "POTS", "DIGITAL", "STATE_TIME", "SERVO_DEG", "TARGETS_APPLIED", "ERROR_SEQ", "N_SLOTS", "OWNED_HERE", "segment_name", "lock_path", "open_existing", "is_umirobot_share", "slots", "pid_alive", "WriterLock",
+__all__ = ["STALE_AFTER_S", "MAGIC_NUMBER", "LAYOUT_VERSION", "SEGMENT_BYTES", "ERROR_OFFSET", "ERROR_BYTES", "MAGIC", "LAYOUT", "STATE_SEQ", "HOST_PID", "HOST_ALIVE", "HEARTBEAT", "WRITER_PID", "Q", "GRIPPER", "POTS", "DIGITAL", "STATE_TIME", "SERVO_DEG", "TARGETS_APPLIED", "ERROR_SEQ", "STATE_PAYLOAD", "STATE_CHECK", "payload_check", "N_SLOTS", "OWNED_HERE", "segment_name", "lock_path", "open_existing", "is_umirobot_share", "slots", "pid_alive", "WriterLock",
            "ReadOnlySegment", "user_name", "safe_name", "runtime_dir", "check_own", "shm_path", "unlink_segment"]
 
 #: A share whose owner has not updated it for this long is considered dead.
 STALE_AFTER_S = 2.0
 MAGIC_NUMBER = 0x554D4931  # "UMI1"
-LAYOUT_VERSION = 2  # 2: the targets moved to the writer's own segment
+LAYOUT_VERSION = 3  # 2: the targets moved to the writer's own segment; 3: the state's checksum
 SEGMENT_BYTES = 1024
 ERROR_OFFSET = 512  # bytes: the owner's error message, UTF-8, NUL-padded
 ERROR_BYTES = 256
@@ -57,8 +58,34 @@ STATE_TIME = DIGITAL.stop
 SERVO_DEG = slice(STATE_TIME + 1, STATE_TIME + 1 + N_SERVOS)
 TARGETS_APPLIED = SERVO_DEG.stop
 ERROR_SEQ = TARGETS_APPLIED + 1
-N_SLOTS = ERROR_SEQ + 1
+#: the slots one state update writes, between the odd and the even sequence number
+STATE_PAYLOAD = slice(Q.start, SERVO_DEG.stop)
+STATE_CHECK = ERROR_SEQ + 1  # the checksum of the sequence number and the payload (see payload_check)
+N_SLOTS = STATE_CHECK + 1
 assert N_SLOTS * 8 <= ERROR_OFFSET
+
+
+def payload_check(seq: float, payload: np.ndarray) -> float:
+    """The checksum a reader compares: CRC-32 of the even sequence number and the payload's bytes.
+
+    The sequence number alone (a seqlock) is enough only where the CPU keeps
+    stores in order as another core sees them (x86). An ARM core (Apple
+    silicon) may show a reader the new sequence number with part of the old
+    payload, or the reverse, because NumPy's stores carry no memory barrier.
+    The writer stores this checksum of the *final* (even) sequence number and
+    the payload it wrote; a reader accepts a copy only when the checksum of
+    what it copied matches, so a copy mixing two updates, or an old payload
+    under a new number, is refused whatever the order the stores became visible
+    in (a false match has probability 2**-32). As a float64 a CRC-32 is exact.
+
+    Examples
+    --------
+    >>> p = np.array([0.1, 0.2])
+    >>> payload_check(2.0, p) == payload_check(2.0, p.copy()), payload_check(2.0, p) == payload_check(4.0, p)
+    (True, False)
+    """
+    head = np.float64(seq).tobytes()
+    return float(zlib.crc32(np.ascontiguousarray(payload, dtype=np.float64).tobytes(), zlib.crc32(head)))
 
 OWNED_HERE: set[str] = set()  # names this process created (no resource-tracker juggling for them)
 

@@ -31,18 +31,20 @@ from umirobot_edu.arms.shared.segment import (
     ReadOnlySegment,
     WriterLock,
     destroy_own,
+    payload_check,
     user_name,
 )
 
 __all__ = ["TargetOutbox", "TargetInbox", "writer_segment_name", "W_MAGIC_NUMBER", "W_LAYOUT_VERSION", "W_BYTES",
-           "W_MAGIC", "W_LAYOUT", "W_PID", "W_SEQ", "W_TARGET", "W_SLOTS"]
+           "W_MAGIC", "W_LAYOUT", "W_PID", "W_SEQ", "W_TARGET", "W_CHECK", "W_SLOTS"]
 
 W_MAGIC_NUMBER = 0x554D4957  # "UMIW"
-W_LAYOUT_VERSION = 1
+W_LAYOUT_VERSION = 2  # 2: the target's checksum (segment.payload_check)
 W_BYTES = 128
 W_MAGIC, W_LAYOUT, W_PID, W_SEQ = range(4)
 W_TARGET = slice(4, 4 + N_SERVOS)
-W_SLOTS = 4 + N_SERVOS
+W_CHECK = W_TARGET.stop
+W_SLOTS = W_CHECK + 1
 #: How often the owner looks at the token file for a new writer.
 FOLLOW_PERIOD_S = 0.02
 
@@ -79,6 +81,7 @@ class TargetOutbox:
         w = self._w
         w[W_SEQ] += 1  # odd: writing
         w[W_TARGET] = np.asarray(degrees, dtype=float).reshape(N_SERVOS)
+        w[W_CHECK] = payload_check(w[W_SEQ] + 1, w[W_TARGET])  # so a torn copy is refused on any CPU
         w[W_SEQ] += 1  # even: the owner may take it
 
     def close(self) -> None:
@@ -157,10 +160,11 @@ class TargetInbox:
                 raise ArmError(f"the writer of shared arm {self.name!r} holds garbage in its target counter: {s1!r}")
             if s1 % 2:
                 continue  # mid-update (or killed mid-update: the torn target is never taken)
-            deg = w[W_TARGET].copy()
-            if float(w[W_SEQ]) == s1:
-                if s1 == self._taken_seq:
-                    return None
+            if s1 == self._taken_seq:
+                return None  # nothing new since the last target taken
+            copy = w.copy()
+            deg = copy[W_TARGET]
+            if float(w[W_SEQ]) == s1 and copy[W_SEQ] == s1 and copy[W_CHECK] == payload_check(s1, deg):
                 self._taken_seq = s1
                 return deg
         return None
