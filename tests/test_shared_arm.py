@@ -430,8 +430,7 @@ def test_writers_sigkilled_at_random_points_never_freeze_the_next(name):
             expect(proc, "WRITING")
             applied = owner.targets_applied
             wait_until(lambda: owner.targets_applied > applied, "the writer's targets to arrive")
-            import time
-            time.sleep(rng.uniform(0.0, 0.02))
+            time.sleep(rng.uniform(0.0, 0.02))  # a random point of the writer's loop (not a wait)
             proc.send_signal(signal.SIGKILL)
             proc.wait(DEADLINE_S)
             # the next writer (this process) takes the token once the kernel released it; its target lands
