@@ -236,6 +236,19 @@ def results_html(results: dict, title: str = "Teleoperation challenge: results")
             "</body></html>\n")
 
 
+def save_chart(fig, ax, path: str | Path) -> Path:
+    """Finish a posted chart the same way for the challenge and the survey: no top or right spine, tight, PNG."""
+    import matplotlib.pyplot as plt
+
+    ax.spines[["top", "right"]].set_visible(False)
+    fig.tight_layout()
+    out = Path(path)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(out)
+    plt.close(fig)
+    return out
+
+
 def results_chart(results: dict, path: str | Path) -> Path:
     """``results.png``: in each dimension one bar per team (its mean), the winner's bar outlined, 10 pt text."""
     import matplotlib
@@ -270,13 +283,7 @@ def results_chart(results: dict, path: str | Path) -> Path:
     handles.append(Patch(facecolor="white", edgecolor="black", linewidth=2, label="winner (every team of a tie)"))
     ax.legend(handles=handles, fontsize=9, loc="upper center", bbox_to_anchor=(0.5, -0.1),
               ncol=min(len(handles), 7), frameon=False)
-    ax.spines[["top", "right"]].set_visible(False)
-    fig.tight_layout()
-    out = Path(path)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(out)
-    plt.close(fig)
-    return out
+    return save_chart(fig, ax, path)
 
 
 def write_results(results: dict, out_dir: str | Path) -> dict[str, Path]:

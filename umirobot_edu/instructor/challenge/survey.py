@@ -28,6 +28,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from umirobot_edu.course.safe_files import write_atomic
+from umirobot_edu.instructor.challenge.results import save_chart
 from umirobot_edu.instructor.hub.service_challenge import MIN_SURVEY_RESPONSES, SURVEY_FORMAT
 
 __all__ = ["SurveyError", "ComponentStats", "load_collection", "survey_stats", "survey_table", "survey_chart",
@@ -143,13 +144,7 @@ def survey_chart(semesters: list[str], stats: list[ComponentStats], path: str | 
     ax.set_title("Course rating: each semester's share of the overall mean", fontsize=11)
     ax.legend(title="semester", fontsize=9, title_fontsize=9, loc="upper left", bbox_to_anchor=(1.01, 1.0),
               frameon=False)
-    ax.spines[["top", "right"]].set_visible(False)
-    fig.tight_layout()
-    out = Path(path)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(out)
-    plt.close(fig)
-    return out
+    return save_chart(fig, ax, path)
 
 
 def write_report(collections: list[dict], out_dir: str | Path) -> dict[str, Path]:
