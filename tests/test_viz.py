@@ -732,7 +732,8 @@ def test_static_mode_embeds_the_scene_and_refreshes(monkeypatch):
         page = v._repr_html_()
         assert "srcdoc=" in page and "static snapshot" in page and "viewer.refresh()" in page
         assert "&lt;script&gt;" in page or "&lt;script" in page  # the page is escaped into the attribute
-        v.display()
+        # nothing returned: a cell ending in viewer.display() shows no '<DisplayHandle ...>' (issue 30)
+        assert v.display() is None
         v.show([0.5, 0, 0, 0, 0])
         v.refresh()
         assert len(updates) == 1 and "srcdoc=" in updates[0]
@@ -982,6 +983,33 @@ def test_a_transport_that_never_delivers_keeps_no_queue_and_show_never_waits():
     np.testing.assert_allclose(sink.frames[-1][f"{ROOT}/arm/f5"], expected, atol=1e-12)
     assert len(sink.frames) == 2  # the stuck one and one with everything since
     v.close()
+
+
+def test_the_frame_thread_wakes_once_per_frame_not_once_per_show():
+    """84 shows a second and 30 frames: the thread sleeps until a frame is due, a show does not wake it (issue 27)."""
+    import threading
+
+    from umirobot_edu.viz.pacing import FramePacer
+
+    pacer = FramePacer(lambda: True, max_fps=0.01)  # the real clock and its thread; a frame at most every 100 s
+    woken = []  # the frame thread's waits that a notify ended (the others time out)
+    plain_wait = pacer._cond.wait
+
+    def counted_wait(timeout=None):
+        notified = plain_wait(timeout)
+        if notified and threading.current_thread().name == "umirobot-viewer-frames":
+            woken.append(timeout)
+        return notified
+
+    pacer._cond.wait = counted_wait
+    pacer.mark()
+    wait_until(lambda: pacer.frames_sent == 1, "the first frame")
+    for _ in range(50):  # a loop's shows while the next frame is not due: each only notes the change
+        pacer.mark()
+        time.sleep(0.002)  # room for a thread that is woken by every mark to wake
+    assert pacer.frames_sent == 1 and pacer.pending  # the 50 changes wait for one frame
+    assert not woken, f"the frame thread was woken {len(woken)} times by 50 shows between two frames"
+    pacer.stop()
 
 
 def test_the_frame_format_round_trips_and_refuses_malformed_bytes():

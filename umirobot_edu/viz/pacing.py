@@ -10,7 +10,12 @@ frame). Nothing is queued: a transport that is slow or stalled makes frames
 merge, never pile up.
 
 The clock is a seam. With the default (the monotonic clock) a daemon thread
-sends the frames, so the caller never waits for a transport. With a clock of
+sends the frames, so the caller never waits for a transport. The thread wakes
+once per frame, not once per ``mark``: after a frame it sleeps until the next
+one may go out, whatever is marked meanwhile, and :meth:`FramePacer.mark`
+wakes it only when it is waiting with nothing to draw. (At 84 marks a second
+and 30 frames, waking on every mark cost the thread about three wake-ups per
+frame, each a GIL hand-over and a cold start on a shared core.) With a clock of
 one's own (a simulated one, in tests) there is no thread: :meth:`mark` and
 :meth:`poll` send whatever is due by that clock, in the caller, so a test
 counts frames per simulated second without timing anything.
@@ -72,6 +77,7 @@ class FramePacer:
         self._claimed = 0  # frames taken by poll() and not yet delivered
         self._next_s = -math.inf  # when the next frame may go out
         self._thread: threading.Thread | None = None
+        self._idle_waiting = False  # the thread waits for a change (not for a frame to come due): mark() wakes it
         self._stopped = False
         #: frames delivered (each one message on the transport)
         self.frames_sent = 0
@@ -91,7 +97,8 @@ class FramePacer:
                 if self._thread is None:
                     self._thread = threading.Thread(target=self._run, name="umirobot-viewer-frames", daemon=True)
                     self._thread.start()
-                else:
+                elif self._idle_waiting:  # else it is asleep until the next frame is due, which carries this change
+                    self._idle_waiting = False
                     self._cond.notify()
                 return
         self.poll()
@@ -137,16 +144,21 @@ class FramePacer:
             with self._cond:
                 idle_since = self._clock()
                 while not self._stopped:
-                    if self._pending:
-                        wait = self._next_s - self._clock()
-                        if wait <= 0:
-                            break
-                        self._cond.wait(wait)
-                    elif self._clock() - idle_since > IDLE_EXIT_S:
+                    now = self._clock()
+                    idle = not self._pending and now - idle_since > IDLE_EXIT_S
+                    if idle:
                         self._thread = None  # the next mark() starts a new thread
                         return
+                    if now < self._next_s:
+                        # not due yet: sleep until it is (marks meanwhile do not wake the thread), or until the
+                        # idle check if the period is longer
+                        self._cond.wait(min(self._next_s - now, IDLE_EXIT_S))
+                    elif self._pending:
+                        break
                     else:
+                        self._idle_waiting = True  # nothing to draw: the next mark() wakes the thread
                         self._cond.wait(IDLE_EXIT_S)
+                        self._idle_waiting = False
                 if self._stopped:
                     self._thread = None
                     return
