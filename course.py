@@ -79,7 +79,10 @@ LAB_EXTRA = "lab,cvxpy"
 STAMP = os.path.join(VENV, ".installed")
 #: Debian packages the tests need: the browser, the AVR toolchain, the emulator, the grading sandbox
 DEBIAN_PACKAGES = ("chromium", "gcc-avr", "avr-libc", "arduino-core-avr", "avrdude", "simavr", "libsimavr-dev",
-                   "pkg-config", "g++", "make", "bubblewrap", "libseccomp2")
+                   "pkg-config", "g++", "make", "bubblewrap", "libseccomp2",
+                   # tests/test_binder.py: the Binder build runs as a second uid, which cannot run pyenv's Pythons
+                   # under /root (mode 0700), so its fresh venv is made with Debian's python3
+                   "python3-venv")
 PROXY_PACKAGE = "configurable-http-proxy@5"
 USAGE = ("usage: ./course [lab|test] [args...]\n"
          "       (or: py course.py [lab|test] [args...] on Windows, python3 course.py [lab|test] [args...])")

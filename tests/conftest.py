@@ -21,6 +21,20 @@ def require_tool(available: bool, what: str, install: str) -> None:
     pytest.skip(message)
 
 
+def require_chromium():
+    """``(chromium's path, playwright's sync_playwright)``; without both, skip on a laptop and fail in CI."""
+    import shutil
+
+    try:
+        from playwright.sync_api import sync_playwright
+    except ImportError:
+        sync_playwright = None
+    chromium = shutil.which("chromium") or shutil.which("chromium-browser")
+    require_tool(chromium is not None and sync_playwright is not None, "Chromium and Python Playwright",
+                 "apt-get install -y chromium && pip install playwright")
+    return chromium, sync_playwright
+
+
 def working_tree_files(root: Path) -> list[str]:
     """The files of this checkout as they are now: tracked and untracked-but-not-ignored (relative, sorted).
 
@@ -67,12 +81,22 @@ def reference_library(module: str):
 _FILE_SECONDS: dict[str, float] = {}
 
 
+#: what tests recorded as ``record_property("timing: WHAT", value)`` (tests/test_book.py's build), printed too
+_TIMINGS: list[tuple[str, object]] = []
+
+
 def pytest_runtest_logreport(report) -> None:
     path = report.nodeid.split("::", 1)[0]
     _FILE_SECONDS[path] = _FILE_SECONDS.get(path, 0.0) + report.duration
+    if report.when == "call":
+        _TIMINGS.extend((k, v) for k, v in report.user_properties if str(k).startswith("timing:"))
 
 
 def pytest_terminal_summary(terminalreporter) -> None:
+    if _TIMINGS:
+        terminalreporter.write_sep("-", "timings the tests recorded")
+        for key, value in _TIMINGS:
+            terminalreporter.write_line(f"{key.removeprefix('timing:').strip()}: {value}")
     slowest = sorted(_FILE_SECONDS.items(), key=lambda item: -item[1])[:12]
     if slowest and sum(_FILE_SECONDS.values()) > 30:
         terminalreporter.write_sep("-", "seconds per test file (setup, call and teardown), slowest first")

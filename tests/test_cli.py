@@ -29,7 +29,7 @@ def test_usage_and_unknown_command(capsys):
 
 def test_students_commands_are_in_every_table():
     assert set(cli.COMMANDS) <= set(cli.commands())
-    assert {"lab", "doctor", "firmware", "board", "share", "quiz", "handin", "challenge", "survey"} == set(cli.COMMANDS)
+    assert {"lab", "doctor", "firmware", "board", "share", "quiz", "handin", "challenge", "survey", "book"} == set(cli.COMMANDS)
 
 
 def test_the_instructors_commands_come_from_the_instructor_package():

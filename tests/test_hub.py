@@ -37,7 +37,7 @@ from pathlib import Path
 
 import hub_support
 import pytest
-from conftest import require_tool
+from conftest import require_chromium, require_tool
 from hub_support import run_code
 
 from umirobot_edu.instructor.hub.demo import DEMO_ADMIN
@@ -285,15 +285,7 @@ def browsers(hub, tmp_path_factory):
     Two browsers, as two students have: in one browser only the page in front draws (Chromium pauses
     animation frames in a covered page), so the other student's viewer would wait for its turn.
     """
-    import shutil
-
-    try:
-        from playwright.sync_api import sync_playwright
-    except ImportError:
-        sync_playwright = None
-    chromium = shutil.which("chromium") or shutil.which("chromium-browser")
-    require_tool(chromium is not None and sync_playwright is not None, "Chromium and Python Playwright",
-                 "apt-get install -y chromium && pip install playwright")
+    chromium, sync_playwright = require_chromium()
     for user in list(USERS) + [DEMO_ADMIN]:
         if user not in hub["tokens"]:
             hub["sessions"][user], hub["tokens"][user] = _login(hub, user)

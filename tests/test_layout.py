@@ -295,18 +295,22 @@ NOT_IMPORTED = {
     "jupyterlab": "[lab]: run as `python -m jupyter lab` (course/launcher.py)",
     "jupyterhub-nativeauthenticator": "[hub]: named by deploy/jupyterhub/jupyterhub_config.py",
     "setuptools": "[instructor]: release/edition.py builds the edition's wheel with its PEP 517 hook",
+    "jupyter-book": "[book]: run as its own process by course/book.py (jupyter_book.cli.main)",
+    "sphinx-mathjax-offline": "[book]: course/book.py copies its MathJax files (importlib.metadata), never imports it",
 }
 #: extra -> the modules (or subpackages) whose imports it serves; the rest of the library is the core
 EXTRA_MODULES = {
     "cvxpy": ("umirobot_edu.control.qp_cvxpy",),
     "instructor": ("umirobot_edu.instructor",),
     "hub": ("umirobot_edu.instructor.hub",),
+    "book": ("umirobot_edu.course.book",),
 }
 
 
 #: import name -> distribution, where they differ: packages_distributions() does not know every install
 #: (pyzmq's wheel on Python 3.10 lists no top-level names, for one)
-IMPORT_NAMES = {"zmq": "pyzmq", "serial": "pyserial", "umsgpack": "u-msgpack-python", "IPython": "ipython"}
+IMPORT_NAMES = {"zmq": "pyzmq", "serial": "pyserial", "umsgpack": "u-msgpack-python", "IPython": "ipython",
+                "yaml": "pyyaml"}
 
 
 def _third_party(modules_imports) -> dict[str, str]:

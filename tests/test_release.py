@@ -30,6 +30,7 @@ from pathlib import Path
 
 import pytest
 
+from conftest import working_tree_files
 from umirobot_edu import cli
 from umirobot_edu.course import launcher
 from umirobot_edu.instructor.release.content import INSTRUCTOR_TESTS, MARKER, STUDENT_ASSIGNMENT, STUDENT_TESTS
@@ -289,8 +290,11 @@ def test_releases_follow_the_course_file_in_one_history(edition):
 def _instructor_copy(tmp_path: Path) -> Path:
     """A committed copy of this instructor tree (the release refuses uncommitted changes)."""
     src = tmp_path / "instructor"
-    shutil.copytree(ROOT, src, ignore=shutil.ignore_patterns(".git", ".venv", "build", "__pycache__", "*.egg-info",
-                                                             ".pytest_cache", ".hypothesis", "node_modules"))
+    # the files a commit would hold, and nothing else: a copy of the folder took the other Pythons' venvs
+    # too (.venv-py3.X, .venv-colab: gigabytes, and half-written while tests/test_pythons.py installs them)
+    for rel in working_tree_files(ROOT):
+        (src / rel).parent.mkdir(parents=True, exist_ok=True)
+        shutil.copy2(ROOT / rel, src / rel, follow_symlinks=False)
     for args in (["init", "-q", "-b", "main"], ["add", "-A"],
                  ["-c", "user.name=t", "-c", "user.email=t@t", "commit", "-qm", "course"]):
         subprocess.run(["git", "-C", str(src), *args], check=True, capture_output=True)
@@ -544,3 +548,82 @@ def test_the_editions_course_test_passes(edition):
     assert run.returncode == 0, tail
     assert re.search(r"\d+ passed", run.stdout), tail
     assert git(edition, "status", "--porcelain", "--untracked-files=no") == ""  # testing changed no file
+
+
+# -- the edition in a browser (issue 30): binder/, the Binder and Colab buttons, the lectures' Colab cell ----
+def test_only_the_edition_has_a_binder_folder_and_it_names_no_instructor_tool(edition):
+    from umirobot_edu.instructor.release.content import BINDER_DIR
+
+    assert not (ROOT / BINDER_DIR).exists(), "this repository holds the solutions: never one click from a Binder"
+    shipped = git(edition, "ls-tree", "-r", "--name-only", "HEAD", f"{BINDER_DIR}/").splitlines()
+    assert shipped == ["binder/postBuild", "binder/runtime.txt"]
+    assert git(edition, "ls-files", "-s", "binder/postBuild").startswith("100755")  # repo2docker runs it
+    for name in shipped:
+        text = (edition / name).read_text().lower()
+        for word in ("instructor", "solution", "hidden", "manifest", "grading", "key"):
+            assert word not in text, f"{name} names {word!r}"
+    # this course's quizzes are graded on the hub: Binder's workspace gets the hub's files too
+    assert 'UMIROBOT_QUIZ_MODE="${UMIROBOT_QUIZ_MODE:-hub}"' in (edition / "binder/postBuild").read_text()
+    # no public URL given: the README says how to make the buttons, and no lecture installs anything
+    readme = (edition / "README.md").read_text()
+    assert "## In a browser: Binder and Colab" in readme and "--public-url" in readme
+    assert "mybinder.org/badge_logo.svg" not in readme
+    assert not [nb for nb in (edition / "lectures").glob("*.ipynb") if "google.colab" in nb.read_text()]
+
+
+def test_a_public_url_gives_the_buttons_and_each_lecture_a_colab_cell(tmp_path):
+    from umirobot_edu.instructor.release.binder import COLAB_CELL_MARK
+    from umirobot_edu.instructor.release.content import stage_edition
+
+    url = "https://github.com/example/umirobot-course"
+    stage_edition(ROOT, tmp_path, {"release": 1, "quiz_mode": "local", "public_url": url})
+    readme = (tmp_path / "README.md").read_text()
+    assert ("(https://mybinder.org/v2/gh/example/umirobot-course/main"
+            "?urlpath=lab/tree/umirobot-course/index.ipynb)") in readme
+    assert ("(https://colab.research.google.com/github/example/umirobot-course/blob/main/"
+            "lectures/01_welcome_and_the_kit.ipynb)") in readme
+    assert (tmp_path / "lectures/01_welcome_and_the_kit.ipynb").is_file()
+    lectures = sorted((tmp_path / "lectures").glob("*.ipynb")) + sorted((tmp_path / "lectures/on_demand").glob("*.ipynb"))
+    assert len(lectures) >= 13
+    for nb in lectures:
+        code = [c for c in json.loads(nb.read_text())["cells"] if c["cell_type"] == "code"]
+        first = "".join(code[0]["source"])
+        assert first.startswith(COLAB_CELL_MARK), nb.name
+        assert "umirobot-edu @ git+https://github.com/example/umirobot-course@main" in first
+        assert "from lecture_checks import check" in "".join(code[1]["source"]), nb.name  # the lecture's own
+        assert sum(COLAB_CELL_MARK in "".join(c["source"]) for c in code) == 1
+
+
+def test_the_colab_cell_does_nothing_elsewhere_and_on_colab_installs_and_syncs(tmp_path, monkeypatch):
+    import types
+
+    from umirobot_edu.instructor.release.binder import colab_cell
+
+    cell = colab_cell("https://github.com/example/umirobot-course")
+    ran: list[list[str]] = []
+    monkeypatch.setattr(subprocess, "run", lambda argv, **kw: ran.append(argv))
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.delitem(sys.modules, "google.colab", raising=False)
+    exec(compile(cell, "colab-cell", "exec"), {})
+    assert not ran and Path.cwd() == tmp_path and not list(tmp_path.iterdir())
+    # on Colab (a stand-in module; the install itself is recorded, not run: the course is installed here)
+    monkeypatch.setitem(sys.modules, "google.colab", types.ModuleType("google.colab"))
+    monkeypatch.setenv("UMIROBOT_WORKSPACE", str(tmp_path / "ws"))
+    exec(compile(cell, "colab-cell", "exec"), {})
+    assert ran == [[sys.executable, "-m", "pip", "install", "-q",
+                    "umirobot-edu @ git+https://github.com/example/umirobot-course@main"]]
+    assert Path.cwd() == tmp_path / "ws" / "lectures"
+    assert (Path.cwd() / "lecture_checks" / "__init__.py").is_file()  # `from lecture_checks import check`
+    assert (tmp_path / "ws" / "quizzes").is_dir()  # show_quiz looks in ../quizzes
+
+
+def test_the_public_url_is_checked_and_kept_by_later_releases(tmp_path):
+    with pytest.raises(ValueError, match="GitHub"):
+        build_edition(tmp_path / "e", ROOT, on=FIRST_DAY, allow_dirty=True, scan_distributions=False,
+                      public_url="https://gitlab.example.edu/course")
+    assert not (tmp_path / "e").exists() or not any((tmp_path / "e").iterdir())
+    url = "https://github.com/example/umirobot-course"
+    out = build_edition(tmp_path / "e", ROOT, on=FIRST_DAY, allow_dirty=True, scan_distributions=False, public_url=url)
+    build_edition(out, ROOT, on=LAST_RELEASE, allow_dirty=True, scan_distributions=False)
+    assert json.loads((out / MARKER).read_text())["public_url"] == url
+    assert "mybinder.org/v2/gh/example/umirobot-course/main" in (out / "README.md").read_text()

@@ -27,6 +27,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "challenge": ("umirobot_edu.course.challenge", "the challenge: score the other teams, your statement, the hand-in"),
     "survey": ("umirobot_edu.course.survey", "answer the end-of-course survey (on the hub, anonymous)"),
     "handin": ("umirobot_edu.course.handin", "bundle your quiz answers and assignment notebooks into a zip for the LMS"),
+    "book": ("umirobot_edu.course.book", "build the lectures as a website, every lecture run (needs the [book] extra)"),
 }
 #: the instructor's tools, a package the student edition does not ship; named, never imported, here
 INSTRUCTOR = "umirobot_edu.instructor"

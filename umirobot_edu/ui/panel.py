@@ -57,6 +57,7 @@ from .master_inputs import SimulatedInputs
 from .readouts import InputReadouts
 from .sliders import ServoSliders, slider_targets_above
 from .status import status_html, status_line
+from .shown import ShownWidget
 
 __all__ = ["ControlPanel", "EmergencyStopActive"]
 
@@ -65,7 +66,7 @@ class EmergencyStopActive(ArmError):
     """A command was refused because the panel's emergency stop is on."""
 
 
-class ControlPanel:
+class ControlPanel(ShownWidget):
     """An ipywidgets panel to connect to an arm and drive it.
 
     Parameters
@@ -171,9 +172,6 @@ class ControlPanel:
             self._viewer_out,
         ])
         self.widget.add_class("umirobot-control-panel")
-
-    def _repr_mimebundle_(self, **kwargs):
-        return self.widget._repr_mimebundle_(**kwargs)
 
     #: ``(label, target)`` pairs the arm dropdown offers (:func:`umirobot_edu.ui.connection.available_targets`)
     available_targets = staticmethod(available_targets)

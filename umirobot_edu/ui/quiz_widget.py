@@ -53,6 +53,7 @@ from umirobot_edu.course.quiz.student import (
     student_version,
     unseal,
 )
+from umirobot_edu.ui.shown import ShownWidget
 
 #: Environment variables the course launcher may set.
 ENV_QUIZ_DIR = "UMIROBOT_EDU_QUIZ_DIR"
@@ -114,7 +115,7 @@ def laptop_help(hub_quiz: bool) -> str:
     return HUB_HELP if hub_quiz else LAPTOP_HELP
 
 
-class QuizWidget:
+class QuizWidget(ShownWidget):
     """One quiz as widgets. ``select``/``check`` drive it without a browser.
 
     Parameters
@@ -337,9 +338,6 @@ class QuizWidget:
                     f"<code>{html.escape(str(result.moved_aside))}</code>.")
         self.status.value = msg
         return True
-
-    def _repr_mimebundle_(self, **kwargs):  # pragma: no cover - needs a front end
-        return self.widget._repr_mimebundle_(**kwargs)
 
 
 def show_quiz(name: str, student: str | None = None, quizzes_dir: str | Path | None = None,

@@ -43,6 +43,7 @@ import ipywidgets as w
 from umirobot_edu.course.handin import UPLOAD_HINT, HandinError, NoStudentId, find_workspace, make_handin
 from umirobot_edu.course.hub_client import FEEDBACK_FOLDER, HubServiceError, fetch_feedback, on_hub, submit_notebook
 from umirobot_edu.course.quiz.markdown import markdown_to_html
+from umirobot_edu.ui.shown import ShownWidget
 
 __all__ = ["SaveRequest", "SubmitButton", "submit_button"]
 
@@ -98,7 +99,7 @@ class SaveRequest(anywidget.AnyWidget):
             self.last_reply = str(content.get("how"))
 
 
-class SubmitButton:
+class SubmitButton(ShownWidget):
     """The button and its status line; :meth:`submit` does a click's work (tests call it)."""
 
     def __init__(self, assignment: str, notebook: str | Path | None = None, save_wait_s: float = 10.0):
@@ -199,9 +200,6 @@ class SubmitButton:
                                f"{html.escape(last['time'])} (saved in <code>~/{FEEDBACK_FOLDER}</code>):</p>"
                                + markdown_to_html(last["text"]))
         return written
-
-    def _repr_mimebundle_(self, **kwargs):  # pragma: no cover - needs a front end
-        return self.widget._repr_mimebundle_(**kwargs)
 
 
 def submit_button(assignment: str, notebook: str | Path | None = None) -> SubmitButton:

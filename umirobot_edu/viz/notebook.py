@@ -112,8 +112,10 @@ def mode_note(mode: str, url: str | None) -> str:
         return f"UMIRobot viewer: live through jupyter-server-proxy ({url})"
     if mode == "widget":
         return "UMIRobot viewer: live in a notebook widget (shown by display(viewer); no server, no port)"
-    return ("UMIRobot viewer: static snapshot (this browser cannot reach the kernel's live server: "
-            "a remote kernel without jupyter-server-proxy); call viewer.refresh() to redraw it")
+    # one caption for every place a snapshot is shown: a remote kernel's notebook, Colab, the course's website
+    return ("UMIRobot viewer: static snapshot (no live view reaches this page: a remote kernel without "
+            "jupyter-server-proxy, Colab, or the course's website); in a running notebook, "
+            "viewer.refresh() redraws it")
 
 
 class NotebookView:

@@ -486,10 +486,15 @@ class Viewer(Grasping, GripperMounting, SceneObjects):
         self._check_open()
         return self._notebook.html()
 
-    def display(self):
-        """Show the view in the notebook and return the display handle."""
+    def display(self) -> None:
+        """Show the view in the current notebook cell.
+
+        Returns nothing, so that a cell ending in ``viewer.display()`` shows the
+        view and no ``<DisplayHandle ...>`` line under it; the handle is kept
+        here, and :meth:`refresh` redraws every static snapshot shown so far.
+        """
         self._check_open()
-        return self._notebook.display()
+        self._notebook.display()
 
     def _ipython_display_(self) -> None:
         self.display()

@@ -3,7 +3,8 @@
 Everything is chosen by an allow-list (never "the repository minus the
 secrets"): the library, the lectures with their exercise catalogues, the
 firmware sources, the docs, the students' tests (:data:`STUDENT_TESTS`), the
-image's install files (so a JupyterHub can be built from the edition), and,
+image's install files (so a JupyterHub can be built from the edition), its
+``binder/`` folder (written here, :mod:`.binder`: this repository has none), and,
 made by the course's own machinery, the student version of each assignment
 (:func:`..grading.commands.student_notebook`: no solution region, no
 instructor-only cell, outputs cleared) and each quiz's student file
@@ -21,7 +22,7 @@ from pathlib import Path
 import nbformat
 
 from umirobot_edu.course.course_files import FIRMWARE_SUFFIXES, LECTURE_ASSETS, ON_DEMAND_DIR
-from umirobot_edu.instructor.release import docs
+from umirobot_edu.instructor.release import binder, docs
 
 #: the marker that makes a folder an edition: ``repo`` refuses any other folder
 MARKER = ".umirobot-edition.json"
@@ -42,7 +43,7 @@ STUDENT_TESTS = (
     "test_viz.py", "test_viz_browser.py", "test_widgets.py", "test_lab_e2e.py",
     "test_selfcheck.py", "test_course.py", "test_cli.py", "test_handin.py",
     "test_estop.py", "test_serial_board.py", "test_firmware_original.py", "test_widget_view.py",
-    "test_on_demand.py",
+    "test_on_demand.py", "test_book.py",
 )
 #: the tests that stay here: they grade with the solutions, read the quiz sources or the
 #: instructor tree, or build the edition (tests/test_release.py checks every test file is in one list)
@@ -57,6 +58,7 @@ INSTRUCTOR_TESTS = (
     "test_course_launcher.py",  # it also tests the grading's POSIX guards, which the edition has not
     "test_licences.py",  # it builds a wheel from this tree's pyproject.toml and reads the instructor README
     "test_challenge.py",  # the hub service's challenge and survey, the instructor's results and report
+    "test_binder.py",  # it stages the edition to render and run its binder/ (which only the edition has)
 )
 #: what those tests import from beside them (and the figure audit conftest.py gives the lectures' kernels)
 TEST_HELPERS = ("conftest.py", "fake_board.py", "waiting.py", "state_checks.py",
@@ -77,11 +79,14 @@ TREES: dict[str, tuple[str, ...]] = {
     "docs": (".md", ".png", ".svg"),
     "LICENSES": (".txt",),  # the licence texts pyproject.toml's license-files names (LICENSE is in TOP_FILES)
     "deploy/jupyterhub/image": ("",),  # requirements.txt, apt.txt, postBuild, Dockerfile
+    "book": (".yml",),  # the lectures as a website: `umirobot-edu book` reads _config.yml and _toc.yml
 }
 #: single files the edition ships as they are: Zero to JupyterHub's values, which docs/deploy.md's Kubernetes
 #: steps edit in the edition (the one-machine hub runs from the instructor's checkout: its
 #: jupyterhub_config.py needs umirobot_edu.instructor, which no edition holds)
 FILES = ("deploy/jupyterhub/values.yaml",)
+#: repo2docker's folder (mybinder.org): written by :func:`stage_edition`, in the edition only (the solutions are here)
+BINDER_DIR = "binder"
 #: the instructor's package (this module's grandparent): in no edition, whatever it holds
 INSTRUCTOR_MODULE = __name__.rsplit(".", 2)[0]
 INSTRUCTOR_PACKAGE = INSTRUCTOR_MODULE.replace(".", "/")
@@ -169,7 +174,7 @@ def _without_instructor_extra(text: str) -> str:
     return "".join(lines[:start] + lines[end + 1:])
 
 
-def _lectures(root: Path, staging: Path) -> list[str]:
+def _lectures(root: Path, staging: Path, public_url: str | None = None) -> list[str]:
     written = []
     for path in sorted([*(root / "lectures").glob("*"), *(root / "lectures" / ON_DEMAND_DIR).glob("*")]):
         if path.is_file() and path.suffix in LECTURE_ASSETS:
@@ -179,6 +184,7 @@ def _lectures(root: Path, staging: Path) -> list[str]:
 
                 # shipped without outputs, whatever the instructor's copy holds, naming the course's kernel
                 nb = with_course_kernel(nbformat.read(str(path), as_version=4))
+                nb = binder.with_colab_cell(nb, public_url)  # Colab installs the course (binder.colab_cell)
                 for cell in nb.cells:
                     if cell.cell_type == "code":
                         cell.outputs, cell.execution_count = [], None
@@ -246,6 +252,18 @@ def _tests(root: Path, staging: Path) -> list[str]:
     return [f"tests/{n}" for n in STUDENT_TESTS + TEST_HELPERS]
 
 
+def _binder(staging: Path, quiz_mode: str) -> list[str]:
+    """The edition's ``binder/`` (:func:`.binder.binder_files`): written here, never a folder of this repository."""
+    written = []
+    for name, (text, mode) in binder.binder_files(quiz_mode).items():
+        path = staging / BINDER_DIR / name
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_text(text)
+        path.chmod(mode)
+        written.append(f"{BINDER_DIR}/{name}")
+    return written
+
+
 def stage_edition(root: Path, staging: Path, release: dict, assignments: list[str] | None = None) -> list[str]:
     """Write one release of the edition into the empty folder ``staging``; return its files.
 
@@ -263,8 +281,10 @@ def stage_edition(root: Path, staging: Path, release: dict, assignments: list[st
     (staging / "pyproject.toml").write_text(edition_pyproject((root / "pyproject.toml").read_text()))
     (staging / "MANIFEST.in").write_text(edition_manifest((root / "MANIFEST.in").read_text()))
     written = [*TOP_FILES, *WRITTEN_TOP_FILES]
-    (staging / "README.md").write_text(docs.EDITION_README)
+    public_url = release.get("public_url")  # the edition on GitHub: its Binder and Colab buttons
+    (staging / "README.md").write_text(docs.edition_readme(binder.readme_section(public_url)))
     written.append("README.md")
+    written += _binder(staging, release.get("quiz_mode", "local"))
     for rel, suffixes in TREES.items():
         written += _copy_tree(root, rel, suffixes, staging)
     for rel in FILES:
@@ -272,7 +292,7 @@ def stage_edition(root: Path, staging: Path, release: dict, assignments: list[st
             raise EditionContentError(f"{root / rel} is missing: the edition needs it")
         _copy(root / rel, staging / rel)
         written.append(rel)
-    written += _lectures(root, staging) + _assignments(root, staging, assignments)
+    written += _lectures(root, staging, public_url) + _assignments(root, staging, assignments)
     written += _quizzes(root, staging, release.get("quiz_mode", "local"))  # the course file's quiz_mode
     written += _tests(root, staging)
     (staging / MARKER).write_text(json.dumps({"format": EDITION_FORMAT, **release}, indent=1) + "\n")

@@ -47,6 +47,7 @@ py -m venv .venv
 .venv\\Scripts\\python -m umirobot_edu
 ```
 
+{online}
 ## The library in one screen
 
 ```python
@@ -130,6 +131,13 @@ link to it (<https://creativecommons.org/licenses/by/4.0/>), say where the
 original is, and say what you changed. To cite the software, or the UMIRobot
 paper it is built on, use [CITATION.cff](CITATION.cff).
 """
+
+
+
+def edition_readme(online: str) -> str:
+    """:data:`EDITION_README` with its section on Binder and Colab (:func:`.binder.readme_section`)."""
+    return EDITION_README.replace("{online}", online.rstrip("\n") + "\n")
+
 
 ASSIGNMENTS_README = """\
 # Graded assignments

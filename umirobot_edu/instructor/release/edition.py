@@ -32,6 +32,7 @@ from pathlib import Path
 
 from umirobot_edu.instructor.course_file import CourseFileError, load_course
 from umirobot_edu.instructor.release import repo
+from umirobot_edu.instructor.release.binder import github_repository
 from umirobot_edu.instructor.release.content import EditionContentError, stage_edition
 from umirobot_edu.instructor.release.repo import GitError, NotAnEdition
 from umirobot_edu.instructor.release.scan import (
@@ -124,7 +125,7 @@ def due_assignments(source: Path, when: datetime) -> list[str]:
 
 def build_edition(out_dir: str | Path, source: str | Path | None = None, *, message: str | None = None,
                   assignments: list[str] | str | None = None, on: date | datetime | None = None,
-                  allow_dirty: bool = False, scan_distributions: bool = True) -> Path:
+                  allow_dirty: bool = False, scan_distributions: bool = True, public_url: str | None = None) -> Path:
     """Release the course in ``source`` (default: this repository) into the edition at ``out_dir``.
 
     Parameters
@@ -150,6 +151,11 @@ def build_edition(out_dir: str | Path, source: str | Path | None = None, *, mess
         Also build the staged edition's wheel and sdist (setuptools, offline)
         and scan every file in them (default; ``False`` only where a test
         releases many times and another test covers the build).
+    public_url : str, optional
+        The edition's public GitHub repository (``https://github.com/OWNER/REPO``):
+        its README gets Binder and Colab buttons and each lecture a first cell
+        that installs the course on Colab (:mod:`.binder`). Kept in the marker,
+        so later releases keep it; default: the previous release's (none at first).
 
     Returns
     -------
@@ -181,6 +187,10 @@ def build_edition(out_dir: str | Path, source: str | Path | None = None, *, mess
     course = load_course(source)
     release = {"release": number, "released_at": when.isoformat(), "assignments": shipped,
                "source_commit": commit, "quiz_mode": course.quiz_mode if course else "local"}
+    public_url = public_url or previous.marker.get("public_url")
+    if public_url is not None:
+        github_repository(public_url)  # a ValueError before anything is written
+        release["public_url"] = public_url
     with tempfile.TemporaryDirectory(prefix="umirobot-edition-") as staging:
         stage_edition(source, Path(staging), release, shipped)
         secrets = instructor_secrets(source, due_assignments(source, when))
@@ -236,6 +246,9 @@ def cli(command: str, argv: list[str]) -> int:
                              "has released by the release's date")
     parser.add_argument("--date", default=None, metavar="YYYY-MM-DD",
                         help="the release's date (default today, UTC): what course.toml has released and what is due")
+    parser.add_argument("--public-url", default=None, metavar="https://github.com/OWNER/REPO",
+                        help="the edition's public GitHub repository: Binder and Colab buttons in its README and "
+                             "a Colab install cell in each lecture (kept for later releases)")
     parser.add_argument("--allow-dirty", action="store_true",
                         help="release from uncommitted changes (the commit message says so)")
     args = parser.parse_args(argv)
@@ -255,8 +268,8 @@ def cli(command: str, argv: list[str]) -> int:
             print(f"{args.out}: {len(leaks)} secret(s) in the edition's history")
             return 1 if leaks else 0
         out = build_edition(args.out, args.source, message=args.message, assignments=chosen, on=on,
-                            allow_dirty=args.allow_dirty)
-    except (NotAnEdition, ReleaseLeak, EditionContentError, GitError, DirtySource, CourseFileError) as exc:
+                            allow_dirty=args.allow_dirty, public_url=args.public_url)
+    except (NotAnEdition, ReleaseLeak, EditionContentError, GitError, DirtySource, CourseFileError, ValueError) as exc:
         print(f"umirobot-edu {command}: {exc}", file=sys.stderr)
         return 2
     head = repo.git(out, "log", "-1", "--format=%h %s")
