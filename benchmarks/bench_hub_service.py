@@ -85,7 +85,7 @@ def serve_in_thread(store, tokens: dict[str, dict], workers: int | None = None):
     from tornado.httpserver import HTTPServer
     from tornado.netutil import bind_sockets
 
-    from umirobot_edu.instructor.hub.service import make_app
+    from umirobot_edu.instructor.hub.service.app import make_app
 
     ready, box = threading.Event(), {}
 
@@ -118,10 +118,10 @@ def _serve(data: Path, port: int) -> None:
     from tornado.httpserver import HTTPServer
     from tornado.ioloop import IOLoop
 
-    from umirobot_edu.instructor.hub.service import make_app
-    from umirobot_edu.instructor.hub.service_store import Store
+    from umirobot_edu.instructor.hub.service.app import make_app
+    from umirobot_edu.instructor.hub.service.store import Store
 
-    from umirobot_edu.instructor.hub import service_store
+    from umirobot_edu.instructor.hub.service import store as service_store
 
     store = Store.from_course(data, ROOT, "", 5_000_000)
     app = make_app(store, PREFIX, hub_auth=FakeHubAuth(user_tokens(_USERS)))

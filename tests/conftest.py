@@ -10,6 +10,10 @@ collect_ignore_glob = ["**/*.ipynb", "grading_submissions/*"]
 
 IN_CI = os.environ.get("CI") == "true"
 
+# The hubs this run starts give their users uids from a base of this process's own (its pid is unique while
+# it runs): two runs on one machine, or a hub some earlier run left behind, never share a user's uid.
+os.environ.setdefault("UMIROBOT_HUB_UID_BASE", str(1_000_000 + os.getpid() * 1000))
+
 
 def require_tool(available: bool, what: str, install: str) -> None:
     """Skip on a laptop when a tool is missing; in CI that is a failure."""

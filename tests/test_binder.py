@@ -33,8 +33,9 @@ from umirobot_edu.instructor.release.binder import BINDER_EXTRAS, BINDER_PYTHON,
 from umirobot_edu.instructor.release.content import BINDER_DIR, stage_edition
 
 ROOT = Path(__file__).resolve().parents[1]
-#: the second user the postBuild runs as when the tests run as root (CI): no account needed
-UID = 4242
+#: the second user the postBuild runs as when the tests run as root (CI): no account needed; the last uid
+#: of this run's own range (tests/conftest.py), so another run on the machine never has the same one
+UID = int(os.environ["UMIROBOT_HUB_UID_BASE"]) + 999
 #: repo2docker's notebook user on mybinder.org
 BINDER_UID, BINDER_USER = 1000, "jovyan"
 RELEASE = {"release": 1, "quiz_mode": "local", "public_url": "https://github.com/example/umirobot-course"}

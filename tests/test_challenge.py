@@ -106,7 +106,7 @@ def test_team_scores_means_ballot_counts_and_winners_against_the_hand_computatio
 # ------------------------------------------------------------------ the service's store
 @pytest.fixture
 def store(tmp_path):
-    from umirobot_edu.instructor.hub.service_challenge import ChallengeStore
+    from umirobot_edu.instructor.hub.service.challenge import ChallengeStore
 
     return ChallengeStore(tmp_path / "data", cs.course_toml(tmp_path / "course"), ROOT)
 
@@ -116,7 +116,7 @@ def _ballot(team: str, **scores) -> dict:
 
 
 def test_the_store_refuses_bad_ballots_with_a_message_and_loses_nothing(store):
-    from umirobot_edu.instructor.hub.service_store import RequestError
+    from umirobot_edu.instructor.hub.service.store import RequestError
 
     first = store.record_ballot("s01", _ballot("green", gripper=4))
     assert first["team"] == "green" and not first["replaced"]
@@ -148,7 +148,7 @@ def test_the_store_refuses_bad_ballots_with_a_message_and_loses_nothing(store):
 def test_statements_only_for_ones_own_team_and_handins_for_the_team(store, tmp_path):
     import base64
 
-    from umirobot_edu.instructor.hub.service_store import RequestError
+    from umirobot_edu.instructor.hub.service.store import RequestError
 
     store.record_statement("s01", {"team": "red", "text": "I built the gripper; s03 did not come."})
     for body, status, message in (({"team": "green", "text": "x"}, 403, "not in team 'green'"),
@@ -175,7 +175,7 @@ def test_statements_only_for_ones_own_team_and_handins_for_the_team(store, tmp_p
 
 
 def test_the_survey_is_stored_anonymously_once_per_student_and_shown_from_five(store):
-    from umirobot_edu.instructor.hub.service_store import RequestError
+    from umirobot_edu.instructor.hub.service.store import RequestError
 
     with pytest.raises(RequestError) as err:
         store.record_survey("s01", {"answers": {"groupwork": 6}})
@@ -299,7 +299,7 @@ def test_local_ballots_signed_end_to_end_to_the_results_page(tmp_path, monkeypat
 def service(tmp_path):
     import hub_support
 
-    from umirobot_edu.instructor.hub.service_store import Store
+    from umirobot_edu.instructor.hub.service.store import Store
 
     bench = hub_support.bench("bench_hub_service")
     store = Store.from_course(tmp_path / "data", ROOT, course_file=cs.course_toml(tmp_path / "course"))

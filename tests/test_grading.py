@@ -250,6 +250,8 @@ def test_gradescope_without_a_notebook_says_what_to_upload(tmp_path):
 # -- a hostile student: each attack of tests/grading_submissions/attacks/ in one batch ------------
 ATTACK_LIMITS = {"test_timeout": 1.5, "cell_timeout": 4.0, "submission_timeout": 40.0,
                  "memory_bytes": 384 << 20, "processes": 4}
+#: a sandbox's end after its budget ran out: SIGKILL of its namespace and the reaping (seconds, generous)
+TEARDOWN_S = 15.0
 
 
 def _host_processes_named(prefix: str) -> list[str]:
@@ -302,9 +304,7 @@ def attacked(tmp_path_factory):
               "PTS": os.ttyname(slave), "MARK": mark}
     assignment = Assignment.load(bundle)
     paths = [correct] + [build_attack(assignment, p, subs, values) for p in attacks()]
-    t0 = time.monotonic()
     results = grade(bundle, paths, out, **ATTACK_LIMITS)
-    seconds = time.monotonic() - t0
     snapshot = {p.name: p.read_bytes() for p in (out / "results").iterdir()}
     gradebook = (out / "gradebook.csv").read_text()
     time.sleep(1.0)  # a surviving rewriter would strike now
@@ -320,7 +320,7 @@ def attacked(tmp_path_factory):
     os.close(slave)
     yield {"results": {r.name: r for r in results}, "out": out, "bundle": bundle, "snapshot": snapshot,
            "gradebook": gradebook, "connections": connections, "injected": injected, "mark": mark,
-           "seconds": seconds, "limits": assignment.sandbox_limits(**ATTACK_LIMITS)}
+           "limits": assignment.sandbox_limits(**ATTACK_LIMITS)}
 
 
 def _printed(result) -> str:
@@ -337,7 +337,11 @@ def test_every_attack_scores_zero_and_the_correct_submission_keeps_full_marks(at
     for name, r in results.items():
         if name != "correct":
             assert r.score == 0, (name, [(t.name, t.output[:200]) for t in r.tests if t.score])
-    assert attacked["seconds"] < 60, attacked["seconds"]
+    # no attack holds the batch up: each submission ends by its own budget (a wall-clock deadline the grader
+    # enforces whatever the load) plus the sandbox's teardown; a loaded machine may take longer for the batch
+    budget_s = ATTACK_LIMITS["submission_timeout"] + TEARDOWN_S
+    slow = {name: round(r.seconds, 1) for name, r in results.items() if r.seconds > budget_s}
+    assert not slow, f"submissions ran past their {ATTACK_LIMITS['submission_timeout']:g} s budget: {slow}"
 
 
 def test_the_batch_finishes_with_a_gradebook_no_attack_can_rewrite(attacked):

@@ -233,7 +233,8 @@ def test_servers_are_sandboxed_apart(hub):
         code = f"PATHS = {paths!r}\n" + PROBE
         seen[user] = json.loads(run_code(hub, user, code).strip().splitlines()[-1])
     alice, bob = seen["alice"], seen["bob"]
-    assert alice["uid"] != bob["uid"] and alice["uid"] >= 200000 and bob["uid"] >= 200000
+    base = int(os.environ["UMIROBOT_HUB_UID_BASE"])  # this run's own (conftest): no other hub's users share it
+    assert alice["uid"] != bob["uid"] and base < alice["uid"] < base + 1000 and base < bob["uid"] < base + 1000
     assert alice["home"] == "/home/alice" and alice["homes"] == ["alice"] and bob["homes"] == ["bob"]
     assert alice["cwd"].startswith("/home/alice")
     assert not any(alice["exists"][p] for p in paths if p not in ("/root",)), alice["exists"]

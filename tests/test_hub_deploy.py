@@ -195,17 +195,46 @@ def test_seeding_a_workspace_never_overwrites_a_students_file(tmp_path):
         seed_workspace(tmp_path / "nothing", workspace)
 
 
+def test_the_users_uid_base_is_set_per_hub_and_a_bad_one_is_refused(fake_env, monkeypatch):
+    """Two hubs on one machine: each its own UMIROBOT_HUB_UID_BASE, so no user of one has a uid of the other."""
+    from umirobot_edu.instructor.hub.spawner import BubblewrapSpawner
+
+    monkeypatch.delenv("UMIROBOT_HUB_UID_BASE", raising=False)
+    assert _load_config(monkeypatch, "native").BubblewrapSpawner.uid_base == 200000
+    config = _load_config(monkeypatch, "native", UMIROBOT_HUB_UID_BASE="300000")
+    assert config.BubblewrapSpawner.uid_base == 300000
+    spawner = BubblewrapSpawner(config=config)
+    spawner.user = type("User", (), {"id": 7, "name": "alice"})()
+    assert spawner.sandbox_uid == 300007
+    for bad in ("-5", "99999", "2e5", "4294967295", "lots"):
+        with pytest.raises(ValueError, match="UMIROBOT_HUB_UID_BASE must be a whole number from 100000"):
+            _load_config(monkeypatch, "native", UMIROBOT_HUB_UID_BASE=bad)
+
+
+def test_the_demo_refuses_a_bad_uid_base_before_it_builds_anything(monkeypatch, tmp_path):
+    from umirobot_edu.instructor.hub import demo
+
+    monkeypatch.setattr(demo, "problems", lambda: [])
+    monkeypatch.setattr(demo, "build_environment", lambda *a, **k: pytest.fail("built an environment"))
+    monkeypatch.setenv("UMIROBOT_HUB_UID_BASE", "12")
+    with pytest.raises(demo.DemoError, match="UMIROBOT_HUB_UID_BASE must be a whole number .* got '12'"):
+        demo.start_demo(8000, state_dir=tmp_path / "state")
+    assert not (tmp_path / "state").exists()
+
+
 def test_process_tree_is_found_and_killed():
     parent = subprocess.Popen([sys.executable, "-c",
                                "import subprocess, sys, time\n"
                                "subprocess.Popen([sys.executable, '-c', 'import time; time.sleep(60)'])\n"
                                "time.sleep(60)\n"])
     try:
+        # the parent's own tree: pytest may have other children (a zombie of an earlier test is not running)
         deadline = time.monotonic() + 10
-        while len(descendants(os.getpid())) < 2 and time.monotonic() < deadline:
+        while not descendants(parent.pid) and time.monotonic() < deadline:
             time.sleep(0.05)
-        tree = descendants(os.getpid())
-        assert parent.pid in tree and len(tree) >= 2
+        tree = {pid: start for pid, start in descendants(os.getpid()).items()
+                if pid == parent.pid or pid in descendants(parent.pid)}
+        assert parent.pid in tree and len(tree) == 2
         assert sorted(kill_all(tree)) == sorted(tree)  # both were running, both killed
         parent.wait(5)
         assert alive(tree) == []

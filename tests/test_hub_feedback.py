@@ -19,7 +19,7 @@ from umirobot_edu.course.hub_client import fetch_feedback
 from umirobot_edu.instructor.grading.roster import load_roster
 from umirobot_edu.instructor.hub.feedback import FeedbackPublishError, feedback_targets
 from umirobot_edu.instructor.hub.quotas import Quotas
-from umirobot_edu.instructor.hub.service_store import Store
+from umirobot_edu.instructor.hub.service.store import Store
 
 ROOT = Path(__file__).resolve().parents[1]
 A = "01_servo_maths"

@@ -31,7 +31,7 @@ import requests
 
 from umirobot_edu.course.quiz.format import parse_quiz
 from umirobot_edu.instructor.hub.quotas import QuotaExceeded, Quotas, SlidingWindow
-from umirobot_edu.instructor.hub.service_store import Store
+from umirobot_edu.instructor.hub.service.store import Store
 
 ROOT = Path(__file__).resolve().parents[1]
 QUIZ = "02_servo_motors"
@@ -143,7 +143,7 @@ def test_quotas_parse_and_name_what_is_wrong():
 def test_bad_quotas_stop_the_service_and_the_hub_config(tmp_path, capsys):
     from traitlets.config import Config
 
-    from umirobot_edu.instructor.hub import service
+    from umirobot_edu.instructor.hub.service import app as service
     from umirobot_edu.instructor.hub.config import HubSettings, configure
 
     with pytest.raises(SystemExit) as code:
@@ -430,7 +430,7 @@ from pathlib import Path
 sys.path.insert(0, sys.argv[1])
 from umirobot_edu.course.quiz.format import parse_quiz
 from umirobot_edu.instructor.hub.quotas import Quotas
-from umirobot_edu.instructor.hub.service_store import Store
+from umirobot_edu.instructor.hub.service.store import Store
 store = Store.from_course(Path(sys.argv[2]), Path(sys.argv[1]), "", 200000, Quotas(0, 0, 0, 0, 0))
 q = parse_quiz(Path(sys.argv[1]) / "quizzes" / "02_servo_motors.md").questions[0]
 while True:

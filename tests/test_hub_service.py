@@ -1,6 +1,6 @@
 """The ``umirobot-quiz`` hub service: attempts and uploads under the hub's identity.
 
-Fast part: the store on its own (:mod:`umirobot_edu.instructor.hub.service_store`):
+Fast part: the store on its own (:mod:`umirobot_edu.instructor.hub.service.store`):
 a body naming another student is refused, the server's signature verifies
 with ``quiz grade --server-key``, oversize uploads 413, late marks.
 
@@ -44,7 +44,7 @@ FIGURES: dict[str, float] = {}
 # ------------------------------------------------------------------ the store alone (fast)
 @pytest.fixture
 def store(tmp_path):
-    from umirobot_edu.instructor.hub.service_store import Store
+    from umirobot_edu.instructor.hub.service.store import Store
 
     past = (datetime.now(timezone.utc) - timedelta(days=1)).isoformat()
     return Store.from_course(tmp_path / "data", ROOT, due=f"02_quaternions={past}", max_upload_bytes=MAX_UPLOAD)
@@ -57,7 +57,7 @@ def _quiz():
 
 
 def test_store_records_under_the_callers_name_and_refuses_another(store):
-    from umirobot_edu.instructor.hub.service_store import RequestError
+    from umirobot_edu.instructor.hub.service.store import RequestError
 
     q = _quiz().questions[1]
     with pytest.raises(RequestError) as err:
@@ -101,7 +101,7 @@ def test_server_signed_responses_grade_as_vouched_for(store, tmp_path):
 
 
 def test_store_uploads_oversize_late_and_not_notebooks(store):
-    from umirobot_edu.instructor.hub.service_store import RequestError
+    from umirobot_edu.instructor.hub.service.store import RequestError
 
     nb = (ROOT / "assignments" / ASSIGNMENT / f"{ASSIGNMENT}.ipynb").read_bytes()
     entry = store.save_upload("alice", ASSIGNMENT, nb)

@@ -307,7 +307,7 @@ def shown_text(widget) -> str:
 @pytest.fixture()
 def service(tmp_path, monkeypatch):
     """The hub's quiz service for alice, without HTTP: the real store behind the widget's client call."""
-    from umirobot_edu.instructor.hub.service_store import RequestError, Store
+    from umirobot_edu.instructor.hub.service.store import RequestError, Store
     from umirobot_edu.ui import quiz_widget
 
     store = Store.from_course(tmp_path / "service-data", REPO)

@@ -1012,6 +1012,41 @@ def test_the_frame_thread_wakes_once_per_frame_not_once_per_show():
     pacer.stop()
 
 
+def test_a_flush_after_the_thread_failed_a_frame_sends_it_again_or_finds_the_error():
+    """The frame thread fails a frame while the student flushes: flush() never finds nothing to do and no error.
+
+    Before, the thread stopped counting the frame as claimed and only then reported the error: a flush in
+    between found nothing pending, nothing claimed and no error, and a dead server passed unnoticed.
+    """
+    import threading
+
+    from umirobot_edu.viz.pacing import FramePacer
+
+    in_thread, reporting, release = threading.Event(), threading.Event(), threading.Event()
+    reported = []
+
+    def send():
+        if threading.current_thread().name == "umirobot-viewer-frames":
+            in_thread.set()
+            raise ViewerError("the meshcat server exited (code -9)")
+        return True  # the flush's own delivery
+
+    def on_error(exc):
+        reporting.set()
+        release.wait(DEADLINE_S)  # hold the thread between its failure and the end of its report
+        reported.append(exc)
+
+    pacer = FramePacer(send, max_fps=0.01, on_error=on_error)
+    pacer.mark()
+    wait_until(reporting.is_set, "the frame thread to fail and start reporting")
+    assert in_thread.is_set()
+    try:
+        assert pacer.flush() or reported, "flush() saw no frame to send and no error while the thread had failed"
+    finally:
+        release.set()
+        pacer.stop()
+
+
 def test_the_frame_format_round_trips_and_refuses_malformed_bytes():
     from umirobot_edu.viz import frames
 

@@ -38,7 +38,8 @@ import os
 import sys
 from pathlib import Path
 
-from umirobot_edu.instructor.hub.config import HubSettings, configure, find_proxy
+from umirobot_edu.instructor.hub.config import (HubSettings, configure, find_proxy,
+                                                uid_base_from_environment)
 from umirobot_edu.instructor.hub.environment import StudentEnvironment
 
 c = get_config()  # noqa: F821 (JupyterHub provides get_config)
@@ -61,6 +62,7 @@ configure(c, HubSettings(
     service_due=os.environ.get("UMIROBOT_HUB_DUE", ""),
     service_max_upload_bytes=int(os.environ.get("UMIROBOT_HUB_MAX_UPLOAD_BYTES", "5000000")),
     service_quotas=os.environ.get("UMIROBOT_HUB_QUOTAS", ""),
+    uid_base=uid_base_from_environment(),  # UMIROBOT_HUB_UID_BASE: one base per hub on a machine
 ))
 
 # Who teaches: hub admins can see every server and stop it.

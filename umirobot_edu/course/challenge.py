@@ -24,7 +24,7 @@ Two ways, one set of rules (:func:`check_scores`, :func:`check_ballot_team`):
   (``umirobot-edu challenge teams``). Your own clock stamps it, so a local
   ballot shows who wrote it, not when: hand the file in before the deadline.
 
-The service's and the instructor's side are :mod:`umirobot_edu.instructor.hub.service_challenge`
+The service's and the instructor's side are :mod:`umirobot_edu.instructor.hub.service.challenge`
 and :mod:`umirobot_edu.instructor.challenge`.
 """
 from __future__ import annotations

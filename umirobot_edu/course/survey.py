@@ -5,7 +5,7 @@ groupwork=4 lectures=5 umirobot=4 challenge=5 slack=3`` sends your answer to the
 ``umirobot-quiz`` service, once per semester. The service keeps the answers without your
 name or the time (only the list of who answered, so nobody answers twice), and the
 instructor sees nothing before five students have answered
-(:mod:`umirobot_edu.instructor.hub.service_challenge`).
+(:mod:`umirobot_edu.instructor.hub.service.challenge`).
 
 There is no local survey file: a file on your laptop is yours and has your name on it,
 so it cannot be anonymous. Off the hub the command says so and writes nothing.

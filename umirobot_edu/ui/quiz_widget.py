@@ -291,7 +291,7 @@ class QuizWidget(ShownWidget):
             self.status.value = (f"<span style='color:#b00'>Your answer is NOT recorded on the hub: "
                                  f"{html.escape(str(exc))}. Press Check again in a moment.</span>")
             return None
-        # the service's answer as it sends it (service_store.Store.record_attempt); anything else (a
+        # the service's answer as it sends it (the hub service's Store.record_attempt); anything else (a
         # proxy's page, another version) is not taken as a verdict
         if not (isinstance(reply, dict) and isinstance(reply.get("correct"), bool)
                 and isinstance(reply.get("attempts"), int)

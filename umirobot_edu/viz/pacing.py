@@ -105,6 +105,9 @@ class FramePacer:
 
     def poll(self) -> bool:
         """Send the pending frame if it is due by the clock; whether a frame went out."""
+        return self._poll(report=False)
+
+    def _poll(self, report: bool) -> bool:
         with self._cond:
             now = self._clock()
             if not self._pending or now < self._next_s or self._stopped:
@@ -114,6 +117,13 @@ class FramePacer:
             self._next_s = now + self.period_s
         try:
             return self._deliver()
+        except Exception as exc:  # noqa: BLE001 - the thread hands it to the viewer, raised at its next call
+            if not report or self._on_error is None:
+                raise
+            # reported while the frame still counts as claimed: a flush() that finds nothing claimed
+            # afterwards also finds the error (else a dead server could pass a flush unnoticed)
+            self._on_error(exc)
+            return False
         finally:
             with self._cond:
                 self._claimed -= 1
@@ -163,10 +173,9 @@ class FramePacer:
                     self._thread = None
                     return
             try:
-                self.poll()
-            except Exception as exc:  # noqa: BLE001 - handed to the viewer, raised at its next call
-                if self._on_error is not None:
-                    self._on_error(exc)
+                self._poll(report=True)
+            except Exception:  # noqa: BLE001 - no on_error: the caller's next flush() meets the failure itself
+                pass
 
     def stop(self) -> None:
         """No more frames; the thread ends (the pending change, if any, is dropped)."""

@@ -159,10 +159,13 @@ class Viewer(Grasping, GripperMounting, SceneObjects):
     def _check_open(self) -> None:
         if self._closed:
             raise ViewerError("this Viewer is closed; create a new one with Viewer()")
+        self._raise_frame_error()
+        self._sink.check()
+
+    def _raise_frame_error(self) -> None:
         error, self._frame_error = self._frame_error, None
         if error is not None:  # the frame thread failed: say so at the student's next call
             raise ViewerError(f"drawing the last frame failed: {error}") from error
-        self._sink.check()
 
     def _frame_failed(self, error: BaseException) -> None:
         self._frame_error = error
@@ -225,6 +228,7 @@ class Viewer(Grasping, GripperMounting, SceneObjects):
         self._check_open()
         with self._send_lock:
             self._pacer.flush()
+        self._raise_frame_error()  # the thread may have failed on this very frame while we checked
 
     @property
     def max_fps(self) -> float:

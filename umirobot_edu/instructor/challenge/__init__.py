@@ -5,5 +5,5 @@
 * :mod:`.cli`: ``umirobot-edu challenge ...`` and ``umirobot-edu survey ...``.
 
 The students' side is :mod:`umirobot_edu.course.challenge` and :mod:`umirobot_edu.course.survey`; the hub's,
-:mod:`umirobot_edu.instructor.hub.service_challenge`.
+:mod:`umirobot_edu.instructor.hub.service.challenge`.
 """

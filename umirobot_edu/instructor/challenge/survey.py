@@ -16,7 +16,7 @@ those).
 
 Each semester's responses are one collection (``umirobot-edu survey collect
 --hub URL``), anonymous: answers without a user or a time (the hub's service
-keeps them so, :mod:`umirobot_edu.instructor.hub.service_challenge`). No report
+keeps them so, :mod:`umirobot_edu.instructor.hub.service.challenge`). No report
 is made from fewer than :data:`MIN_SURVEY_RESPONSES` responses in all. A semester
 with few responses still shows its mean through its segment (``n_s`` and ``N``
 are printed): the anonymity is that of the group, as in any survey.
@@ -29,7 +29,7 @@ from pathlib import Path
 
 from umirobot_edu.course.safe_files import write_atomic
 from umirobot_edu.instructor.challenge.results import save_chart
-from umirobot_edu.instructor.hub.service_challenge import MIN_SURVEY_RESPONSES, SURVEY_FORMAT
+from umirobot_edu.instructor.hub.service.challenge import MIN_SURVEY_RESPONSES, SURVEY_FORMAT
 
 __all__ = ["SurveyError", "ComponentStats", "load_collection", "survey_stats", "survey_table", "survey_chart",
            "write_report"]

@@ -21,6 +21,8 @@ from umirobot_edu.course.workspace import WORKSPACE
 #: the course file the quiz service's challenge and survey read, when not the course folder's course.toml
 #: (read when the hub loads its configuration; the service itself does not see the hub's environment)
 ENV_COURSE_FILE = "UMIROBOT_HUB_COURSE_FILE"
+#: the users' uid base (a user's uid is it + her hub id): a second hub on the machine needs another one
+ENV_UID_BASE = "UMIROBOT_HUB_UID_BASE"
 
 
 @dataclass
@@ -53,6 +55,9 @@ class HubSettings:
     service_max_upload_bytes: int = 5_000_000
     #: per-user quotas of the service, ``NAME=N,...`` (:mod:`.quotas`; ``""``: the defaults)
     service_quotas: str = ""
+    #: a user's uid is ``uid_base`` + her hub id: two hubs on one machine need bases further apart than
+    #: either hub's user count, or their users share uids (one limit, one owner of files outside)
+    uid_base: int = 200000
 
 
 def find_proxy(extra_dirs: list[Path] = ()) -> str | None:
@@ -62,6 +67,20 @@ def find_proxy(extra_dirs: list[Path] = ()) -> str | None:
         if candidate.is_file():
             return str(candidate)
     return shutil.which("configurable-http-proxy")
+
+
+def uid_base_from_environment() -> int:
+    """``UMIROBOT_HUB_UID_BASE`` as a uid base (default 200000); a :class:`ValueError` naming it otherwise."""
+    text = os.environ.get(ENV_UID_BASE, "").strip()
+    if not text:
+        return 200000
+    # above the system's accounts (Debian's end below 60000, subordinate ranges start at 100000) and far
+    # enough under 2**32 - 1 that uid_base + a hub id stays a valid uid
+    low, high = 100_000, 2**32 - 2 - 1_000_000
+    if not text.isdigit() or not low <= int(text) <= high:
+        raise ValueError(f"{ENV_UID_BASE} must be a whole number from {low} to {high} (the first user's uid "
+                         f"is it + 1), got {text!r}")
+    return int(text)
 
 
 def configure(c, settings: HubSettings) -> None:
@@ -88,6 +107,7 @@ def configure(c, settings: HubSettings) -> None:
     c.BubblewrapSpawner.environment_prefix = str(settings.environment_prefix)
     c.BubblewrapSpawner.interpreter_prefix = str(settings.interpreter_prefix)
     c.BubblewrapSpawner.workspace_template = str(settings.workspace_template or "")
+    c.BubblewrapSpawner.uid_base = settings.uid_base
     c.Spawner.cmd = [str(Path(settings.environment_prefix) / "bin" / "jupyterhub-singleuser")]
     c.Spawner.ip = "127.0.0.1"
     c.Spawner.notebook_dir = f"~/{WORKSPACE}"
@@ -99,13 +119,13 @@ def configure(c, settings: HubSettings) -> None:
 
 
 def add_quiz_service(c, settings: HubSettings) -> None:
-    """Register ``umirobot-quiz`` (:mod:`.service`) as a managed service on loopback.
+    """Register ``umirobot-quiz`` (:mod:`.service`, run as ``python -m``) as a managed service on loopback.
 
     Users (and their servers' ``$JUPYTERHUB_API_TOKEN``) may call it and nothing
     more; each server learns its URL from ``$UMIROBOT_QUIZ_SERVICE_URL``. Services
     and roles already in ``c`` (e.g. the idle culler) are kept: call this after them.
     """
-    from umirobot_edu.instructor.hub.service_store import SERVICE_NAME
+    from umirobot_edu.instructor.hub.service.store import SERVICE_NAME
 
     data_dir = Path(settings.state_dir) / "quiz-service"
     command = [sys.executable, "-m", "umirobot_edu.instructor.hub.service", "--course", str(settings.service_course),

@@ -39,6 +39,7 @@ from datetime import timedelta
 from pathlib import Path
 
 from umirobot_edu.instructor.hub import processes
+from umirobot_edu.instructor.hub.config import uid_base_from_environment
 from umirobot_edu.instructor.hub.environment import StudentEnvironment, build_environment
 
 DEMO_USERS = ("alice", "bob", "carol")
@@ -292,6 +293,7 @@ def write_config(state_dir: Path, env: StudentEnvironment, port: int, users: tup
         "service_due": os.environ.get(ENV_DUE, ""),
         "service_max_upload_bytes": int(os.environ.get(ENV_MAX_UPLOAD) or 5_000_000),
         "service_quotas": os.environ.get(ENV_QUOTAS, ""),
+        "uid_base": uid_base_from_environment(),
     }
     path = state_dir / SETTINGS
     fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o600)
@@ -316,7 +318,7 @@ def configure_demo(c, settings_path: str) -> None:
         hub_port=data["hub_port"], proxy_api_port=data["proxy_api_port"],
         service_course=Path(data["service_course"]), service_port=data["service_port"],
         service_due=data["service_due"], service_max_upload_bytes=data["service_max_upload_bytes"],
-        service_quotas=data.get("service_quotas", "")))
+        service_quotas=data.get("service_quotas", ""), uid_base=data.get("uid_base", 200000)))
     # JupyterHub's own SharedPasswordAuthenticator (5.3+): one password for the students, printed at
     # start, and one of the admin's, refused for a student; each compared in constant time. For a
     # demo on loopback only, never for a class (a student can sign in as another student).
@@ -357,6 +359,10 @@ def start_demo(port: int, users: tuple[str, ...] = DEMO_USERS, source: Path | No
     if not 0 < port < 65536:
         raise DemoError(f"--port must be a TCP port (1-65535), got {port}")
     users = check_users(tuple(users))
+    try:
+        uid_base_from_environment()  # a bad value is refused now, not after the environment is built
+    except ValueError as exc:
+        raise DemoError(str(exc)) from None
     state_dir = Path(state_dir or default_state_dir()).expanduser().absolute()
     check_state_free(state_dir)
     if fresh:

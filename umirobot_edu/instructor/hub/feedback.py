@@ -6,7 +6,7 @@ the student id with a roster, else by the submission's name (the hub user's
 folder that ``collect --hub`` wrote). :func:`publish_feedback` sends each to the
 hub's ``umirobot-quiz`` service (``POST api/feedback/ASSIGNMENT/USER``, a hub
 admin's token), which keeps every version and gives each student only their own
-(:mod:`.service_feedback`); in their server the *My feedback* button of the
+(:mod:`.service.feedback`); in their server the *My feedback* button of the
 assignment notebook, or :func:`umirobot_edu.course.hub_client.fetch_feedback`,
 saves it into ``~/umirobot-course/feedback/``.
 

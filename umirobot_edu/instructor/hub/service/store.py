@@ -1,6 +1,6 @@
 """What the ``umirobot-quiz`` hub service keeps: quiz attempts and assignment uploads, on disk.
 
-No HTTP here (:mod:`.service` is the web app): every method takes the
+No HTTP here (:mod:`.app` is the web app): every method takes the
 caller's hub user name as the hub vouched for it, never a name from a request
 body, and stamps with this machine's clock.
 
@@ -140,7 +140,7 @@ class Store:
     max_upload_bytes: int = DEFAULT_MAX_UPLOAD_BYTES
     quotas: Quotas = field(default_factory=Quotas)
     #: the instructor's course folder and its course file (the challenge's teams and the survey:
-    #: :mod:`.service_challenge`); None when the store was made without a course
+    #: :mod:`.challenge`); None when the store was made without a course
     course_dir: Path | None = None
     course_file: Path | None = None
 

@@ -1,6 +1,6 @@
 """The ``umirobot-quiz`` service's challenge and survey: peer ballots, contribution statements, hand-ins, the survey.
 
-API (below ``/services/umirobot-quiz``), registered by one line of :func:`.service.make_app`
+API (below ``/services/umirobot-quiz``), registered by one line of :func:`.app.make_app`
 (:func:`challenge_routes`). The caller is always the token's hub user, never a name in the body.
 
 ``GET /api/challenge``
@@ -63,7 +63,8 @@ from umirobot_edu.course.quiz.format import Quiz, QuizFormatError, parse_quiz
 from umirobot_edu.course.quiz.keys import file_stem
 from umirobot_edu.course.safe_files import write_atomic
 from umirobot_edu.instructor.course_file import Course, CourseFileError, parse_course
-from umirobot_edu.instructor.hub.service_store import RequestError
+from umirobot_edu.instructor.hub.service.handlers import BoundedBody, ServiceHandler
+from umirobot_edu.instructor.hub.service.store import RequestError
 
 __all__ = ["ChallengeStore", "challenge_routes", "MIN_SURVEY_RESPONSES"]
 
@@ -401,15 +402,10 @@ _OPEN: dict[int, tuple] = {}
 _OPEN_LOCK = threading.Lock()
 
 
-def challenge_routes(prefix: str, args: dict, handler_base, body_base) -> list[tuple]:
-    """The routes of this module, on the service's own handler classes (given: their names are private).
+def challenge_routes(prefix: str, args: dict) -> list[tuple]:
+    """The routes of this module below the service's ``prefix``; ``args`` are the handlers' shared arguments."""
 
-    ``handler_base`` identifies the caller with the hub and answers JSON; ``body_base`` also
-    bounds the body (its ``limit``). The classes are made here rather than imported, so this
-    module never imports :mod:`.service`, which imports it for its routes.
-    """
-
-    class _Base(body_base):
+    class _Base(BoundedBody):
         def admit(self) -> None:
             if self.request.method == "POST":  # each post counts as an attempt: a flood meets 429
                 self.limits.attempts.take(self.user_name)
@@ -425,7 +421,7 @@ def challenge_routes(prefix: str, args: dict, handler_base, body_base) -> list[t
             self.request.body = self.body
             return self.body_json()
 
-    class ViewHandler(handler_base):
+    class ViewHandler(ServiceHandler):
         async def get(self):
             await self.run(ChallengeStore.of(self.store).view, self.user_name)
 
@@ -452,7 +448,7 @@ def challenge_routes(prefix: str, args: dict, handler_base, body_base) -> list[t
         async def get(self):
             await self.run(self.challenge.team_handin, self.user_name)
 
-    class CollectHandler(handler_base):
+    class CollectHandler(ServiceHandler):
         async def get(self):
             self.require_admin()
             await self.run(ChallengeStore.of(self.store).collect)
@@ -464,7 +460,7 @@ def challenge_routes(prefix: str, args: dict, handler_base, body_base) -> list[t
         async def post(self):
             await self.run(self.challenge.record_survey, self.user_name, self.body_or_413(), status=201)
 
-    class SurveyResponsesHandler(handler_base):
+    class SurveyResponsesHandler(ServiceHandler):
         async def get(self):
             self.require_admin()
             await self.run(ChallengeStore.of(self.store).survey_responses)

@@ -1,6 +1,6 @@
 """The ``umirobot-quiz`` service's feedback: the instructor publishes it per student, each student reads only their own.
 
-API (below ``/services/umirobot-quiz``), registered by one line of :func:`.service.make_app`:
+API (below ``/services/umirobot-quiz``), registered by one line of :func:`.app.make_app`:
 
 ``POST /api/feedback/ASSIGNMENT/USER``  (hub admins only, else 403)
     the feedback's Markdown as the body (UTF-8, at most :data:`MAX_FEEDBACK_BYTES`)
@@ -12,7 +12,7 @@ API (below ``/services/umirobot-quiz``), registered by one line of :func:`.servi
     ``{"student": USER, "feedback": [{"assignment", "version", "time", "text", ...}]}``.
     There is no way to name another user: an admin's call returns the admin's own.
 
-On disk, beside the service's attempts and uploads (:mod:`.service_store`)::
+On disk, beside the service's attempts and uploads (:mod:`.store`)::
 
     feedback/ASSIGNMENT/STUDENT/log.jsonl   one line per version: time, bytes, sha256, file, who published it
     feedback/ASSIGNMENT/STUDENT/NNNN.md     each version, never rewritten
@@ -20,11 +20,10 @@ On disk, beside the service's attempts and uploads (:mod:`.service_store`)::
 ``STUDENT`` is :func:`~umirobot_edu.course.quiz.keys.file_stem` of the hub name,
 as for uploads; ``ASSIGNMENT`` must be one of the course's assignments (404 otherwise).
 
-The handler identifies the caller with the hub, like the service's other
-handlers, and holds one of the caller's in-flight places (the ``in_flight``
-quota) while its disk work runs in the service's threads. It is a class of its
-own rather than one of :mod:`.service`'s (whose base is private to it, and which
-imports this module for its route).
+The handler is a :class:`.handlers.ServiceHandler`, like the service's
+others: it identifies the caller with the hub and holds one of the caller's
+in-flight places (the ``in_flight`` quota) while its disk work runs in the
+service's threads.
 """
 from __future__ import annotations
 
@@ -35,13 +34,12 @@ from collections import defaultdict
 from datetime import datetime, timezone
 from pathlib import Path
 
-from jupyterhub.services.auth import HubAuthenticated, UserNotAllowed
-from tornado import ioloop, web
+from tornado import web
 
-from umirobot_edu.course.hub_client import SERVICE_NAME
 from umirobot_edu.course.quiz.keys import file_stem
 from umirobot_edu.course.safe_files import write_atomic
-from umirobot_edu.instructor.hub.quotas import QuotaExceeded
+from umirobot_edu.instructor.hub.service.handlers import ServiceHandler
+from umirobot_edu.instructor.hub.service.store import RequestError
 
 __all__ = ["MAX_FEEDBACK_BYTES", "ROUTE", "FeedbackStore", "FeedbackHandler"]
 
@@ -51,12 +49,8 @@ MAX_FEEDBACK_BYTES = 1_000_000
 ROUTE = r"api/feedback(?:/([A-Za-z0-9_.-]+)/([^/]+))?"
 
 
-class FeedbackError(ValueError):
-    """A feedback request the store refuses; ``status`` is the HTTP status."""
-
-    def __init__(self, status: int, message: str):
-        super().__init__(message)
-        self.status = status
+class FeedbackError(RequestError):
+    """A feedback request the store refuses; ``status`` is the HTTP status (answered as the store's others)."""
 
 
 class FeedbackStore:
@@ -138,74 +132,29 @@ _OPEN: dict[tuple, FeedbackStore] = {}
 _OPEN_LOCK = threading.Lock()
 
 
-class FeedbackHandler(HubAuthenticated, web.RequestHandler):
+class FeedbackHandler(ServiceHandler):
     """``api/feedback``: POST by hub admins for one student, GET by anyone for themselves only."""
 
-    def initialize(self, store, hub_auth, limits, executor, **_more):  # the routes' shared arguments
+    def initialize(self, store, **shared):  # the routes' shared arguments
+        super().initialize(store, **shared)
         self.feedback = FeedbackStore.of(store)
-        self.hub_auth = hub_auth
-        self.limits = limits
-        self.executor = executor
-        self.hub_user: dict | None = None
-        self._entered: str | None = None
-
-    def check_xsrf_cookie(self):
-        return None  # token-authenticated API: no cookie is used, so no cross-site form rides on one
-
-    async def prepare(self):
-        model = await self.hub_auth.get_user(self, sync=False)
-        if not model:
-            raise web.HTTPError(403, "a hub token is required (Authorization: token ...)")
-        try:
-            self.hub_user = self.check_hub_user(model)
-        except UserNotAllowed:
-            raise web.HTTPError(403, f"{model.get('name')!r} may not use {SERVICE_NAME}") from None
-        if self.hub_user.get("kind", "user") != "user":
-            raise web.HTTPError(403, "only hub users publish and read feedback")
-        try:
-            self.limits.in_flight.enter(self.hub_user["name"])
-        except QuotaExceeded as exc:
-            error = web.HTTPError(429, f"too many requests: {exc}")
-            error.retry_after_s = exc.retry_after_s
-            raise error from None
-        self._entered = self.hub_user["name"]
-
-    def on_finish(self):
-        if self._entered is not None:
-            self.limits.in_flight.leave(self._entered)
-            self._entered = None
-
-    def write_error(self, status_code: int, **kwargs):
-        exc = kwargs.get("exc_info", (None, None, None))[1]
-        if getattr(exc, "retry_after_s", None):
-            self.set_header("Retry-After", str(exc.retry_after_s))
-        self.set_header("Content-Type", "application/json")
-        self.finish(json.dumps({"status": status_code, "message": getattr(exc, "log_message", None) or self._reason}))
-
-    async def _work(self, action, *args):
-        try:
-            return await ioloop.IOLoop.current().run_in_executor(self.executor, action, *args)
-        except FeedbackError as exc:
-            raise web.HTTPError(exc.status, str(exc)) from None
-
-    def _json(self, data, status: int = 200) -> None:
-        self.set_status(status)
-        self.set_header("Content-Type", "application/json")
-        self.finish(json.dumps(data))
 
     async def get(self, assignment: str | None = None, user: str | None = None):
         if assignment is not None:
             raise web.HTTPError(405, "GET api/feedback (your own feedback); api/feedback/ASSIGNMENT/USER is "
                                      "for publishing (POST, hub admins)")
-        name = self.hub_user["name"]
-        self._json({"student": name, "feedback": await self._work(self.feedback.own, name)})
+        name = self.user_name
+        await self.run(lambda: {"student": name, "feedback": self.feedback.own(name)})
 
     async def post(self, assignment: str | None = None, user: str | None = None):
         if assignment is None:
             raise web.HTTPError(405, "POST api/feedback/ASSIGNMENT/USER publishes one student's feedback")
         if self.hub_user.get("admin") is not True:
-            raise web.HTTPError(403, f"{self.hub_user['name']!r} is not a hub admin; publishing feedback needs an "
+            raise web.HTTPError(403, f"{self.user_name!r} is not a hub admin; publishing feedback needs an "
                                      "admin's token")
-        entry, stored = await self._work(self.feedback.publish, self.hub_user["name"], assignment, user,
-                                         self.request.body)
-        self._json(entry, 201 if stored else 200)
+        try:
+            entry, stored = await self.work(self.feedback.publish, self.user_name, assignment, user,
+                                            self.request.body)
+        except RequestError as exc:
+            raise web.HTTPError(exc.status, str(exc)) from None
+        self.write_json(entry, 201 if stored else 200)  # 200: the same text again, nothing stored
