@@ -16,8 +16,10 @@ It does what the bash script ``./course`` did before it: ``.venv`` is made with
 package is installed into it with pip only when ``pyproject.toml`` or the
 extra asked for changed (the stamp ``.venv/.installed``, one line
 ``<first 16 hex digits of sha256(pyproject.toml)> <pip spec>`` per install),
-and the command then replaces this process (``os.execv``; on Windows, which
-has no such thing, the command runs as a child and its exit code is returned).
+one course.py at a time (a second one, started meanwhile, waits on the lock
+``.venv.lock`` and then finds the install done), and the command then
+replaces this process (``os.execv``; on Windows, which has no such thing, the
+command runs as a child and its exit code is returned).
 
 Only the standard library, and no syntax newer than Python 3.4 (no f-strings,
 no walrus): an older Python must reach the version check just below and say
@@ -72,8 +74,12 @@ import hashlib  # noqa: E402  (after the version check, on purpose)
 import os  # noqa: E402
 import shutil  # noqa: E402
 import subprocess  # noqa: E402
+import time  # noqa: E402
 
 VENV = ".venv"
+#: held while .venv is made or installed into: a second course.py (a second double click, lab and test in
+#: two terminals) waits for the first instead of running pip into the same venv at the same time
+LOCK = ".venv.lock"
 #: what the course in the browser installs: JupyterLab and cvxpy, the core's two extras (pyproject.toml)
 LAB_EXTRA = "lab,cvxpy"
 STAMP = os.path.join(VENV, ".installed")
@@ -248,7 +254,74 @@ def base_python() -> "tuple[str, bool]":
     return chosen, not same
 
 
+class InstallLock:
+    """An exclusive lock on :data:`LOCK` while ``.venv`` is set up (``with InstallLock(): ...``).
+
+    ``flock`` on macOS and Linux, ``msvcrt.locking`` on Windows: the system drops
+    either when the process ends, however it ends, so a killed install never
+    leaves the course locked. ``note`` is called once if another process holds
+    it (the wait is then as long as that install). ``platform`` is ``sys.platform``
+    to lock as (default: this system's).
+    """
+
+    def __init__(self, path: str = LOCK, platform: "str | None" = None, note=None, poll_s: float = 0.5) -> None:
+        self.path, self.platform, self.poll_s = path, platform, poll_s
+        self.note = note or (lambda: print("course: another course.py is setting up %s; waiting for it to finish "
+                                           "..." % VENV, flush=True))
+        self._fh = None
+
+    def __enter__(self) -> "InstallLock":
+        self._fh = open(self.path, "a+b")
+        try:
+            if is_windows(self.platform):
+                self._lock_windows()
+            else:
+                import fcntl
+                try:
+                    fcntl.flock(self._fh.fileno(), fcntl.LOCK_EX | fcntl.LOCK_NB)
+                except OSError:
+                    self.note()
+                    fcntl.flock(self._fh.fileno(), fcntl.LOCK_EX)
+        except BaseException:
+            self._fh.close()
+            raise
+        return self
+
+    def _lock_windows(self) -> None:
+        import msvcrt
+        self._fh.seek(0)
+        noted = False
+        while True:
+            try:
+                msvcrt.locking(self._fh.fileno(), msvcrt.LK_NBLCK, 1)  # the file's first byte: one holder
+                return
+            except OSError:  # held by the other process (LK_LOCK would give up after 10 s)
+                if not noted:
+                    self.note()
+                    noted = True
+                time.sleep(self.poll_s)
+
+    def __exit__(self, *exc) -> None:
+        try:
+            if is_windows(self.platform):
+                import msvcrt
+                self._fh.seek(0)
+                msvcrt.locking(self._fh.fileno(), msvcrt.LK_UNLCK, 1)
+            else:
+                import fcntl
+                fcntl.flock(self._fh.fileno(), fcntl.LOCK_UN)
+        finally:
+            self._fh.close()
+            self._fh = None
+
+
 def setup_venv(extra: str, platform: "str | None" = None) -> str:
+    """Make ``.venv`` and install into it, one course.py at a time (:class:`InstallLock`); see :func:`_setup_venv`."""
+    with InstallLock(platform=platform):
+        return _setup_venv(extra, platform)
+
+
+def _setup_venv(extra: str, platform: "str | None" = None) -> str:
     """Make ``.venv`` if it has no interpreter, install the package when the stamp says so.
 
     Parameters

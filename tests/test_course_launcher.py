@@ -94,6 +94,29 @@ def course_root(tmp_path, monkeypatch):
     return root
 
 
+class FakeMsvcrt:
+    """Windows' ``msvcrt.locking`` as course.py calls it: busy for ``busy`` tries, then granted; every call kept."""
+
+    LK_UNLCK, LK_LOCK, LK_NBLCK = 0, 1, 2
+
+    def __init__(self, busy: int = 0):
+        self.busy = busy
+        self.calls: list[tuple[int, int, int]] = []  # (mode, position in the file, bytes)
+
+    def locking(self, fd, mode, nbytes):
+        self.calls.append((mode, os.lseek(fd, 0, os.SEEK_CUR), nbytes))
+        if mode == self.LK_NBLCK and self.busy > 0:
+            self.busy -= 1
+            raise OSError(36, "Resource deadlock avoided")  # what msvcrt raises for a region another holds
+
+
+@pytest.fixture
+def msvcrt(monkeypatch):
+    fake = FakeMsvcrt()
+    monkeypatch.setitem(sys.modules, "msvcrt", fake)
+    return fake
+
+
 def fake_system(monkeypatch, platform: str, which: dict | None = None, euid: int | None = 1000):
     """Pretend to be ``platform``: ``shutil.which`` knows only ``which``; ``euid=None`` removes os.geteuid."""
     monkeypatch.setattr(sys, "platform", platform)
@@ -162,7 +185,7 @@ def test_a_matching_stamp_installs_nothing(rec, course_root, monkeypatch, capsys
 
 
 @pytest.mark.parametrize("platform", ["linux", "darwin", "win32"])
-def test_a_new_venv_is_made_installed_once_and_stamped(rec, course_root, monkeypatch, capsys, platform):
+def test_a_new_venv_is_made_installed_once_and_stamped(rec, course_root, monkeypatch, capsys, platform, msvcrt):
     fake_system(monkeypatch, platform)
     assert course_py.main([], root=str(course_root)) == 0  # no command: lab
     python = os.path.abspath(course_py.venv_python(platform))
@@ -187,6 +210,95 @@ def test_a_new_venv_is_made_installed_once_and_stamped(rec, course_root, monkeyp
     assert [a[-1] for a in rec.argvs if "pip" in a] == ["pip", ".[lab,cvxpy]"]
     assert stamp_file.read_text().splitlines()[-1] == stamp(course_root, ".[lab,cvxpy]")
     assert len(stamp_file.read_text().splitlines()) == 2
+
+
+# -- one course.py at a time: a second waits for the first's install ----------------------------------
+HOLDER = """
+import sys
+sys.path.insert(0, sys.argv[1])
+import course
+with course.InstallLock(sys.argv[2]):
+    print("held", flush=True)
+    sys.stdin.readline()
+"""
+
+
+def _holder(lock: Path) -> subprocess.Popen:
+    """Another course.py's process holding the lock until its stdin closes (or it is killed)."""
+    proc = subprocess.Popen([sys.executable, "-c", HOLDER, str(ROOT), str(lock)], stdin=subprocess.PIPE,
+                            stdout=subprocess.PIPE, text=True)
+    assert proc.stdout.readline() == "held\n"
+    return proc
+
+
+def _wait(condition, what: str, timeout_s: float = 30.0) -> None:
+    deadline = time.monotonic() + timeout_s
+    while not condition():
+        assert time.monotonic() < deadline, f"timed out waiting for {what}"
+        time.sleep(0.01)
+
+
+@pytest.mark.skipif(os.name != "posix", reason="flock: the POSIX path (Windows' is the next test, faked)")
+def test_a_second_course_py_waits_for_the_first_to_finish_and_a_killed_one_holds_nothing(tmp_path):
+    import threading
+
+    lock = tmp_path / ".venv.lock"
+    holder = _holder(lock)
+    noted, entered = threading.Event(), threading.Event()
+
+    def second():
+        with course_py.InstallLock(str(lock), note=noted.set):
+            entered.set()
+
+    thread = threading.Thread(target=second, daemon=True)
+    thread.start()
+    _wait(noted.is_set, "the second course.py to say it waits")
+    assert not entered.is_set(), "the second course.py went on while the first held the lock"
+    holder.stdin.close()  # the first install ends
+    holder.wait(10)
+    _wait(entered.is_set, "the second course.py to go on once the first finished")
+    thread.join(10)
+    # an install killed mid-way (Ctrl-C, a closed terminal, kill -9) leaves no lock behind
+    holder = _holder(lock)
+    holder.kill()
+    holder.wait(10)
+    waited = []
+    with course_py.InstallLock(str(lock), note=lambda: waited.append(1)):
+        pass
+    assert waited == []
+
+
+def test_on_windows_the_lock_is_msvcrt_on_the_files_first_byte_retried_until_free(tmp_path, monkeypatch, msvcrt):
+    msvcrt.busy = 3  # another course.py holds it for three tries
+    monkeypatch.setattr(course_py.time, "sleep", lambda s: None)
+    notes = []
+    with course_py.InstallLock(str(tmp_path / ".venv.lock"), platform="win32", note=lambda: notes.append(1)):
+        assert [mode for mode, _, _ in msvcrt.calls] == [msvcrt.LK_NBLCK] * 4
+    assert notes == [1]  # said once, however long the wait
+    assert msvcrt.calls[-1][0] == msvcrt.LK_UNLCK
+    assert {(position, nbytes) for _, position, nbytes in msvcrt.calls} == {(0, 1)}  # lock and unlock one region
+
+
+@pytest.mark.skipif(os.name != "posix", reason="checks the lock with flock")
+def test_pip_runs_while_the_lock_is_held(rec, course_root, monkeypatch):
+    import fcntl
+
+    held = []
+
+    def call(argv, env=None, quiet=False):
+        with open(course_py.LOCK, "a+b") as other:  # another open file: flock conflicts with it in one process too
+            try:
+                fcntl.flock(other.fileno(), fcntl.LOCK_EX | fcntl.LOCK_NB)
+                held.append(False)
+            except BlockingIOError:
+                held.append(True)
+        rec.call(argv, env, quiet)
+
+    monkeypatch.setattr(course_py, "call", call)
+    assert course_py.main(["lab"], root=str(course_root)) == 0
+    assert len(held) == 3 and all(held), held  # venv, pip upgrade, the install: each under the lock
+    assert (course_root / ".venv.lock").is_file()
+    assert ".venv.lock" in (ROOT / ".gitignore").read_text().split()
 
 
 def test_python_env_var_names_the_interpreter_that_makes_the_venv(rec, course_root, monkeypatch, tmp_path):

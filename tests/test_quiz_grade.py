@@ -150,3 +150,15 @@ def test_cli_grade(class_dir, tmp_path, capsys, quiz):
     backups = list(tmp_path.glob("g.csv.bak-*"))
     assert len(backups) == 1 and backups[0].read_text() == "hand-edited\n"
     assert "kept as" in capsys.readouterr().out
+    # the same grades saved again by a spreadsheet (CRLF line ends): another file, kept too
+    graded = (tmp_path / "g.csv").read_bytes()
+    (tmp_path / "g.csv").write_bytes(graded.replace(b"\n", b"\r\n"))
+    quiz_cli.cli("quiz", ["grade", str(QUIZ_PATH), str(clean), "-o", str(tmp_path / "g.csv"),
+                    "--stats", str(tmp_path / "s.csv")])
+    assert sorted(b.read_bytes() for b in tmp_path.glob("g.csv.bak-*")) == sorted(
+        [b"hand-edited\n", graded.replace(b"\n", b"\r\n")])
+    assert (tmp_path / "g.csv").read_bytes() == graded
+    # and grading once more with nothing changed keeps no copy
+    quiz_cli.cli("quiz", ["grade", str(QUIZ_PATH), str(clean), "-o", str(tmp_path / "g.csv"),
+                    "--stats", str(tmp_path / "s.csv")])
+    assert len(list(tmp_path.glob("g.csv.bak-*"))) == 2

@@ -288,13 +288,16 @@ def _statistics(quiz: Quiz, grades: list[StudentGrade]) -> list[QuestionStats]:
     return stats
 
 
-def keep_previous(path: Path, text: str) -> Path | None:
-    """Rename an existing ``path`` whose content differs from ``text`` to ``path.bak-TIMESTAMP``.
+def keep_previous(path: Path, data: str | bytes) -> Path | None:
+    """Rename an existing ``path`` whose bytes differ from ``data``'s (text: as UTF-8) to ``path.bak-TIMESTAMP``.
 
     Returns the backup's path, or ``None`` when there was nothing to keep
-    (no file, or the same content): grades are never lost to a re-run.
+    (no file, or the same bytes): grades are never lost to a re-run. Bytes, not
+    text, are compared: a file saved again by a spreadsheet (CRLF line ends, another
+    encoding) is a different file, and is kept.
     """
-    if not path.exists() or path.read_text(encoding="utf-8", errors="replace") == text:
+    new = data.encode("utf-8") if isinstance(data, str) else data
+    if not path.exists() or path.read_bytes() == new:
         return None
     stamp = datetime.now(timezone.utc).strftime("%Y%m%dT%H%M%S%f")
     backup = path.with_name(f"{path.name}.bak-{stamp}")
