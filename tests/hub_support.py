@@ -35,6 +35,49 @@ def free_port() -> int:
         return s.getsockname()[1]
 
 
+def stop_demo(proc, state: Path, timeout_s: float) -> str:
+    """Ctrl-C the demo launcher ``proc`` (stdout piped, text) and return the rest of its output.
+
+    If it has not exited after ``timeout_s``: its threads' stacks (SIGUSR1: the launcher's faulthandler), the
+    processes of its tree and the hub log's tail are gathered, every process of the tree is killed (the hub
+    runs in a session of its own: killing the launcher alone leaves it running), and AssertionError says all.
+    """
+    import signal
+    import subprocess
+
+    from umirobot_edu.instructor.hub import processes
+
+    tree = processes.descendants(proc.pid)
+    proc.send_signal(signal.SIGINT)
+    try:
+        return proc.communicate(timeout=timeout_s)[0]
+    except subprocess.TimeoutExpired:
+        pass
+    proc.send_signal(signal.SIGUSR1)
+    try:
+        out = proc.communicate(timeout=5)[0]
+    except subprocess.TimeoutExpired as exc:
+        out = exc.output.decode("utf-8", "replace") if isinstance(exc.output, bytes) else (exc.output or "")
+    tree.update(processes.descendants(proc.pid))
+    listing = []
+    for pid in processes.alive(tree):
+        try:
+            stat = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
+            cmd = Path(f"/proc/{pid}/cmdline").read_bytes().replace(b"\0", b" ").decode("utf-8", "replace")
+            wchan = Path(f"/proc/{pid}/wchan").read_text()
+        except OSError:
+            continue
+        listing.append(f"  {pid} {stat} wchan={wchan} {cmd[:160]}")
+    processes.kill_all(tree)
+    proc.kill()
+    proc.wait(10)
+    log = state / "jupyterhub.log"
+    raise AssertionError(
+        f"the demo launcher did not stop within {timeout_s:.0f} s of Ctrl-C; everything of it is killed now.\n"
+        f"its output (and stacks):\n{out[-6000:]}\nits processes then:\n" + "\n".join(listing)
+        + "\nthe hub log's end:\n" + (log.read_text()[-4000:] if log.exists() else "(none)"))
+
+
 def login(hub, user: str):
     """``user`` logged in with the hub's login form: ``(requests session, new API token)``."""
     return bench().login(hub["url"], user, hub["password"], note="test")

@@ -28,7 +28,6 @@ import csv
 import json
 import os
 import re
-import signal
 import subprocess
 import sys
 import time
@@ -117,11 +116,7 @@ def hub(student_env, tmp_path_factory):
             "admin_password": admin_password, "state": state, "sessions": {}, "tokens": {}}
     yield info
     if proc.poll() is None:
-        proc.send_signal(signal.SIGINT)
-        try:
-            proc.wait(60)
-        except subprocess.TimeoutExpired:
-            proc.kill()
+        hub_support.stop_demo(proc, state, 90)
     FIGURES["test_hub.py total s"] = time.monotonic() - STARTED[0] if STARTED else float("nan")
     print("\nhub figures: " + ", ".join(f"{k} = {v:.2f}" for k, v in FIGURES.items()))
 
@@ -602,8 +597,7 @@ def test_ctrl_c_stops_hub_proxy_and_servers_leaving_no_process(hub):
     names = {p.name() for p in tree}
     assert "bwrap" in names and any("node" in n or "configurable" in n for n in names), names
     t0 = time.monotonic()
-    proc.send_signal(signal.SIGINT)
-    out, _ = proc.communicate(timeout=90)
+    out = hub_support.stop_demo(proc, hub["state"], 90)  # Ctrl-C; a hang fails with the launcher's stacks
     FIGURES["shutdown s"] = time.monotonic() - t0
     assert proc.returncode == 0, out
     assert "no process left" in out

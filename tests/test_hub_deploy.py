@@ -222,6 +222,70 @@ def test_the_demo_refuses_a_bad_uid_base_before_it_builds_anything(monkeypatch, 
     assert not (tmp_path / "state").exists()
 
 
+def test_a_saved_pid_that_now_names_another_process_is_never_signalled(monkeypatch):
+    """A hub restarted after it died (kill -9, a reboot): its servers died with it (bwrap --die-with-parent),
+    and the pids in its database may be other processes' by now. The hub must not signal them as servers."""
+    import asyncio
+
+    from umirobot_edu.instructor.hub.spawner import BubblewrapSpawner
+
+    other = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(60)"])  # a stranger now at that pid
+    try:
+        def spawner():
+            made = BubblewrapSpawner()
+            made.user = type("User", (), {"id": 1, "name": "alice"})()
+            return made
+
+        before = spawner()
+        before.pid, before.init_pid = other.pid, other.pid
+        saved = before.get_state()
+        assert saved["pid"] == saved["init_pid"] == other.pid and saved["pid_start"] == saved["init_start"]
+        signals = []
+        monkeypatch.setattr(os, "kill", lambda pid, sig: signals.append((pid, sig)))
+        for state in ({**saved, "pid_start": saved["pid_start"] + 1, "init_start": saved["init_start"] + 1},
+                      {"pid": other.pid, "init_pid": other.pid}):  # another process; or saved before the starts were
+            after = spawner()
+            after.load_state(state)
+            assert (after.pid, after.init_pid) == (0, 0)
+            assert asyncio.run(after.poll()) == 0  # stopped: JupyterHub then stops nothing
+            asyncio.run(after.stop())
+        assert signals == [], f"signalled a process that is not the server: {signals}"
+        same = spawner()
+        same.load_state(saved)  # the very process (a hub that did not restart): kept
+        assert (same.pid, same.init_pid) == (other.pid, other.pid)
+    finally:
+        monkeypatch.undo()
+        other.kill()
+        other.wait()
+
+
+def test_a_launcher_that_ignores_ctrl_c_fails_with_its_stacks_and_leaves_nothing(tmp_path):
+    """The hub tests' stop (hub_support.stop_demo): a hung launcher is diagnosed, and its whole tree killed."""
+    import hub_support
+
+    hung = subprocess.Popen([sys.executable, "-c",
+                             "import faulthandler, signal, subprocess, sys, time\n"
+                             "faulthandler.register(signal.SIGUSR1, all_threads=True)\n"
+                             "signal.signal(signal.SIGINT, signal.SIG_IGN)\n"
+                             "subprocess.Popen([sys.executable, '-c', 'import time; time.sleep(120)'],"
+                             " start_new_session=True)\n"  # the hub: a session of its own
+                             "print('up', flush=True)\n"
+                             "def stuck_here(): time.sleep(120)\n"
+                             "stuck_here()\n"],
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    assert hung.stdout.readline() == "up\n"
+    deadline = time.monotonic() + 10
+    while not descendants(hung.pid) and time.monotonic() < deadline:
+        time.sleep(0.05)
+    tree = descendants(hung.pid)
+    (tmp_path / "jupyterhub.log").write_text("the hub's last words\n")
+    with pytest.raises(AssertionError) as failed:
+        hub_support.stop_demo(hung, tmp_path, 1)
+    text = str(failed.value)
+    assert "did not stop within 1 s" in text and "stuck_here" in text and "the hub's last words" in text
+    assert alive(tree) == [] and hung.poll() is not None
+
+
 def test_process_tree_is_found_and_killed():
     parent = subprocess.Popen([sys.executable, "-c",
                                "import subprocess, sys, time\n"

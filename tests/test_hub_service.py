@@ -191,11 +191,7 @@ def hub(tmp_path_factory):
     yield info
     proc = info["proc"]  # the last test restarts the hub: stop the one running now
     if proc.poll() is None:
-        proc.send_signal(signal.SIGINT)
-        try:
-            proc.wait(60)
-        except subprocess.TimeoutExpired:
-            proc.kill()
+        hub_support.stop_demo(proc, state, 90)
     print("\nservice figures: " + ", ".join(f"{k} = {v:.2f}" for k, v in FIGURES.items()))
 
 
@@ -717,9 +713,9 @@ def test_stopping_and_starting_the_demo_keeps_the_key_the_uploads_and_the_tokens
     key = (hub["state"] / "quiz-service" / "server.key").read_bytes()
     before = collect_assignment(ASSIGNMENT, tmp_path / "before", hub_url=hub["url"], token=hub["tokens"]["instructor"])
     assert before, "the earlier tests uploaded nothing"
-    hub["proc"].send_signal(signal.SIGINT)
-    assert hub["proc"].wait(60) == 0
-    assert "state (homes, quiz service's key, attempts, uploads) stays in" in hub["proc"].stdout.read()
+    out = hub_support.stop_demo(hub["proc"], hub["state"], 90)
+    assert hub["proc"].returncode == 0, out
+    assert "state (homes, quiz service's key, attempts, uploads) stays in" in out
     t0 = time.monotonic()
     hub["proc"] = proc = subprocess.Popen(hub["cmd"], stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
                                           cwd=ROOT, env=hub["env"])

@@ -22,6 +22,7 @@ uploads), and the command says where it went.
 """
 from __future__ import annotations
 
+import faulthandler
 import importlib.util
 import json
 import os
@@ -396,6 +397,8 @@ def run_demo(port: int, users: tuple[str, ...], source: Path | None, state_dir: 
     """Start the demo hub, print how to log in, and run until Ctrl-C or SIGTERM; the state folder stays."""
     demo = start_demo(port, users, source, state_dir, cache_dir, fresh=fresh)
     print(demo.summary(), flush=True)
+    if hasattr(signal, "SIGUSR1"):  # kill -USR1 PID prints where this launcher is, should it ever hang
+        faulthandler.register(signal.SIGUSR1, all_threads=True)
 
     def _terminate(signum, frame):
         raise KeyboardInterrupt

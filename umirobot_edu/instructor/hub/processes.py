@@ -1,4 +1,4 @@
-"""A process tree read from Linux ``/proc``: the demo hub leaves no process behind."""
+"""Processes read from Linux ``/proc``: the demo hub leaves none behind; a saved pid is checked before use."""
 from __future__ import annotations
 
 import os
@@ -15,6 +15,15 @@ def _stat(pid: int) -> tuple[int, int] | None:
         return None
     fields = text[text.rindex(")") + 2:].split()  # the name may hold spaces and parentheses
     return int(fields[1]), int(fields[19])
+
+
+def start_time(pid: int) -> int | None:
+    """When ``pid`` started (clock ticks after boot), or ``None`` if there is no such process.
+
+    A pid and its start time name one process: a pid alone may be another's by now.
+    """
+    info = _stat(pid)
+    return info[1] if info else None
 
 
 def descendants(root: int) -> dict[int, int]:

@@ -10,7 +10,9 @@ would let her read every other home and every server's token through ``/proc``.
 Stopping sends SIGINT, then SIGTERM to the server inside the sandbox (so it
 shuts its kernels down), then SIGKILL to the namespace's init, which takes
 every process of the sandbox with it. bwrap runs with ``--die-with-parent``:
-if the hub itself dies, so does every server.
+if the hub itself dies, so does every server; so when it starts again, a pid
+in its database is trusted only if that process still has the start time
+saved with it (else it is another process now, and is never signalled).
 
 Imported only by the hub process (it needs ``jupyterhub``).
 """
@@ -30,7 +32,7 @@ from traitlets import Integer, List, Unicode
 
 from umirobot_edu.course.workspace import WORKSPACE, seed_workspace
 from umirobot_edu.instructor.grading.isolation import pipe_with, read_info, seccomp_program
-from umirobot_edu.instructor.hub import sandbox
+from umirobot_edu.instructor.hub import processes, sandbox
 
 
 def _children(pid: int) -> list[int]:
@@ -146,13 +148,26 @@ class BubblewrapSpawner(LocalProcessSpawner):
 
     def get_state(self) -> dict:
         state = super().get_state()
+        # each pid with its process's start time: after a restart of the hub (every server died with the
+        # old one: bwrap --die-with-parent) a saved pid may be another process's, which the hub, as root,
+        # would otherwise signal and kill as this user's server
+        if self.pid:
+            state["pid_start"] = processes.start_time(self.pid)
         if self.init_pid:
             state["init_pid"] = self.init_pid
+            state["init_start"] = processes.start_time(self.init_pid)
         return state
 
     def load_state(self, state: dict) -> None:
         super().load_state(state)
         self.init_pid = int(state.get("init_pid", 0))
+        # a pid whose process is not the one saved (or saved without its start) is gone: 0, so poll() says
+        # stopped and stop() signals nothing
+        if self.pid and (state.get("pid_start") is None or processes.start_time(self.pid) != state["pid_start"]):
+            self.pid = 0
+        if self.init_pid and (state.get("init_start") is None
+                              or processes.start_time(self.init_pid) != state["init_start"]):
+            self.init_pid = 0
 
     def clear_state(self) -> None:
         super().clear_state()
