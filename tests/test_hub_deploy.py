@@ -286,6 +286,43 @@ def test_a_launcher_that_ignores_ctrl_c_fails_with_its_stacks_and_leaves_nothing
     assert alive(tree) == [] and hung.poll() is not None
 
 
+DEMO_WITH_A_STAND_IN_HUB = """
+import subprocess, sys
+from pathlib import Path
+from umirobot_edu.instructor.hub import demo
+state = Path(sys.argv[1])
+def start_demo(*args, **kwargs):  # the hub: a process of its own session that SIGINT ends (unless ignored)
+    hub = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(120)"], start_new_session=True)
+    return demo.DemoHub(hub, "http://127.0.0.1:1", ("alice",), "pw", "apw", state, state / "jupyterhub.log")
+demo.start_demo = start_demo
+sys.exit(demo.run_demo(8000, ("alice",), None, state, None))
+"""
+
+
+def test_ctrl_c_stops_a_demo_started_with_sigint_ignored(tmp_path):
+    """A demo started as a background job of a script ('&' without job control) inherits SIGINT ignored;
+    Python keeps it so, and Ctrl-C (or kill -INT) never reached the launcher: the hub ran on."""
+    import signal
+
+    launcher = subprocess.Popen([sys.executable, "-c", DEMO_WITH_A_STAND_IN_HUB, str(tmp_path)], cwd=ROOT,
+                                stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+                                preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_IGN))
+    try:
+        lines = []
+        while not any("Ctrl-C stops the hub" in line for line in lines):
+            line = launcher.stdout.readline()
+            assert line, "".join(lines)
+            lines.append(line)
+        hub = descendants(launcher.pid)
+        launcher.send_signal(signal.SIGINT)
+        out = launcher.communicate(timeout=20)[0]  # the demo's own stop waits 30 s for a hub ignoring SIGINT
+        assert launcher.returncode == 0 and "hub: stopping" in out and "no process left" in out, out
+        assert alive(hub) == []
+    finally:
+        launcher.kill()
+        launcher.wait()
+
+
 def test_process_tree_is_found_and_killed():
     parent = subprocess.Popen([sys.executable, "-c",
                                "import subprocess, sys, time\n"

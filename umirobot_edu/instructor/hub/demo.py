@@ -395,6 +395,9 @@ def start_demo(port: int, users: tuple[str, ...] = DEMO_USERS, source: Path | No
 def run_demo(port: int, users: tuple[str, ...], source: Path | None, state_dir: Path | None,
              cache_dir: Path | None, fresh: bool = False) -> int:
     """Start the demo hub, print how to log in, and run until Ctrl-C or SIGTERM; the state folder stays."""
+    # Ctrl-C stops the demo however it was started: one started as a background job of a script ('&'
+    # without job control) inherits SIGINT ignored, which Python keeps, and so would the hub it starts
+    signal.signal(signal.SIGINT, signal.default_int_handler)
     demo = start_demo(port, users, source, state_dir, cache_dir, fresh=fresh)
     print(demo.summary(), flush=True)
     if hasattr(signal, "SIGUSR1"):  # kill -USR1 PID prints where this launcher is, should it ever hang
