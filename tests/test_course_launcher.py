@@ -31,6 +31,7 @@ from pathlib import Path, PureWindowsPath
 
 import pytest
 from conftest import require_tool, working_tree_files
+from waiting import wait_until
 
 ROOT = Path(__file__).resolve().parents[1]
 COURSE_PY = ROOT / "course.py"
@@ -231,13 +232,6 @@ def _holder(lock: Path) -> subprocess.Popen:
     return proc
 
 
-def _wait(condition, what: str, timeout_s: float = 30.0) -> None:
-    deadline = time.monotonic() + timeout_s
-    while not condition():
-        assert time.monotonic() < deadline, f"timed out waiting for {what}"
-        time.sleep(0.01)
-
-
 @pytest.mark.skipif(os.name != "posix", reason="flock: the POSIX path (Windows' is the next test, faked)")
 def test_a_second_course_py_waits_for_the_first_to_finish_and_a_killed_one_holds_nothing(tmp_path):
     import threading
@@ -252,11 +246,11 @@ def test_a_second_course_py_waits_for_the_first_to_finish_and_a_killed_one_holds
 
     thread = threading.Thread(target=second, daemon=True)
     thread.start()
-    _wait(noted.is_set, "the second course.py to say it waits")
+    wait_until(noted.is_set, "the second course.py to say it waits")
     assert not entered.is_set(), "the second course.py went on while the first held the lock"
     holder.stdin.close()  # the first install ends
     holder.wait(10)
-    _wait(entered.is_set, "the second course.py to go on once the first finished")
+    wait_until(entered.is_set, "the second course.py to go on once the first finished")
     thread.join(10)
     # an install killed mid-way (Ctrl-C, a closed terminal, kill -9) leaves no lock behind
     holder = _holder(lock)
