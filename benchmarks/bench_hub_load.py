@@ -1,6 +1,7 @@
 """Sizing the course hub: N simulated students, each running lecture 12's control loop with the viewer.
 
-Run: ``python benchmarks/bench_hub_load.py --users 4 [--users 8 ...] --seconds 30 [--cache DIR] [--json OUT]``
+Run: ``python benchmarks/bench_hub_load.py --users 4 [--users 8 ...] --seconds 30 [--cache DIR] [--json OUT]
+[--keep-logs DIR]`` (each N's whole hub log, with every server's and kernel's output, kept as ``DIR/hub-N.log``)
 
 For each N it starts the demo hub (:func:`umirobot_edu.instructor.hub.demo.start_demo`,
 loopback only) with users ``u01..uNN``, logs in as the demo's admin
@@ -398,7 +399,7 @@ def _in_parallel(func, items: list, timeout_s: float) -> list:
 
 def run_load_test(users: int, seconds: float = 30.0, cache_dir: Path | None = None, source: Path | None = None,
                   spawn_timeout_s: float = 120.0, per_user_mb: float = PER_USER_MB, log=print,
-                  view: bool = True) -> dict:
+                  view: bool = True, keep_logs: Path | None = None) -> dict:
     """Start the demo hub with ``users`` users, run the loop in each for ``seconds``; the report (a dict).
 
     ``source`` is the course folder students get (default: a snapshot of this
@@ -503,6 +504,10 @@ def run_load_test(users: int, seconds: float = 30.0, cache_dir: Path | None = No
         hub_log = scratch / "state" / "jupyterhub.log"
         if "per_user" not in report and hub_log.is_file():  # it failed: the hub's own words say why
             log("load: the end of the hub's log:\n" + hub_log.read_text(errors="replace")[-3000:])
+        if keep_logs is not None and hub_log.is_file():  # the servers' and kernels' output is in it too
+            keep_logs.mkdir(parents=True, exist_ok=True)
+            shutil.copyfile(hub_log, keep_logs / f"hub-{users}.log")
+            report["hub_log"] = str(keep_logs / f"hub-{users}.log")
         shutil.rmtree(scratch, ignore_errors=True)
     report["summary"] = summarise(report)
     return report
@@ -585,6 +590,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--source", type=Path, default=None, help="course folder (default: a snapshot of this one)")
     parser.add_argument("--spawn-timeout", type=float, default=120.0, help="seconds per server start")
     parser.add_argument("--json", type=Path, default=None, help="write every run's report here")
+    parser.add_argument("--keep-logs", type=Path, default=None, help="keep each N's hub log here (hub-N.log)")
     parser.add_argument("--no-view", action="store_true",
                         help="the same loop without viewer.show (the view's share of the cost is the difference)")
     args = parser.parse_args(argv)
@@ -594,7 +600,8 @@ def main(argv: list[str] | None = None) -> int:
         # one snapshot for every N: the working tree may change meanwhile, and each change reinstalls the package
         source = args.source or copy_source(ROOT, scratch / "course")
         for n in args.users:
-            report = run_load_test(n, args.seconds, args.cache, source, args.spawn_timeout, view=not args.no_view)
+            report = run_load_test(n, args.seconds, args.cache, source, args.spawn_timeout, view=not args.no_view,
+                                   keep_logs=args.keep_logs)
             print_report(report)
             reports.append(report)
             if args.json:

@@ -143,11 +143,12 @@ for table in ('/proc/net/tcp', '/proc/net/tcp6'):  # the host's network: keep on
         f = line.split()
         if f[3] == '0A' and f[9] in owner:
             listening.append([int(f[1].rsplit(':', 1)[1], 16), cmdlines.get(owner[f[9]], '')])
-kernel_ports = set()
+kernels = []  # each running kernel's connection file: how its server reaches it
 for path in glob.glob(os.path.join(jupyter_runtime_dir(), 'kernel-*.json')):
     info = json.loads(pathlib.Path(path).read_text())
-    kernel_ports |= {v for k, v in info.items() if k.endswith('_port')}
-print(json.dumps({'listening': listening, 'kernel_ports': sorted(kernel_ports),
+    kernels.append({'file': path, 'transport': info['transport'], 'ip': info['ip'],
+                    'ports': sorted(v for k, v in info.items() if k.endswith('_port'))})
+print(json.dumps({'listening': listening, 'kernels': kernels,
                   'server_url': os.environ.get('JUPYTERHUB_SERVICE_URL', ''),
                   'processes': sorted(cmdlines.values())}))
 """

@@ -40,6 +40,7 @@ from conftest import require_chromium, require_tool
 from hub_support import run_code
 
 from umirobot_edu.instructor.hub.demo import DEMO_ADMIN
+from umirobot_edu.instructor.hub.spawner import RUNTIME_DIR
 
 ROOT = Path(__file__).resolve().parents[1]
 USERS = ("alice", "bob")
@@ -365,12 +366,20 @@ def test_no_meshcat_server_and_no_port_of_the_viewer_in_a_sandbox(hub, browsers)
         server_port = int(re.search(r":(\d+)/", seen["server_url"]).group(1))
         viewer = [p for p in seen["processes"] if "viz.server" in p or "meshcat" in p]
         assert viewer == [], f"{user}'s sandbox runs a meshcat server: {viewer}"
-        # every listener is Jupyter's own: the server's port, and the kernels' (the lecture's and this probe's)
+        # the kernels (the lecture's and this probe's) talk to their server over Unix sockets in the sandbox's
+        # private /tmp (spawner.py: on the shared network, kernels starting together in two sandboxes could be
+        # given the same TCP port, or a port another student holds). On TCP: the server's port, and at most
+        # one port per kernel, ipykernel's pipe for its forked subprocesses' output (bound in one step, so it
+        # cannot collide; its messages carry a random key)
         stray = [(port, cmd) for port, cmd in seen["listening"]
-                 if not (port == server_port or "ipykernel_launcher" in cmd or "jupyterhub-singleuser" in cmd)]
+                 if port != server_port and "ipykernel_launcher" not in cmd]
         assert stray == [], f"{user}'s sandbox listens beyond Jupyter's own ports: {stray}"
-        assert set(seen["kernel_ports"]) <= {port for port, _ in seen["listening"]}
-        assert len(seen["kernel_ports"]) >= 10  # two kernels, five ports each
+        assert len(seen["kernels"]) >= 2, seen["kernels"]
+        pipes = [port for port, cmd in seen["listening"] if "ipykernel_launcher" in cmd]
+        assert len(pipes) <= len(seen["kernels"]), f"{user}'s kernels listen on TCP: {seen['listening']}"
+        for kernel in seen["kernels"]:
+            assert kernel["transport"] == "ipc", kernel
+            assert kernel["ip"].startswith(RUNTIME_DIR + "/kernel-") and kernel["file"].startswith(RUNTIME_DIR), kernel
         assert not [port for port, _ in seen["listening"] if 6000 <= port < 6100 or 7000 <= port < 7100], \
             "a listener on meshcat's default ports"
 

@@ -14,6 +14,13 @@ if the hub itself dies, so does every server; so when it starts again, a pid
 in its database is trusted only if that process still has the start time
 saved with it (else it is another process now, and is never signalled).
 
+Kernels talk to their server over Unix sockets (ZeroMQ's ``ipc``) in the
+sandbox's private ``/tmp`` (:data:`RUNTIME_DIR`), not over TCP: every sandbox
+shares the host's network, and jupyter_client picks a TCP kernel's five ports by
+binding port 0 and closing it, so kernels starting together in two sandboxes
+could be given the same port (the second fails, "Address already in use"), and
+a port another student listens on first would receive this student's code.
+
 Imported only by the hub process (it needs ``jupyterhub``).
 """
 from __future__ import annotations
@@ -33,6 +40,14 @@ from traitlets import Integer, List, Unicode
 from umirobot_edu.course.workspace import WORKSPACE, seed_workspace
 from umirobot_edu.instructor.grading.isolation import pipe_with, read_info, seccomp_program
 from umirobot_edu.instructor.hub import processes, sandbox
+
+
+#: the Jupyter runtime folder inside each sandbox: its private ``/tmp``, which no other sandbox sees. Short,
+#: since a kernel's socket paths (``RUNTIME_DIR/kernel-<uuid>-ipc-<n>``) must fit a Unix socket's 107 bytes
+#: whatever the user's name (a home's path does not: ``/home/<64 characters>/.local/share/jupyter/runtime``)
+RUNTIME_DIR = "/tmp/jupyter-runtime"
+#: the single-user server's option that makes its kernels use Unix sockets in RUNTIME_DIR (module docstring)
+KERNELS_OVER_IPC = "--KernelManager.transport=ipc"
 
 
 def _children(pid: int) -> list[int]:
@@ -74,9 +89,14 @@ class BubblewrapSpawner(LocalProcessSpawner):
         env["HOME"] = layout.home
         env["SHELL"] = "/bin/bash"
         env["PATH"] = f"{self.environment_prefix}/bin:/usr/local/bin:/usr/bin:/bin"
+        env["JUPYTER_RUNTIME_DIR"] = RUNTIME_DIR
         for name in ("VIRTUAL_ENV", "PYTHONPATH", "PYTHONHOME", "CONDA_PREFIX"):
             env.pop(name, None)
         return env
+
+    def get_args(self) -> list[str]:
+        """JupyterHub's single-user arguments, with the kernels over Unix sockets (module docstring)."""
+        return super().get_args() + [KERNELS_OVER_IPC]
 
     def _prepare_home(self, layout: sandbox.Layout, as_root: bool) -> None:
         home = layout.host_home
