@@ -279,6 +279,37 @@ def test_requests_of_one_user_at_once_are_limited_and_a_closed_one_frees_its_pla
     assert not (store.data_dir / "submissions").exists()  # the unfinished uploads stored nothing
 
 
+def test_a_request_refused_before_its_body_is_read_tells_the_client_the_connection_closes(service):
+    """Tornado closes a connection whose request body it did not read (a 403 in prepare): unless the answer
+    says ``Connection: close``, a client keeping connections alive sends its next request down the closed
+    one. configurable-http-proxy does, so a student's answer right after it failed with the proxy's 503
+    "socket hang up" (seen in test_hub_service). An admitted request keeps its connection."""
+    import http.client
+
+    url, store = service(OFF)
+    host, port = url.split("//", 1)[1].split("/", 1)[0].split(":")
+    path = "/" + url.split("//", 1)[1].split("/", 1)[1]
+    body = json.dumps(_right()).encode()
+    for token, route, data in (("stranger", "api/attempts", body), ("", "api/attempts", body),
+                               ("stranger", f"api/assignments/{ASSIGNMENTS[0]}", _notebook(5_000))):
+        conn = http.client.HTTPConnection(host, int(port), timeout=30)
+        conn.request("POST", path + route, body=data,
+                     headers={"Authorization": f"token {token}", "Content-Type": "application/json"})
+        reply = conn.getresponse()
+        reply.read()
+        assert reply.status == 403 and reply.getheader("Connection") == "close", (route, reply.getheaders())
+        conn.close()
+    conn = http.client.HTTPConnection(host, int(port), timeout=30)
+    for _ in range(2):  # both down one connection
+        conn.request("POST", path + "api/attempts", body=body,
+                     headers={"Authorization": "token alice", "Content-Type": "application/json"})
+        reply = conn.getresponse()
+        reply.read()
+        assert reply.status == 201 and reply.getheader("Connection") != "close", reply.getheaders()
+    conn.close()
+    assert len(_records(_log(store, "alice"))) == 2
+
+
 # ------------------------------------------------------------------ a flood
 def test_another_students_attempt_and_upload_are_answered_while_mallory_floods(service):
     quotas = Quotas(attempts_per_minute=10, uploads_per_hour=3, upload_bytes_per_hour=0, stored_bytes=0, in_flight=2)

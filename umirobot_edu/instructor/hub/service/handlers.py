@@ -166,15 +166,29 @@ class BoundedBody(ServiceHandler):
     """A body read in chunks and kept up to :attr:`limit` bytes; the rest is read and dropped.
 
     A refusal (429) is answered once the body is read: a client still sending
-    would otherwise see its connection closed instead of the reason.
+    would otherwise see its connection closed instead of the reason. A caller
+    refused before the body is read (403) is answered with ``Connection: close``
+    (the connection is closed, unread body and all).
     """
 
     drains_body = True
+    #: refused before prepare() ended, so before its body was read (a 405 comes before prepare, same thing)
+    _refused_unread = True
 
     async def prepare(self):
         self._chunks: list[bytes] = []
         self._size = 0
         await super().prepare()
+        self._refused_unread = False  # admitted: an error from here on comes after the body was read
+
+    def write_error(self, status_code: int, **kwargs):
+        if self._refused_unread:
+            # tornado closes a connection whose request body it did not read, but it decided on keep-alive
+            # before: say so. A client keeping connections alive (configurable-http-proxy does) would
+            # otherwise send its next request down the closed one and fail it, with the proxy's 503
+            # "socket hang up": a student's answer lost right after someone's refused request
+            self.set_header("Connection", "close")
+        super().write_error(status_code, **kwargs)
 
     @property
     def limit(self) -> int:
