@@ -23,6 +23,7 @@ import time
 from collections import Counter
 from dataclasses import replace
 from pathlib import Path
+from urllib.parse import urlsplit
 
 import hub_support
 import nbformat
@@ -245,15 +246,21 @@ def test_stored_bytes_over_the_quota_get_429_also_after_a_restart(service, tmp_p
     assert _upload(url, "bob", ASSIGNMENTS[0], nb).status_code == 201
 
 
+def _address(url: str) -> tuple[str, int, str]:
+    """``(host, port, path)`` of the service's base URL, for a raw connection to it."""
+    parts = urlsplit(url)
+    return parts.hostname, parts.port, parts.path
+
+
 def _hold_an_upload_open(url: str, user: str) -> socket.socket:
     """An upload whose body never comes: the service is handling it (its quotas counted) until it is closed.
 
     ``Expect: 100-continue`` makes tornado answer once the request was admitted (``prepare`` done), so
     this returns only when the request holds its place.
     """
-    host, port = url.split("//", 1)[1].split("/", 1)[0].split(":")
-    path = "/" + url.split("//", 1)[1].split("/", 1)[1] + f"api/assignments/{ASSIGNMENTS[0]}"
-    sock = socket.create_connection((host, int(port)), timeout=30)
+    host, port, base = _address(url)
+    path = base + f"api/assignments/{ASSIGNMENTS[0]}"
+    sock = socket.create_connection((host, port), timeout=30)
     sock.sendall(f"POST {path} HTTP/1.1\r\nHost: {host}:{port}\r\nAuthorization: token {user}\r\n"
                  "Content-Type: application/octet-stream\r\nContent-Length: 100000\r\n"
                  "Expect: 100-continue\r\n\r\n".encode())
@@ -287,19 +294,18 @@ def test_a_request_refused_before_its_body_is_read_tells_the_client_the_connecti
     import http.client
 
     url, store = service(OFF)
-    host, port = url.split("//", 1)[1].split("/", 1)[0].split(":")
-    path = "/" + url.split("//", 1)[1].split("/", 1)[1]
+    host, port, path = _address(url)
     body = json.dumps(_right()).encode()
     for token, route, data in (("stranger", "api/attempts", body), ("", "api/attempts", body),
                                ("stranger", f"api/assignments/{ASSIGNMENTS[0]}", _notebook(5_000))):
-        conn = http.client.HTTPConnection(host, int(port), timeout=30)
+        conn = http.client.HTTPConnection(host, port, timeout=30)
         conn.request("POST", path + route, body=data,
                      headers={"Authorization": f"token {token}", "Content-Type": "application/json"})
         reply = conn.getresponse()
         reply.read()
         assert reply.status == 403 and reply.getheader("Connection") == "close", (route, reply.getheaders())
         conn.close()
-    conn = http.client.HTTPConnection(host, int(port), timeout=30)
+    conn = http.client.HTTPConnection(host, port, timeout=30)
     for _ in range(2):  # both down one connection
         conn.request("POST", path + "api/attempts", body=body,
                      headers={"Authorization": "token alice", "Content-Type": "application/json"})
